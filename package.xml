@@ -19,11 +19,8 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
-  <!-- pip-only: filterpy, rosbags, mcap, mcap-ros2-support (see requirements.txt) -->
-  <exec_depend>python3-filterpy-pip</exec_depend>
-  <exec_depend>python3-rosbags-pip</exec_depend>
-  <exec_depend>python3-mcap-pip</exec_depend>
 
+  <!-- Not in rosdep: filterpy, rosbags, mcap, mcap-ros2-support. Install them with pip -r requirements.txt. -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

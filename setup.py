@@ -21,7 +21,6 @@ setup(
     maintainer_email='gyrocompass_ros@example.com',
     description='Simulated gimballed inertial platform and its azimuth alignment by analytic gyrocompassing.',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'platform_simulator = gyrocompass_ros.nodes.platform_simulator:main',

@@ -26,11 +26,14 @@ stamp_file="$GC_VENV/.gyrocompass_stamp"
 if [ ! -x "$GC_VENV/bin/python" ] || [ "$(cat "$stamp_file" 2>/dev/null)" != "$stamp_want" ]; then
   echo "[bootstrap] preparing $GC_VENV (ROS from $GC_ROS_SOURCE)" >&2
   "$GC_PYTHON" -m venv "${GC_VENV_FLAGS[@]}" "$GC_VENV"
-  "$GC_VENV/bin/python" -m pip install -q --disable-pip-version-check --upgrade pip >&2
-  for r in "${GC_REQS[@]}"; do
-    "$GC_VENV/bin/python" -m pip install -q --disable-pip-version-check -r "$r" >&2
-  done
-  "$GC_VENV/bin/python" -m pip install -q --disable-pip-version-check --no-deps -e "$GC_ROOT" >&2
+  gc_pip() {  # quiet pip; drops the machine's noise about absent local index folders
+    "$GC_VENV/bin/python" -m pip -q --disable-pip-version-check "$@" 2>&1 \
+      | grep -vE "is ignored: it is neither a file nor a directory|BuildBackendWarning|warnings.warn|^\s*$" >&2 || true
+    return "${PIPESTATUS[0]}"
+  }
+  gc_pip install --upgrade pip
+  for r in "${GC_REQS[@]}"; do gc_pip install -r "$r"; done
+  gc_pip install --no-deps -e "$GC_ROOT"
   echo "$stamp_want" > "$stamp_file"
 fi
 # shellcheck disable=SC1091

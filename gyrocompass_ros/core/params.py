@@ -1,0 +1,191 @@
+"""The parameter schema: one source of names, units, defaults and validation.
+
+Every tunable of the project is a field of a frozen dataclass here.  Field metadata
+(built with :func:`param`) carries the unit, a one-line description, the admissible
+range and whether the value may change while a node runs.  The nodes declare their ROS
+parameters from these fields (``gyrocompass_ros.nodes.ros_params``), the YAML files in
+``config/`` use the same names, and the offline tools build the same objects from YAML.
+
+Angles are in degrees and drifts in deg/h where that is what people write; the names
+say so (``latitude_deg``, ``drift_x_deg_h``).  Everything on the wire and inside the
+models is SI; the ``*_rad``/``*_rad_s`` properties convert.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import yaml
+
+DEG = math.pi / 180.0
+ARCMIN = DEG / 60.0
+DEG_PER_H = DEG / 3600.0
+EARTH_RATE = 7.2921151e-5      # rad/s
+EARTH_RADIUS = 6371000.0       # m (mean radius; the paper does not state its R)
+GRAVITY = 9.80665              # m/s^2
+
+
+class ParameterError(ValueError):
+    """A parameter value is refused; the message names the parameter."""
+
+    def __init__(self, name: str, value: Any, reason: str):
+        self.name = name
+        self.value = value
+        self.reason = reason
+        super().__init__(f"parameter '{name}' = {value!r} refused: {reason}")
+
+
+def param(default, unit: str, description: str, *, min=None, max=None,
+          min_open=False, max_open=False, read_only=False, choices=None):
+    """A schema field with its unit, description, range and mutability.
+
+    ``min``/``max`` bound the value (closed unless ``*_open``); ``choices`` lists the
+    admissible strings; ``read_only`` marks values that cannot change mid-run.
+    """
+    return field(default=default, metadata=dict(
+        unit=unit, description=description, min=min, max=max, min_open=min_open,
+        max_open=max_open, read_only=read_only, choices=choices))
+
+
+def check_value(f: dataclasses.Field, value) -> None:
+    """Raise ParameterError if ``value`` is outside field ``f``'s range or choices."""
+    m = f.metadata
+    if m.get('choices') is not None:
+        if value not in m['choices']:
+            raise ParameterError(f.name, value, f"must be one of {', '.join(m['choices'])}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ParameterError(f.name, value, 'must be finite')
+    lo, hi = m.get('min'), m.get('max')
+    if lo is not None and (value < lo or (m.get('min_open') and value == lo)):
+        raise ParameterError(f.name, value, f"must be {'>' if m.get('min_open') else '>='} {lo}")
+    if hi is not None and (value > hi or (m.get('max_open') and value == hi)):
+        raise ParameterError(f.name, value, f"must be {'<' if m.get('max_open') else '<='} {hi}")
+
+
+class Schema:
+    """Mixin for schema dataclasses: validation on construction, YAML and dict helpers."""
+
+    def __post_init__(self):
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.type in ('float', float) and isinstance(value, int) and not isinstance(value, bool):
+                object.__setattr__(self, f.name, float(value))
+            check_value(f, getattr(self, f.name))
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field checks; subclasses override."""
+
+    @classmethod
+    def field_map(cls) -> dict[str, dataclasses.Field]:
+        return {f.name: f for f in dataclasses.fields(cls)}
+
+    @classmethod
+    def from_dict(cls, values: Mapping[str, Any]):
+        """Build from a mapping; unknown names are refused (typos must not pass silently)."""
+        known = cls.field_map()
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ParameterError(unknown[0], values[unknown[0]],
+                                 f'unknown parameter for {cls.__name__}')
+        return cls(**dict(values))
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def load_yaml(path, node_name: str | None = None) -> dict[str, Any]:
+    """Parameters from a ROS 2 params file (``node: {ros__parameters: {...}}``) as a flat dict.
+
+    ``/**`` applies to every node; a section named ``node_name`` overrides it.  A flat
+    mapping (no ``ros__parameters``) is accepted too.
+    """
+    with open(path) as fh:
+        doc = yaml.safe_load(fh) or {}
+    if not any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
+        return dict(doc)
+    merged: dict[str, Any] = {}
+    for key in ('/**', node_name):
+        section = doc.get(key) if key else None
+        if section:
+            merged.update(section.get('ros__parameters', {}))
+    return merged
+
+
+def subset(cls, values: Mapping[str, Any]):
+    """Build schema ``cls`` from the entries of ``values`` that name its fields."""
+    known = cls.field_map()
+    return cls(**{k: v for k, v in values.items() if k in known})
+
+
+@dataclass(frozen=True)
+class PlatformParams(Schema):
+    """The platform, its error sources and the scenario (DESIGN.md §1, paper eq. 1).
+
+    The defaults are the paper's headline case (``config/paper.yaml``).
+    """
+    latitude_deg: float = param(60.0, 'deg', 'geodetic latitude; gyrocompassing needs |lat| < 89',
+                                min=-89.0, max=89.0, min_open=True, max_open=True, read_only=True)
+    vehicle_heading_deg: float = param(30.0, 'deg', 'mean vehicle course, clockwise from true north',
+                                       min=-360.0, max=360.0, read_only=True)
+    initial_tilt_x_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_x', min=-10.0, max=10.0,
+                                      read_only=True)
+    initial_tilt_y_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_y', min=-10.0, max=10.0,
+                                      read_only=True)
+    initial_azimuth_error_deg: float = param(0.0, 'deg', 'initial platform azimuth error alpha_z',
+                                             min=-10.0, max=10.0, read_only=True)
+    drift_x_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the x gyro', min=-100.0, max=100.0,
+                                 read_only=True)
+    drift_y_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the y gyro', min=-100.0, max=100.0,
+                                 read_only=True)
+    drift_z_deg_h: float = param(0.3, 'deg/h', 'uncompensated systematic drift of the azimuth gyro',
+                                 min=-100.0, max=100.0, read_only=True)
+    random_drift_sigma_deg_h: float = param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)',
+                                            min=0.0, read_only=True)
+    random_drift_mu_per_s: float = param(1e-2, '1/s', 'inverse correlation time mu of the random drift',
+                                         min=0.0, min_open=True, read_only=True)
+    accel_bias_g: float = param(1e-5, 'g', 'accelerometer bias epsilon_a', min=-1e-2, max=1e-2,
+                                read_only=True)
+    k_u: float = param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True,
+                       read_only=True)
+    k_n_m_s: float = param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True,
+                           read_only=True)
+    tilt_noise_rad: float = param(1e-6, 'rad', 'white noise std of the accelerometer angle readings',
+                                  min=0.0, read_only=True)
+    velocity_noise_m_s: float = param(0.1, 'm/s', 'white noise std of the integrator outputs',
+                                      min=0.0, read_only=True)
+    swing_amplitude_deg: float = param(1.0, 'deg', 'amplitude of the vehicle azimuth swing', min=0.0,
+                                       max=45.0, read_only=True)
+    swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
+                                  min_open=True, read_only=True)
+    azimuth_stabilisation_tau_s: float = param(
+        30.0, 's', 'time constant of the first-order lag through which vehicle swing reaches the '
+        'azimuth-stabilised platform (30 s smooths 1 deg/8 s ~24x)', min=0.0, read_only=True)
+    indexing_error_arcmin: float = param(3.5, 'arcmin', 'bound of the angle-sensor+servo error of a '
+                                         '180 deg turn (each turn draws uniformly within +-bound)',
+                                         min=0.0, max=60.0, read_only=True)
+    gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
+                                       min=0.0, read_only=True)
+    slew_rate_deg_s: float = param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0,
+                                   min_open=True, max=360.0, read_only=True)
+    step_s: float = param(0.5, 's', 'integration (and sample) step h', min=0.0, min_open=True,
+                          max=10.0, read_only=True)
+    seed: int = param(1, '1', 'seed of the random error sources', min=0, read_only=True)
+
+    # --- SI views used by the model -------------------------------------------------
+    @property
+    def latitude_rad(self) -> float:
+        return self.latitude_deg * DEG
+
+    @property
+    def drift_rad_s(self) -> tuple[float, float, float]:
+        return (self.drift_x_deg_h * DEG_PER_H, self.drift_y_deg_h * DEG_PER_H,
+                self.drift_z_deg_h * DEG_PER_H)

@@ -1,0 +1,308 @@
+"""The gimballed inertial platform (paper eq. 1), batched along a leading run axis.
+
+One implementation serves the simulator node (one run), offline tools and Monte Carlo
+(many runs stepped at once).  Every array has shape ``(B, ...)`` where ``B`` is the
+number of runs; each run has its own :class:`PlatformParams` and its own random
+streams, so run ``i`` of a batch is bit-for-bit the single run with the same
+parameters.
+
+Model
+-----
+State per run: tilts ``alpha = (ax, ay, az)`` [rad], integrator outputs
+``V = (Vx, Vy)`` [m/s] and the Gauss-Markov drift parts ``eps_tilde`` [rad/s].  In
+platform axes (x to azimuth chi+90 deg, y to chi, z up)::
+
+    ax' = -Vy/R + u_z ay - u_xi - u_eta az + ex - chi' ay
+    ay' =  Vx/R - u_z ax - u_eta + u_xi az + ey + chi' ax
+    az' =  u_eta ax - u_xi ay + ez
+    Vx' = -k_u g (ay + eps_a) - k_n ay'
+    Vy' =  k_u g (ax + eps_a) + k_n ax'
+
+with ``u_xi = -u cos(lat) sin(chi)``, ``u_eta = u cos(lat) cos(chi)``,
+``u_z = u sin(lat)``.  The ``chi'`` terms are the rotation of the (space-fixed) tilt
+vector in platform axes while the platform turns about its own vertical; they vanish
+at rest and are what the paper's eq. 1 omits because it never turns the platform
+inside one integration.  ``chi`` is the azimuth of the reference basis: vehicle course
++ the indexing angle + the residual of the vehicle swing; the platform's own azimuth
+is ``chi - az`` (``az`` is a counter-clockwise rotation, azimuths are clockwise).
+
+Error sources and their models (all documented in README):
+
+* gyro drift ``e = e_bar + e_tilde``; ``e_tilde`` is first-order Gauss-Markov,
+  discretised exactly: ``e_tilde[k+1] = exp(-mu h) e_tilde[k] + sigma sqrt(1 -
+  exp(-2 mu h)) w``, started from its stationary distribution and held over a step;
+* accelerometer bias ``eps_a`` (same on both axes, as in the paper) and white
+  measurement noise on the tilt and integrator readings;
+* vehicle swing ``psi = psi0 + A sin(2 pi t / T)``.  The azimuth-stabilised platform
+  feels it through a first-order lag with time constant ``tau`` (gimbal friction and
+  the azimuth servo dragging the platform, the azimuth gyro's loop rejecting faster
+  motion); the platform follows the lag's steady-state response, of amplitude
+  ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s, tau = 30 s: 0.042 deg, 24x smaller);
+* 180 deg indexing at the gimbal slew rate; the angle sensor + servo stop the turn
+  at a true angle ``180 deg + delta``, ``delta`` uniform in +-``indexing_error``,
+  while the sensor reads the nominal angle.  The gimbal reading carries white noise.
+
+Integration is classical RK4 with step ``h`` (the drift held over the step).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, PlatformParams
+
+# normals drawn per run and step: 3 drift, 2 tilt, 2 velocity, 1 gimbal
+_N_NOISE = 8
+_BLOCK = 256
+
+
+@dataclass
+class Sample:
+    """Readings of all runs at one instant; arrays have a leading run axis."""
+    t: float                       # simulation time [s]
+    tilt: np.ndarray               # (B, 2) accelerometer angles [rad]
+    velocity: np.ndarray           # (B, 2) integrator outputs [m/s]
+    gimbal_angle: np.ndarray       # (B,) angle-sensor reading, platform vs vehicle [rad]
+    gimbal_rate: np.ndarray        # (B,) rate of the noise-free reading [rad/s]
+    turning: np.ndarray            # (B,) bool, a 180 deg turn is in progress
+    # truth (for evaluation; an estimator never reads these)
+    vehicle_heading: np.ndarray    # (B,) true vehicle heading, clockwise from north [rad]
+    platform_azimuth: np.ndarray   # (B,) true azimuth of the platform y axis [rad]
+    drift: np.ndarray              # (B, 3) true gyro drift, platform axes [rad/s]
+    alpha: np.ndarray              # (B, 3) true tilts [rad]
+    true_velocity: np.ndarray      # (B, 2) integrator outputs without noise [m/s]
+
+
+def _stack(runs: Sequence[PlatformParams], name: str) -> np.ndarray:
+    return np.array([getattr(p, name) for p in runs], dtype=float)
+
+
+class PlatformModel:
+    """Batched simulator of the platform; ``PlatformModel(params)`` is a single run.
+
+    Parameters
+    ----------
+    runs : PlatformParams or sequence of PlatformParams
+        One parameter set per run.  All runs share the step ``step_s``.
+    """
+
+    def __init__(self, runs: PlatformParams | Sequence[PlatformParams]):
+        if isinstance(runs, PlatformParams):
+            runs = [runs]
+        self.runs = tuple(runs)
+        if not self.runs:
+            raise ValueError('PlatformModel needs at least one run')
+        steps = {p.step_s for p in self.runs}
+        if len(steps) != 1:
+            raise ValueError(f'all runs of a batch must share step_s, got {sorted(steps)}')
+        self.h = steps.pop()
+        self.B = len(self.runs)
+        r = self.runs
+        lat = _stack(r, 'latitude_deg') * DEG
+        self.u_N = EARTH_RATE * np.cos(lat)
+        self.u_z = EARTH_RATE * np.sin(lat)
+        self.R = EARTH_RADIUS
+        self.g = GRAVITY
+        self.k_u = _stack(r, 'k_u')
+        self.k_n = _stack(r, 'k_n_m_s')
+        self.psi0 = _stack(r, 'vehicle_heading_deg') * DEG
+        self.eps_bar = np.stack([_stack(r, f'drift_{a}_deg_h') for a in 'xyz'], axis=1) * DEG / 3600.0
+        self.eps_a = _stack(r, 'accel_bias_g')
+        self.sigma_gm = _stack(r, 'random_drift_sigma_deg_h') * DEG / 3600.0
+        self.mu = _stack(r, 'random_drift_mu_per_s')
+        self.gm_phi = np.exp(-self.mu * self.h)
+        self.gm_q = self.sigma_gm * np.sqrt(1.0 - self.gm_phi ** 2)
+        self.noise_std = np.stack([
+            _stack(r, 'tilt_noise_rad'), _stack(r, 'tilt_noise_rad'),
+            _stack(r, 'velocity_noise_m_s'), _stack(r, 'velocity_noise_m_s'),
+            _stack(r, 'gimbal_noise_arcmin') * ARCMIN], axis=1)
+        self.alpha0 = np.stack([_stack(r, 'initial_tilt_x_deg'), _stack(r, 'initial_tilt_y_deg'),
+                                _stack(r, 'initial_azimuth_error_deg')], axis=1) * DEG
+        # vehicle swing and its smoothed residual on the platform
+        self.swing_A = _stack(r, 'swing_amplitude_deg') * DEG
+        self.swing_w = 2.0 * np.pi / _stack(r, 'swing_period_s')
+        wtau = self.swing_w * _stack(r, 'azimuth_stabilisation_tau_s')
+        self.swing_gain = 1.0 / np.sqrt(1.0 + wtau ** 2)
+        self.swing_lag = np.arctan(wtau)
+        self.slew = _stack(r, 'slew_rate_deg_s') * DEG
+        self.index_err = _stack(r, 'indexing_error_arcmin') * ARCMIN
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+    def reset(self) -> None:
+        """Restart every run from t = 0 with its seeds (identical replay)."""
+        self.k = 0
+        self.t = 0.0
+        seqs = [np.random.SeedSequence(p.seed).spawn(3) for p in self.runs]
+        self._noise_rng = [np.random.default_rng(s[0]) for s in seqs]
+        self._event_rng = [np.random.default_rng(s[1]) for s in seqs]
+        init_rng = [np.random.default_rng(s[2]) for s in seqs]
+        self.y = np.zeros((self.B, 5))
+        self.y[:, :3] = self.alpha0
+        self.eps_tilde = self.sigma_gm[:, None] * np.array(
+            [g.standard_normal(3) for g in init_rng])
+        # indexing: true angle ramps from idx_from to idx_to starting at idx_t0
+        self.position = np.zeros(self.B, dtype=int)
+        self.idx_from = np.zeros(self.B)
+        self.idx_to = np.zeros(self.B)
+        self.idx_t0 = np.full(self.B, -np.inf)
+        self.err_from = np.zeros(self.B)     # sensor error (true - reading) before the turn
+        self.err_to = np.zeros(self.B)       # ... and after it
+        self._noise = np.empty((self.B, 0, _N_NOISE))
+        self._noise_k = 0
+        self._w = None
+
+    # ------------------------------------------------------------------ azimuth
+    def _index_angle(self, t):
+        """True indexing angle, its rate and the turn progress in [0, 1] at time t."""
+        span = self.idx_to - self.idx_from
+        dur = np.abs(span) / self.slew
+        tau = np.clip(t - self.idx_t0, 0.0, None)
+        ramp = tau < dur
+        progress = np.where(ramp, tau / np.where(dur > 0, dur, 1.0), 1.0)
+        angle = self.idx_from + span * progress
+        rate = np.where(ramp, np.sign(span) * self.slew, 0.0)
+        return angle, rate, progress
+
+    def _swing(self, t):
+        """Vehicle swing (psi - psi0) and the platform's residual of it, with rates."""
+        wt = self.swing_w * t
+        veh = self.swing_A * np.sin(wt)
+        veh_rate = self.swing_A * self.swing_w * np.cos(wt)
+        res = self.swing_A * self.swing_gain * np.sin(wt - self.swing_lag)
+        res_rate = self.swing_A * self.swing_gain * self.swing_w * np.cos(wt - self.swing_lag)
+        return veh, veh_rate, res, res_rate
+
+    def _basis(self, t):
+        """Azimuth chi of the reference basis and its rate at time t."""
+        idx, idx_rate, _ = self._index_angle(t)
+        _, _, res, res_rate = self._swing(t)
+        return self.psi0 + idx + res, idx_rate + res_rate
+
+    # ------------------------------------------------------------------ dynamics
+    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray) -> np.ndarray:
+        """Right-hand side of eq. 1 for state ``y = [ax, ay, az, Vx, Vy]`` (B, 5)."""
+        chi, chi_rate = self._basis(t)
+        u_xi = -self.u_N * np.sin(chi)
+        u_eta = self.u_N * np.cos(chi)
+        ax, ay, az, vx, vy = y.T
+        dax = -vy / self.R + self.u_z * ay - u_xi - u_eta * az + eps[:, 0] - chi_rate * ay
+        day = vx / self.R - self.u_z * ax - u_eta + u_xi * az + eps[:, 1] + chi_rate * ax
+        daz = u_eta * ax - u_xi * ay + eps[:, 2]
+        dvx = -self.k_u * self.g * (ay + self.eps_a) - self.k_n * day
+        dvy = self.k_u * self.g * (ax + self.eps_a) + self.k_n * dax
+        return np.stack([dax, day, daz, dvx, dvy], axis=1)
+
+    def _next_noise(self) -> np.ndarray:
+        """Standard normals for this step, (B, 8); each run draws from its own stream."""
+        if self._noise_k >= self._noise.shape[1]:
+            self._noise = np.stack([g.standard_normal((_BLOCK, _N_NOISE)) for g in self._noise_rng])
+            self._noise_k = 0
+        w = self._noise[:, self._noise_k]
+        self._noise_k += 1
+        return w
+
+    def step(self, n: int = 1) -> None:
+        """Advance all runs by ``n`` steps of ``h`` (RK4, drift held over a step)."""
+        h = self.h
+        for _ in range(n):
+            w = self._current_noise()
+            eps = self.eps_bar + self.eps_tilde
+            t, y = self.t, self.y
+            k1 = self.derivative(t, y, eps)
+            k2 = self.derivative(t + h / 2, y + h / 2 * k1, eps)
+            k3 = self.derivative(t + h / 2, y + h / 2 * k2, eps)
+            k4 = self.derivative(t + h, y + h * k3, eps)
+            self.y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            self.eps_tilde = self.gm_phi[:, None] * self.eps_tilde + self.gm_q[:, None] * w[:, :3]
+            self._w = None
+            self.k += 1
+            self.t = self.k * h
+
+    def _current_noise(self) -> np.ndarray:
+        """The normals of the current step (drawn once, shared by sample() and step())."""
+        if self._w is None:
+            self._w = self._next_noise()
+        return self._w
+
+    # ------------------------------------------------------------------ indexing
+    def command_index(self, mask=None) -> np.ndarray:
+        """Start a 180 deg turn in the runs selected by ``mask`` (default: all).
+
+        Position 0 -> 1 turns +180 deg (clockwise seen from above), 1 -> 0 turns back.
+        Runs already turning ignore the command.  Returns the mask of runs that started.
+        """
+        mask = np.ones(self.B, bool) if mask is None else np.asarray(mask, bool)
+        _, _, progress = self._index_angle(self.t)
+        start = mask & (progress >= 1.0)
+        for i in np.flatnonzero(start):
+            delta = self.index_err[i] * self._event_rng[i].uniform(-1.0, 1.0)
+            nominal = np.pi if self.position[i] == 0 else 0.0
+            self.idx_from[i] = self.idx_to[i]
+            self.err_from[i] = self.err_to[i]
+            self.idx_to[i] = nominal + delta
+            self.err_to[i] = delta
+            self.idx_t0[i] = self.t
+            self.position[i] = 1 - self.position[i]
+        return start
+
+    def turning(self) -> np.ndarray:
+        return self._index_angle(self.t)[2] < 1.0
+
+    # ------------------------------------------------------------------ readings
+    def sample(self) -> Sample:
+        """Readings (with noise) and truth at the current time ``t``."""
+        w = self._current_noise()
+        t = self.t
+        std = self.noise_std
+        alpha = self.y[:, :3]
+        vel = self.y[:, 3:5]
+        idx, idx_rate, progress = self._index_angle(t)
+        veh, veh_rate, res, res_rate = self._swing(t)
+        chi_p = self.psi0 + idx + res - alpha[:, 2]
+        psi = self.psi0 + veh
+        sensor_err = self.err_from + (self.err_to - self.err_from) * progress
+        gimbal_true = chi_p - psi
+        return Sample(
+            t=t,
+            tilt=alpha[:, :2] + self.eps_a[:, None] + std[:, 0:2] * w[:, 3:5],
+            velocity=vel + std[:, 2:4] * w[:, 5:7],
+            gimbal_angle=gimbal_true - sensor_err + std[:, 4] * w[:, 7],
+            gimbal_rate=idx_rate + res_rate - veh_rate,
+            turning=progress < 1.0,
+            vehicle_heading=psi,
+            platform_azimuth=chi_p,
+            drift=self.eps_bar + self.eps_tilde,
+            alpha=alpha.copy(),
+            true_velocity=vel.copy(),
+        )
+
+    # ------------------------------------------------------------------ closed forms
+    def steady_velocity(self, chi=None) -> np.ndarray:
+        """Steady-state integrator outputs ``(R(u_eta - ey), R(ex - u_xi))`` (B, 2).
+
+        Uses the systematic drifts and the basis azimuth ``chi`` (default: now).
+        """
+        chi = self._basis(self.t)[0] if chi is None else chi
+        u_xi = -self.u_N * np.sin(chi)
+        u_eta = self.u_N * np.cos(chi)
+        return np.stack([self.R * (u_eta - self.eps_bar[:, 1]),
+                         self.R * (self.eps_bar[:, 0] - u_xi)], axis=1)
+
+
+def correction_rate(velocity: np.ndarray, radius: float = EARTH_RADIUS) -> np.ndarray:
+    """Horizontal correction rates (Vx/R, -Vy/R) applied to the gyros [1/s]."""
+    v = np.asarray(velocity)
+    return np.stack([v[..., 0] / radius, -v[..., 1] / radius], axis=-1)
+
+
+def wrap_2pi(angle):
+    """Wrap angles to [0, 2 pi)."""
+    return np.mod(angle, 2.0 * np.pi)
+
+
+def wrap_pi(angle):
+    """Wrap angles to [-pi, pi)."""
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

@@ -1,0 +1,65 @@
+"""Shared pytest fixtures.
+
+ROS tests get a private rclpy Context bound to a private ROS_DOMAIN_ID and
+localhost-only discovery (DESIGN.md §5): nodes and executors are created on that
+context, and everything is torn down when the test ends.  Waiting is done with
+`spin_until`, which spins an executor until a predicate holds or a deadline passes,
+never with sleeps.
+"""
+import os
+import time
+
+import pytest
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('RCUTILS_LOGGING_MIN_SEVERITY', 'WARN')
+
+# Domain ids 0..101 are valid with localhost discovery; spread per worker process so
+# concurrent pytest runs on one machine (developers, CI) do not see each other.
+_DOMAIN_BASE = int(os.environ.get('GC_TEST_DOMAIN_BASE', str(40 + os.getpid() % 50)))
+_domain_counter = [0]
+
+
+def next_domain_id():
+    _domain_counter[0] += 1
+    return _DOMAIN_BASE + (_domain_counter[0] % 12)
+
+
+@pytest.fixture
+def ros_context():
+    """A fresh rclpy Context on a private domain; shut down after the test."""
+    rclpy = pytest.importorskip('rclpy')
+    from rclpy.context import Context
+
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=next_domain_id())
+    try:
+        yield ctx
+    finally:
+        if ctx.ok():
+            rclpy.shutdown(context=ctx)
+
+
+@pytest.fixture
+def executor(ros_context):
+    """A SingleThreadedExecutor bound to `ros_context`; its nodes are destroyed after."""
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ros_context)
+    try:
+        yield ex
+    finally:
+        for node in list(ex.get_nodes()):
+            ex.remove_node(node)
+            node.destroy_node()
+        ex.shutdown()
+
+
+def spin_until(executor, predicate, timeout_s, step_s=0.01):
+    """Spin `executor` until `predicate()` is true; return it (False on deadline)."""
+    deadline = time.monotonic() + timeout_s
+    while not predicate():
+        if time.monotonic() > deadline:
+            return False
+        executor.spin_once(timeout_sec=step_s)
+    return True
