@@ -27,9 +27,12 @@ if [ ! -x "$GC_VENV/bin/python" ] || [ "$(cat "$stamp_file" 2>/dev/null)" != "$s
   echo "[bootstrap] preparing $GC_VENV (ROS from $GC_ROS_SOURCE)" >&2
   "$GC_PYTHON" -m venv "${GC_VENV_FLAGS[@]}" "$GC_VENV"
   gc_pip() {  # quiet pip; drops the machine's noise about absent local index folders
-    "$GC_VENV/bin/python" -m pip -q --disable-pip-version-check "$@" 2>&1 \
-      | grep -vE "is ignored: it is neither a file nor a directory|BuildBackendWarning|warnings.warn|^\s*$" >&2 || true
-    return "${PIPESTATUS[0]}"
+    local log rc=0
+    log=$(mktemp)
+    "$GC_VENV/bin/python" -m pip -q --disable-pip-version-check "$@" >"$log" 2>&1 || rc=$?
+    grep -vE "is ignored: it is neither a file nor a directory|BuildBackendWarning|warnings.warn|^ *$" "$log" >&2 || true
+    rm -f "$log"
+    return $rc
   }
   gc_pip install --upgrade pip
   for r in "${GC_REQS[@]}"; do gc_pip install -r "$r"; done

@@ -130,52 +130,47 @@ def subset(cls, values: Mapping[str, Any]):
 class PlatformParams(Schema):
     """The platform, its error sources and the scenario (DESIGN.md §1, paper eq. 1).
 
-    The defaults are the paper's headline case (``config/paper.yaml``).
+    The defaults are the paper's headline case (``config/paper.yaml``).  In the
+    simulator node every field but ``step_s`` and ``seed`` may be set while it runs;
+    a new value is validated at once and takes effect at the next ``sim/reset``.
     """
     latitude_deg: float = param(60.0, 'deg', 'geodetic latitude; gyrocompassing needs |lat| < 89',
-                                min=-89.0, max=89.0, min_open=True, max_open=True, read_only=True)
+                                min=-89.0, max=89.0, min_open=True, max_open=True)
     vehicle_heading_deg: float = param(30.0, 'deg', 'mean vehicle course, clockwise from true north',
-                                       min=-360.0, max=360.0, read_only=True)
-    initial_tilt_x_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_x', min=-10.0, max=10.0,
-                                      read_only=True)
-    initial_tilt_y_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_y', min=-10.0, max=10.0,
-                                      read_only=True)
+                                       min=-360.0, max=360.0)
+    initial_tilt_x_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_x', min=-10.0, max=10.0, read_only=True)
+    initial_tilt_y_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_y', min=-10.0, max=10.0, read_only=True)
     initial_azimuth_error_deg: float = param(0.0, 'deg', 'initial platform azimuth error alpha_z',
                                              min=-10.0, max=10.0, read_only=True)
-    drift_x_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the x gyro', min=-100.0, max=100.0,
-                                 read_only=True)
-    drift_y_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the y gyro', min=-100.0, max=100.0,
-                                 read_only=True)
+    drift_x_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the x gyro', min=-100.0, max=100.0)
+    drift_y_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the y gyro', min=-100.0, max=100.0)
     drift_z_deg_h: float = param(0.3, 'deg/h', 'uncompensated systematic drift of the azimuth gyro',
-                                 min=-100.0, max=100.0, read_only=True)
+                                 min=-100.0, max=100.0)
     random_drift_sigma_deg_h: float = param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)',
-                                            min=0.0, read_only=True)
+                                            min=0.0)
     random_drift_mu_per_s: float = param(1e-2, '1/s', 'inverse correlation time mu of the random drift',
-                                         min=0.0, min_open=True, read_only=True)
-    accel_bias_g: float = param(1e-5, 'g', 'accelerometer bias epsilon_a', min=-1e-2, max=1e-2,
-                                read_only=True)
-    k_u: float = param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True,
-                       read_only=True)
-    k_n_m_s: float = param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True,
-                           read_only=True)
+                                         min=0.0, min_open=True)
+    accel_bias_g: float = param(1e-5, 'g', 'accelerometer bias epsilon_a', min=-1e-2, max=1e-2)
+    k_u: float = param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True)
+    k_n_m_s: float = param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True)
     tilt_noise_rad: float = param(1e-6, 'rad', 'white noise std of the accelerometer angle readings',
-                                  min=0.0, read_only=True)
+                                  min=0.0)
     velocity_noise_m_s: float = param(0.1, 'm/s', 'white noise std of the integrator outputs',
-                                      min=0.0, read_only=True)
+                                      min=0.0)
     swing_amplitude_deg: float = param(1.0, 'deg', 'amplitude of the vehicle azimuth swing', min=0.0,
-                                       max=45.0, read_only=True)
+                                       max=45.0)
     swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
-                                  min_open=True, read_only=True)
+                                  min_open=True)
     azimuth_stabilisation_tau_s: float = param(
         30.0, 's', 'time constant of the first-order lag through which vehicle swing reaches the '
-        'azimuth-stabilised platform (30 s smooths 1 deg/8 s ~24x)', min=0.0, read_only=True)
+        'azimuth-stabilised platform (30 s smooths 1 deg/8 s ~24x)', min=0.0)
     indexing_error_arcmin: float = param(3.5, 'arcmin', 'bound of the angle-sensor+servo error of a '
                                          '180 deg turn (each turn draws uniformly within +-bound)',
-                                         min=0.0, max=60.0, read_only=True)
+                                         min=0.0, max=60.0)
     gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
-                                       min=0.0, read_only=True)
+                                       min=0.0)
     slew_rate_deg_s: float = param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0,
-                                   min_open=True, max=360.0, read_only=True)
+                                   min_open=True, max=360.0)
     step_s: float = param(0.5, 's', 'integration (and sample) step h', min=0.0, min_open=True,
                           max=10.0, read_only=True)
     seed: int = param(1, '1', 'seed of the random error sources', min=0, read_only=True)
