@@ -138,10 +138,10 @@ class PlatformParams(Schema):
                                 min=-89.0, max=89.0, min_open=True, max_open=True)
     vehicle_heading_deg: float = param(30.0, 'deg', 'mean vehicle course, clockwise from true north',
                                        min=-360.0, max=360.0)
-    initial_tilt_x_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_x', min=-10.0, max=10.0, read_only=True)
-    initial_tilt_y_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_y', min=-10.0, max=10.0, read_only=True)
+    initial_tilt_x_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_x', min=-10.0, max=10.0)
+    initial_tilt_y_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_y', min=-10.0, max=10.0)
     initial_azimuth_error_deg: float = param(0.0, 'deg', 'initial platform azimuth error alpha_z',
-                                             min=-10.0, max=10.0, read_only=True)
+                                             min=-10.0, max=10.0)
     drift_x_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the x gyro', min=-100.0, max=100.0)
     drift_y_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the y gyro', min=-100.0, max=100.0)
     drift_z_deg_h: float = param(0.3, 'deg/h', 'uncompensated systematic drift of the azimuth gyro',
