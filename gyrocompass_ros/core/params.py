@@ -126,6 +126,43 @@ def subset(cls, values: Mapping[str, Any]):
     return cls(**{k: v for k, v in values.items() if k in known})
 
 
+# Fields that both the platform and the estimators know (the platform's design data).
+# Factories, because a dataclass field object cannot be shared by two classes.
+def _latitude():
+    return param(60.0, 'deg', 'geodetic latitude; gyrocompassing needs |lat| < 89',
+                 min=-89.0, max=89.0, min_open=True, max_open=True)
+
+
+def _k_u():
+    return param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True)
+
+
+def _k_n():
+    return param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True)
+
+
+def _gm_sigma():
+    return param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)', min=0.0)
+
+
+def _gm_mu():
+    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=0.0, min_open=True)
+
+
+def _indexing_error():
+    return param(3.5, 'arcmin', 'bound of the angle-sensor+servo error of a 180 deg turn '
+                 '(each turn draws uniformly within +-bound)', min=0.0, max=60.0)
+
+
+def _slew_rate():
+    return param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0, min_open=True, max=360.0)
+
+
+def _step():
+    return param(0.5, 's', 'integration (and sample) step h', min=0.0, min_open=True, max=10.0,
+                 read_only=True)
+
+
 @dataclass(frozen=True)
 class PlatformParams(Schema):
     """The platform, its error sources and the scenario (DESIGN.md §1, paper eq. 1).
@@ -134,8 +171,7 @@ class PlatformParams(Schema):
     simulator node every field but ``step_s`` and ``seed`` may be set while it runs;
     a new value is validated at once and takes effect at the next ``sim/reset``.
     """
-    latitude_deg: float = param(60.0, 'deg', 'geodetic latitude; gyrocompassing needs |lat| < 89',
-                                min=-89.0, max=89.0, min_open=True, max_open=True)
+    latitude_deg: float = _latitude()
     vehicle_heading_deg: float = param(30.0, 'deg', 'mean vehicle course, clockwise from true north',
                                        min=-360.0, max=360.0)
     initial_tilt_x_deg: float = param(2.0, 'deg', 'initial platform tilt alpha_x', min=-10.0, max=10.0)
@@ -146,13 +182,11 @@ class PlatformParams(Schema):
     drift_y_deg_h: float = param(3.0, 'deg/h', 'systematic drift of the y gyro', min=-100.0, max=100.0)
     drift_z_deg_h: float = param(0.3, 'deg/h', 'uncompensated systematic drift of the azimuth gyro',
                                  min=-100.0, max=100.0)
-    random_drift_sigma_deg_h: float = param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)',
-                                            min=0.0)
-    random_drift_mu_per_s: float = param(1e-2, '1/s', 'inverse correlation time mu of the random drift',
-                                         min=0.0, min_open=True)
+    random_drift_sigma_deg_h: float = _gm_sigma()
+    random_drift_mu_per_s: float = _gm_mu()
     accel_bias_g: float = param(1e-5, 'g', 'accelerometer bias epsilon_a', min=-1e-2, max=1e-2)
-    k_u: float = param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True)
-    k_n_m_s: float = param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True)
+    k_u: float = _k_u()
+    k_n_m_s: float = _k_n()
     tilt_noise_rad: float = param(1e-6, 'rad', 'white noise std of the accelerometer angle readings',
                                   min=0.0)
     velocity_noise_m_s: float = param(0.1, 'm/s', 'white noise std of the integrator outputs',
@@ -164,15 +198,11 @@ class PlatformParams(Schema):
     azimuth_stabilisation_tau_s: float = param(
         30.0, 's', 'time constant of the first-order lag through which vehicle swing reaches the '
         'azimuth-stabilised platform (30 s smooths 1 deg/8 s ~24x)', min=0.0)
-    indexing_error_arcmin: float = param(3.5, 'arcmin', 'bound of the angle-sensor+servo error of a '
-                                         '180 deg turn (each turn draws uniformly within +-bound)',
-                                         min=0.0, max=60.0)
+    indexing_error_arcmin: float = _indexing_error()
     gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
                                        min=0.0)
-    slew_rate_deg_s: float = param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0,
-                                   min_open=True, max=360.0)
-    step_s: float = param(0.5, 's', 'integration (and sample) step h', min=0.0, min_open=True,
-                          max=10.0, read_only=True)
+    slew_rate_deg_s: float = _slew_rate()
+    step_s: float = _step()
     seed: int = param(1, '1', 'seed of the random error sources', min=0, read_only=True)
 
     # --- SI views used by the model -------------------------------------------------
