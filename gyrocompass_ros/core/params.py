@@ -196,8 +196,9 @@ class PlatformParams(Schema):
     swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
                                   min_open=True)
     azimuth_stabilisation_tau_s: float = param(
-        30.0, 's', 'time constant of the first-order lag through which vehicle swing reaches the '
-        'azimuth-stabilised platform (30 s smooths 1 deg/8 s ~24x)', min=0.0)
+        30.0, 's', 'time constant of the azimuth loop holding the platform to the vehicle by the '
+        'angle sensor; vehicle swing reaches the platform through it (30 s smooths 1 deg/8 s ~24x; '
+        '0 = free azimuth)', min=0.0)
     indexing_error_arcmin: float = _indexing_error()
     gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
                                        min=0.0)
@@ -214,3 +215,56 @@ class PlatformParams(Schema):
     def drift_rad_s(self) -> tuple[float, float, float]:
         return (self.drift_x_deg_h * DEG_PER_H, self.drift_y_deg_h * DEG_PER_H,
                 self.drift_z_deg_h * DEG_PER_H)
+
+
+METHODS = ('double', 'kalman', 'kalman_two_position', 'single')
+KALMAN_VARIANTS = ('consistent', 'paper')
+
+
+@dataclass(frozen=True)
+class AlignmentParams(Schema):
+    """The azimuth alignment: method, timing, and what the estimator knows of the platform.
+
+    The platform design data (latitude, loop gains, random-drift model, slew rate,
+    indexing error bound, step) carry the same names as in :class:`PlatformParams`, so
+    one params file configures both nodes.
+    """
+    method: str = param('kalman_two_position', '', 'alignment method', choices=METHODS, read_only=True)
+    kalman_variant: str = param('consistent', '', "single-position Kalman model: 'consistent' (default) "
+                                "or 'paper' (the paper's A, F = I + A h, Q = I)", choices=KALMAN_VARIANTS,
+                                read_only=True)
+    latitude_deg: float = _latitude()
+    k_u: float = _k_u()
+    k_n_m_s: float = _k_n()
+    random_drift_sigma_deg_h: float = _gm_sigma()
+    random_drift_mu_per_s: float = _gm_mu()
+    indexing_error_arcmin: float = _indexing_error()
+    slew_rate_deg_s: float = _slew_rate()
+    step_s: float = _step()
+    # double gyrocompassing schedule
+    position_time_s: float = param(450.0, 's', 'double: time spent in each position (settling + window)',
+                                   min=0.0, min_open=True)
+    window_s: float = param(30.0, 's', 'double: averaging window at the end of each position',
+                            min=0.0, min_open=True)
+    # Kalman schedule and tuning
+    index_time_s: float = param(40.0, 's', 'kalman_two_position: time of the 180 deg turn after start',
+                                min=0.0)
+    duration_s: float = param(900.0, 's', 'alignment ends (result frozen) after this time', min=0.0,
+                              min_open=True)
+    tilt_sigma_rad: float = param(1e-6, 'rad', 'Kalman: std of the tilt measurement', min=0.0,
+                                  min_open=True)
+    velocity_sigma_m_s: float = param(0.1, 'm/s', 'Kalman: std of the velocity measurement', min=0.0,
+                                      min_open=True)
+    drift_prior_deg_h: float = param(3.0, 'deg/h', 'Kalman: prior std of the systematic x/y drifts',
+                                     min=0.0, min_open=True)
+    azimuth_drift_deg_h: float = param(0.3, 'deg/h', 'uncompensated azimuth drift allowed for '
+                                       '(process noise on the Earth-rate components)', min=0.0)
+    azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
+                                      'see (residual of the vehicle swing); added to the heading sigma',
+                                      min=0.0)
+    aligned_sigma_deg: float = param(0.1, 'deg', 'phase becomes aligned once the heading sigma is below',
+                                     min=0.0, min_open=True)
+
+    def check(self) -> None:
+        if self.window_s > self.position_time_s:
+            raise ParameterError('window_s', self.window_s, 'must not exceed position_time_s')

@@ -14,7 +14,7 @@ platform axes (x to azimuth chi+90 deg, y to chi, z up)::
 
     ax' = -Vy/R + u_z ay - u_xi - u_eta az + ex - chi' ay
     ay' =  Vx/R - u_z ax - u_eta + u_xi az + ey + chi' ax
-    az' =  u_eta ax - u_xi ay + ez
+    az' =  u_eta ax - u_xi ay + ez - az / tau
     Vx' = -k_u g (ay + eps_a) - k_n ay'
     Vy' =  k_u g (ax + eps_a) + k_n ax'
 
@@ -33,11 +33,13 @@ Error sources and their models (all documented in README):
   exp(-2 mu h)) w``, started from its stationary distribution and held over a step;
 * accelerometer bias ``eps_a`` (same on both axes, as in the paper) and white
   measurement noise on the tilt and integrator readings;
-* vehicle swing ``psi = psi0 + A sin(2 pi t / T)``.  The azimuth-stabilised platform
-  feels it through a first-order lag with time constant ``tau`` (gimbal friction and
-  the azimuth servo dragging the platform, the azimuth gyro's loop rejecting faster
-  motion); the platform follows the lag's steady-state response, of amplitude
-  ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s, tau = 30 s: 0.042 deg, 24x smaller);
+* azimuth channel: the platform is held to the vehicle by the angle sensor through a
+  first-order loop with time constant ``tau`` (the ``- az / tau`` term; ``tau = 0``
+  leaves the azimuth free).  The same loop is how the vehicle swing
+  ``psi = psi0 + A sin(2 pi t / T)`` reaches the platform: it follows the loop's
+  steady-state response, of amplitude ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s,
+  tau = 30 s: 0.042 deg, 24x smaller), and the azimuth drift ``ez`` leaves a bounded
+  offset ``ez tau`` (0.0025 deg for 0.3 deg/h) instead of growing without end;
 * 180 deg indexing at the gimbal slew rate; the angle sensor + servo stop the turn
   at a true angle ``180 deg + delta``, ``delta`` uniform in +-``indexing_error``,
   while the sensor reads the nominal angle.  The gimbal reading carries white noise.
@@ -125,6 +127,8 @@ class PlatformModel:
         self.swing_w = 2.0 * np.pi / _stack(r, 'swing_period_s')
         wtau = self.swing_w * _stack(r, 'azimuth_stabilisation_tau_s')
         self.swing_gain = 1.0 / np.sqrt(1.0 + wtau ** 2)
+        tau = _stack(r, 'azimuth_stabilisation_tau_s')
+        self.az_hold = np.divide(1.0, tau, out=np.zeros_like(tau), where=tau > 0)
         self.swing_lag = np.arctan(wtau)
         self.slew = _stack(r, 'slew_rate_deg_s') * DEG
         self.index_err = _stack(r, 'indexing_error_arcmin') * ARCMIN
@@ -190,7 +194,7 @@ class PlatformModel:
         ax, ay, az, vx, vy = y.T
         dax = -vy / self.R + self.u_z * ay - u_xi - u_eta * az + eps[:, 0] - chi_rate * ay
         day = vx / self.R - self.u_z * ax - u_eta + u_xi * az + eps[:, 1] + chi_rate * ax
-        daz = u_eta * ax - u_xi * ay + eps[:, 2]
+        daz = u_eta * ax - u_xi * ay + eps[:, 2] - self.az_hold * az
         dvx = -self.k_u * self.g * (ay + self.eps_a) - self.k_n * day
         dvy = self.k_u * self.g * (ax + self.eps_a) + self.k_n * dax
         return np.stack([dax, day, daz, dvx, dvy], axis=1)

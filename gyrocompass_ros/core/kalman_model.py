@@ -1,0 +1,183 @@
+"""The linear model of paper eq. 2 for the Kalman estimators, and its observability.
+
+State ``x = [ax, ay, Vx, Vy, u_xi, u_eta, ebar_x, ebar_y, etil_x, etil_y]``
+(rad, rad, m/s, m/s, rad/s x 6); measurements ``z = [ax, ay, Vx, Vy]``.
+
+Two versions of the state matrix ``A``:
+
+* ``paper`` -- exactly as printed in the paper.  Its rows 3-4 (``Vx'``, ``Vy'``) drop
+  the ``k_n`` times drift terms that eq. 2 itself implies (``Vx' = ... - k_n ay'`` and
+  ``ay'`` contains ``+ebar_y + etil_y``).  With them dropped, the drift is seen through
+  ``V`` apart from ``u``, which is what makes the paper's observability rank 10.
+* ``consistent`` -- derived from eq. 2 with those terms.  In one stationary position
+  ``u_xi`` and ``ebar_x`` (``u_eta`` and ``ebar_y``) then only enter as differences:
+  the observability rank is 8, the classical result that a stationary gyrocompass
+  cannot tell east drift from heading.  Turning the platform by 180 deg flips ``u`` in
+  platform axes while the drifts stay, which restores rank 10 over two positions.
+
+While the platform turns at rate ``chi_rate`` about its vertical, the Earth-rate
+components and the tilt vector rotate in platform axes (``u_xi' = -chi_rate u_eta``,
+``u_eta' = chi_rate u_xi``, ``ax' += -chi_rate ay``, ``ay' += chi_rate ax``); the
+consistent model carries these terms, so one filter runs through the turn.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import expm
+
+from .params import AlignmentParams, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
+
+N_STATE = 10
+N_MEAS = 4
+STATE_NAMES = ('alpha_x', 'alpha_y', 'V_x', 'V_y', 'u_xi', 'u_eta',
+               'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y')
+H = np.zeros((N_MEAS, N_STATE))
+H[0, 0] = H[1, 1] = H[2, 2] = H[3, 3] = 1.0
+
+
+def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: float = 0.0) -> np.ndarray:
+    """Continuous state matrix ``A`` (10 x 10) of eq. 2.
+
+    Parameters
+    ----------
+    p : AlignmentParams
+        Latitude, loop gains and the random-drift correlation rate.
+    variant : {'consistent', 'paper'}
+        ``paper`` is the matrix as printed (``chi_rate`` then enters only the ``u``
+        rows, as in the paper).
+    chi_rate : float
+        Platform azimuth rate [rad/s] (non-zero only during a turn).
+    """
+    R, g = EARTH_RADIUS, GRAVITY
+    uz = EARTH_RATE * np.sin(p.latitude_deg * DEG)
+    ku, kn, mu = p.k_u, p.k_n_m_s, p.random_drift_mu_per_s
+    w = chi_rate
+    A = np.zeros((N_STATE, N_STATE))
+    # alpha_x' = -Vy/R + uz ay - u_xi + ebar_x + etil_x   (- w ay while turning)
+    A[0, [1, 3, 4, 6, 8]] = [uz, -1.0 / R, -1.0, 1.0, 1.0]
+    # alpha_y' =  Vx/R - uz ax - u_eta + ebar_y + etil_y   (+ w ax while turning)
+    A[1, [0, 2, 5, 7, 9]] = [-uz, 1.0 / R, -1.0, 1.0, 1.0]
+    if variant == 'consistent':
+        A[0, 1] -= w
+        A[1, 0] += w
+        # Vx' = -ku g ay - kn ay'      Vy' = ku g ax + kn ax'
+        A[2] = -kn * A[1]
+        A[2, 1] += -ku * g
+        A[3] = kn * A[0]
+        A[3, 0] += ku * g
+    elif variant == 'paper':
+        A[2, [0, 1, 2, 5]] = [kn * uz, -ku * g, -kn / R, kn]
+        A[3, [0, 1, 3, 4]] = [ku * g, kn * uz, -kn / R, -kn]
+    else:
+        raise ValueError(f"unknown Kalman variant '{variant}' (consistent or paper)")
+    A[4, 5] = -w
+    A[5, 4] = w
+    A[8, 8] = -mu
+    A[9, 9] = -mu
+    return A
+
+
+def process_noise_density(p: AlignmentParams) -> np.ndarray:
+    """Continuous white-noise intensity ``G Qc G^T`` (10 x 10) of the consistent model.
+
+    The Gauss-Markov drift gets ``2 mu sigma^2``; the Earth-rate components a small
+    random walk standing for the uncompensated azimuth drift (the platform azimuth,
+    hence ``u`` in platform axes, wanders at up to ``azimuth_drift_deg_h``; the
+    intensity makes the walk reach that rate's effect after ``duration_s``).
+    """
+    sigma = p.random_drift_sigma_deg_h * DEG / 3600.0
+    u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
+    wz = p.azimuth_drift_deg_h * DEG / 3600.0
+    Qc = np.zeros((N_STATE, N_STATE))
+    Qc[8, 8] = Qc[9, 9] = 2.0 * p.random_drift_mu_per_s * sigma ** 2
+    Qc[4, 4] = Qc[5, 5] = (u_n * wz) ** 2 * p.duration_s
+    return Qc
+
+
+def discretise(A: np.ndarray, Qc: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation (Van Loan): ``F = expm(A h)``, ``Q = int F Qc F^T``."""
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -A
+    M[:n, n:] = Qc
+    M[n:, n:] = A.T
+    E = expm(M * h)
+    F = E[n:, n:].T
+    Q = F @ E[:n, n:]
+    return F, 0.5 * (Q + Q.T)
+
+
+def transition(p: AlignmentParams, variant: str, chi_rate: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete ``(F, Q)`` for one step ``h`` of the given variant.
+
+    ``consistent``: ``F = expm(A h)``, ``Q`` from the process-noise intensity.
+    ``paper``: ``F = I + A h`` and ``Q = I``, as printed.
+    """
+    A = state_matrix(p, variant, chi_rate)
+    if variant == 'paper':
+        return np.eye(N_STATE) + A * p.step_s, np.eye(N_STATE)
+    return discretise(A, process_noise_density(p), p.step_s)
+
+
+def measurement_noise(p: AlignmentParams) -> np.ndarray:
+    return np.diag([p.tilt_sigma_rad ** 2] * 2 + [p.velocity_sigma_m_s ** 2] * 2)
+
+
+def rotation(angle: float) -> np.ndarray:
+    """State map of an instantaneous platform turn by ``angle`` (clockwise azimuth).
+
+    Rotates ``(ax, ay)`` and ``(u_xi, u_eta)`` in platform axes; ``V`` and drifts stay.
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(N_STATE)
+    for i, j in ((0, 1), (4, 5)):
+        T[np.ix_([i, j], [i, j])] = [[c, -s], [s, c]]
+    return T
+
+
+def state_scale(p: AlignmentParams) -> np.ndarray:
+    """Typical magnitudes of the states, to make observability singular values comparable."""
+    u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
+    drift = p.drift_prior_deg_h * DEG / 3600.0
+    gm = max(p.random_drift_sigma_deg_h * DEG / 3600.0, 1e-12)
+    return np.array([1e-3, 1e-3, 100.0, 100.0, u_n, u_n, drift, drift, gm, gm])
+
+
+def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks: int = N_STATE):
+    """Rank and singular values of the (scaled) observability matrix.
+
+    Parameters
+    ----------
+    case : {'paper', 'consistent', 'two_position'}
+        ``paper``: the printed ``A`` in one position; ``consistent``: the derived ``A``
+        in one position; ``two_position``: the derived ``A`` with a 180 deg turn after
+        ``n_blocks // 2`` blocks.
+    span_s : float
+        Time between the stacked measurement blocks (``H F^k`` with ``F = expm(A span)``).
+
+    Returns
+    -------
+    rank : int
+    singular_values : ndarray
+        Descending, of ``O S`` with measurements scaled by their noise and states by
+        their typical magnitude (``state_scale``).
+    """
+    variant = 'paper' if case == 'paper' else 'consistent'
+    if case not in ('paper', 'consistent', 'two_position'):
+        raise ValueError(f"unknown case '{case}' (paper, consistent, two_position)")
+    A = state_matrix(p, variant)
+    F = expm(A * span_s)
+    S = np.diag(state_scale(p))
+    W = np.diag(1.0 / np.sqrt(np.diag(measurement_noise(p))))
+    turn_at = n_blocks // 2 if case == 'two_position' else n_blocks
+    T = np.eye(N_STATE)
+    blocks = []
+    for k in range(n_blocks):
+        if k == turn_at:
+            T = rotation(np.pi) @ T
+        blocks.append(W @ H @ T @ S)
+        T = F @ T
+    O = np.vstack(blocks)
+    sv = np.linalg.svd(O, compute_uv=False)
+    rank = int(np.sum(sv > sv[0] * 1e-10))
+    return rank, sv
