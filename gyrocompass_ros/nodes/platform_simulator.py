@@ -1,0 +1,290 @@
+"""ROS 2 node ``platform_simulator``: the simulated gimballed platform (DESIGN.md §4).
+
+Runs :class:`~gyrocompass_ros.core.platform.PlatformModel` (one run) paced against the
+wall clock at ``real_time_factor`` and publishes every step, stamped with simulation
+time: ``/clock``, ``platform/tilt``, ``platform/integrator_velocity``,
+``platform/gimbal``, ``sim/truth/heading`` and ``sim/truth/gyro_drift``.  Services
+``platform/index`` (start a 180 deg turn) and ``sim/reset`` (restart from t = 0 with
+the current parameters).
+
+Parameters are every field of :class:`~gyrocompass_ros.core.params.PlatformParams`
+(validated when set, applied at the next ``sim/reset``) and of
+:class:`SimulatorNodeParams` (applied at once).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass
+
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+
+from gyrocompass_ros.core.params import ParameterError, PlatformParams, Schema, param
+from gyrocompass_ros.core.platform import PlatformModel, Sample
+from gyrocompass_ros.core.rep103 import heading_to_quaternion
+from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
+
+NODE_NAME = 'platform_simulator'
+PLATFORM_FRAME = 'platform'
+VEHICLE_FRAME = 'base_link'
+GIMBAL_JOINT = 'azimuth'
+TRUTH_VARIANCE = 1e-12          # rad^2 on the truth orientation (it is exact)
+TICK_S = 0.01                   # wall period of the pacing timer
+LOG_PERIOD_S = 10.0             # wall period of the real-time-factor log line
+QOS_DEPTH = 2000                # > 1800 steps: a 15-min paper run fits in the history
+
+TOPICS = ('/clock', 'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
+          'sim/truth/heading', 'sim/truth/gyro_drift')
+
+
+@dataclass(frozen=True)
+class SimulatorNodeParams(Schema):
+    """Parameters of the simulator node itself (pacing, clock, QoS)."""
+    real_time_factor: float = param(1.0, '1', 'simulated seconds per wall-clock second',
+                                    min=0.0, min_open=True, max=1e6)
+    publish_clock: bool = param(True, '', 'publish simulation time on /clock', read_only=True)
+    duration_s: float = param(0.0, 's', 'stop stepping at this simulation time; 0 runs forever',
+                              min=0.0)
+    wait_for_subscribers: int = param(0, '1', 'hold at t = 0 until this many subscriptions match '
+                                      'platform/integrator_velocity', min=0, read_only=True)
+    qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the reliable publishers; a subscriber may '
+                           'fall this many steps behind without loss (use the same depth)',
+                           min=1, max=1000000, read_only=True)
+
+
+def sensor_qos(depth: int = QOS_DEPTH) -> QoSProfile:
+    """The QoS of the simulator's topics (reliable, keep last ``depth``); use it to subscribe."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
+                      reliability=ReliabilityPolicy.RELIABLE)
+
+
+class Pacer:
+    """Maps wall time to the simulation time that is due: ``sim0 + (wall - wall0) * factor``.
+
+    Re-anchored whenever the factor changes or the simulation restarts, so neither
+    causes a jump or a burst of catch-up steps.
+    """
+
+    def __init__(self, factor: float, wall: float, sim: float = 0.0):
+        self.anchor(factor, wall, sim)
+
+    def anchor(self, factor: float, wall: float, sim: float) -> None:
+        self.factor, self.wall0, self.sim0 = factor, wall, sim
+
+    def due(self, wall: float) -> float:
+        """Simulation time that should have been reached at wall time ``wall``."""
+        return self.sim0 + (wall - self.wall0) * self.factor
+
+    def achieved(self, wall: float, sim: float) -> float:
+        """Real-time factor achieved since the anchor (nan before any wall time passed)."""
+        elapsed = wall - self.wall0
+        return (sim - self.sim0) / elapsed if elapsed > 0 else math.nan
+
+
+def _vector3(stamp, frame: str, x: float, y: float, z: float) -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame
+    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
+    return msg
+
+
+def truth_heading_msg(stamp, heading: float) -> Imu:
+    """``sensor_msgs/Imu`` of a true heading [rad, clockwise from north] (REP-103 ENU)."""
+    msg = Imu()
+    msg.header.stamp = stamp
+    msg.header.frame_id = VEHICLE_FRAME
+    q = heading_to_quaternion(heading)
+    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = map(float, q)
+    msg.orientation_covariance[0::4] = [TRUTH_VARIANCE] * 3
+    msg.angular_velocity_covariance[0] = -1.0
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+class PlatformSimulator(Node):
+    """The simulated platform as a ROS 2 node; keyword arguments go to ``Node``.
+
+    Raises
+    ------
+    ParameterError
+        A start-up parameter value is refused; the message names the parameter.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.physics = declare_schema(self, PlatformParams)
+        self.options = declare_schema(self, SimulatorNodeParams)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        qos = sensor_qos(self.options.qos_depth)
+        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', qos)
+                           if self.options.publish_clock else None)
+        self._tilt_pub = self.create_publisher(Vector3Stamped, 'platform/tilt', qos)
+        self._velocity_pub = self.create_publisher(Vector3Stamped, 'platform/integrator_velocity', qos)
+        self._gimbal_pub = self.create_publisher(JointState, 'platform/gimbal', qos)
+        self._heading_pub = self.create_publisher(Imu, 'sim/truth/heading', qos)
+        self._drift_pub = self.create_publisher(Vector3Stamped, 'sim/truth/gyro_drift', qos)
+        self.create_service(Trigger, 'platform/index', self._on_index)
+        self.create_service(Trigger, 'sim/reset', self._on_reset)
+
+        self.published: Counter[str] = Counter()
+        self.model = PlatformModel(self.physics)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._pacer = Pacer(self.options.real_time_factor, self._wall_s())
+        self._started = False
+        self._last_t: float | None = None   # stamp of the last published sample
+        self._last_log = self._pacer.wall0
+        self.create_timer(TICK_S, self._tick, clock=self._wall)
+        self.get_logger().info(
+            f'platform at latitude {self.physics.latitude_deg} deg, heading '
+            f'{self.physics.vehicle_heading_deg} deg, step {self.model.h} s, real-time factor '
+            f'{self.options.real_time_factor}'
+            + (f', waiting for {self.options.wait_for_subscribers} subscriber(s)'
+               if self.options.wait_for_subscribers else ''))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t(self) -> float:
+        """Simulation time of the next sample to publish [s]."""
+        return self.model.t
+
+    @property
+    def finished(self) -> bool:
+        """True once the sample at ``duration_s`` (if non-zero) has been published."""
+        duration = self.options.duration_s
+        return (duration > 0 and self._last_t is not None
+                and self._last_t > duration - self.model.h / 2)
+
+    def achieved_real_time_factor(self) -> float:
+        """Real-time factor achieved since the last start, reset or factor change."""
+        return self._pacer.achieved(self._wall_s(), self.model.t)
+
+    def _wall_s(self) -> float:
+        return self._wall.now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ pacing
+    def _tick(self) -> None:
+        """Step and publish every sample that is due; never work longer than one tick."""
+        now = self._wall_s()
+        if not self._started:
+            if self._velocity_pub.get_subscription_count() < self.options.wait_for_subscribers:
+                return
+            self._started = True
+            self._pacer.anchor(self.options.real_time_factor, now, self.model.t)
+        due = self._pacer.due(now)
+        while not self.finished and self.model.t <= due and self._wall_s() - now < TICK_S:
+            self._publish(self.model.sample())
+            if self.finished:
+                self._log_rate(f'reached duration_s = {self.options.duration_s} s')
+                break
+            self.model.step()
+        if now - self._last_log >= LOG_PERIOD_S and not self.finished:
+            self._log_rate('running')
+
+    def _log_rate(self, what: str) -> None:
+        """Log the achieved real-time factor; a warning if it falls short of the request."""
+        self._last_log = self._wall_s()
+        achieved = self.achieved_real_time_factor()
+        short = achieved < 0.9 * self._pacer.factor
+        log = self.get_logger().warning if short else self.get_logger().info
+        log(f'{what}: t = {self.model.t:.1f} s, real-time factor {achieved:.1f} (requested '
+            f'{self._pacer.factor:g}{", cannot keep up" if short else ""})')
+
+    # ------------------------------------------------------------------ publishing
+    def _publish(self, s: Sample) -> None:
+        """Publish one sample; /clock first so its time is known before the readings."""
+        stamp = Time(nanoseconds=round(s.t * 1e9)).to_msg()
+        self._last_t = s.t
+        if self._clock_pub is not None:
+            self._clock_pub.publish(ClockMsg(clock=stamp))
+            self.published['/clock'] += 1
+        self._send(self._tilt_pub, 'platform/tilt',
+                   _vector3(stamp, PLATFORM_FRAME, s.tilt[0, 0], s.tilt[0, 1], 0.0))
+        self._send(self._velocity_pub, 'platform/integrator_velocity',
+                   _vector3(stamp, PLATFORM_FRAME, s.velocity[0, 0], s.velocity[0, 1], 0.0))
+        gimbal = JointState(name=[GIMBAL_JOINT], position=[float(s.gimbal_angle[0])],
+                            velocity=[float(s.gimbal_rate[0])])
+        gimbal.header.stamp = stamp
+        self._send(self._gimbal_pub, 'platform/gimbal', gimbal)
+        self._send(self._heading_pub, 'sim/truth/heading',
+                   truth_heading_msg(stamp, float(s.vehicle_heading[0])))
+        self._send(self._drift_pub, 'sim/truth/gyro_drift', _vector3(stamp, PLATFORM_FRAME, *s.drift[0]))
+
+    def _send(self, publisher, topic: str, msg) -> None:
+        publisher.publish(msg)
+        self.published[topic] += 1
+
+    # ------------------------------------------------------------------ parameters
+    def _on_parameters_set(self, parameters) -> None:
+        """Apply node options at once; physics changes wait for ``sim/reset``."""
+        node_fields = SimulatorNodeParams.field_map()
+        if any(p.name in node_fields for p in parameters):
+            self.options = read_schema(self, SimulatorNodeParams)
+            self._pacer.anchor(self.options.real_time_factor, self._wall_s(), self.model.t)
+        physics = [p for p in parameters if p.name in PlatformParams.field_map()]
+        if physics:
+            self.get_logger().info(
+                ', '.join(f'{p.name} = {p.value}' for p in physics) + ' take effect at the next sim/reset')
+
+    # ------------------------------------------------------------------ services
+    def _on_index(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Start a 180 deg turn of the platform (refused while turning or when finished)."""
+        if self.finished:
+            response.success = False
+            response.message = f'simulation finished at duration_s = {self.options.duration_s} s'
+        elif self.model.turning()[0]:
+            response.success = False
+            response.message = f'platform is still turning at t = {self.model.t:.1f} s; index after the turn'
+        else:
+            self.model.command_index()
+            slew = self.model.runs[0].slew_rate_deg_s
+            response.success = True
+            response.message = (f'turning to position {int(self.model.position[0])} at t = '
+                                f'{self.model.t:.1f} s, 180 deg at {slew:g} deg/s ({180.0 / slew:.1f} s)')
+        self.get_logger().info(f'platform/index: {response.message}')
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Rebuild the model from the current parameters and restart at t = 0."""
+        self.physics = read_schema(self, PlatformParams)
+        self.model = PlatformModel(self.physics)
+        self._last_t = None
+        self._pacer.anchor(self.options.real_time_factor, self._wall_s(), 0.0)
+        response.success = True
+        response.message = 'restarted at t = 0 with the current parameters'
+        self.get_logger().info(f'sim/reset: {response.message}')
+        return response
+
+
+def main(args=None) -> int:
+    """Run the node; a refused start-up parameter is one error line and exit status 1."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PlatformSimulator()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
