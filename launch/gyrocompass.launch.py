@@ -1,0 +1,54 @@
+"""Simulated platform + azimuth alignment (+ MCAP recorder), all reading one params file.
+
+    ros2 launch gyrocompass_ros gyrocompass.launch.py
+    ros2 launch gyrocompass_ros gyrocompass.launch.py \
+        params_file:=$(ros2 pkg prefix gyrocompass_ros)/share/gyrocompass_ros/config/paper.yaml \
+        real_time_factor:=20.0 duration_s:=900.0 namespace:=gc record:=false
+
+The simulator publishes /clock; the alignment and the recorder run on simulation time
+(``use_sim_time``) so their stamps and timers follow it at any real-time factor.
+"""
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument
+from launch.conditions import IfCondition
+from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
+from launch_ros.actions import Node
+from launch_ros.descriptions import ParameterValue
+from launch_ros.substitutions import FindPackageShare
+
+PACKAGE = 'gyrocompass_ros'
+
+
+def generate_launch_description() -> LaunchDescription:
+    params_file = LaunchConfiguration('params_file')
+    namespace = LaunchConfiguration('namespace')
+    sim_time = {'use_sim_time': True}
+    return LaunchDescription([
+        DeclareLaunchArgument(
+            'params_file',
+            default_value=PathJoinSubstitution([FindPackageShare(PACKAGE), 'config', 'default.yaml']),
+            description='parameters for every node (config/default.yaml or config/paper.yaml)'),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of all nodes and topics'),
+        DeclareLaunchArgument('real_time_factor', default_value='1.0',
+                              description='simulated seconds per wall-clock second'),
+        DeclareLaunchArgument('duration_s', default_value='0.0',
+                              description='simulator stops at this simulation time (0 = never)'),
+        DeclareLaunchArgument('record', default_value='true',
+                              description='record all topics to MCAP with the recorder node'),
+        Node(
+            package=PACKAGE, executable='platform_simulator', name='platform_simulator',
+            namespace=namespace, output='screen',
+            parameters=[params_file, {
+                'real_time_factor': ParameterValue(LaunchConfiguration('real_time_factor'),
+                                                   value_type=float),
+                'duration_s': ParameterValue(LaunchConfiguration('duration_s'), value_type=float),
+            }]),
+        Node(
+            package=PACKAGE, executable='alignment', name='alignment',
+            namespace=namespace, output='screen', parameters=[params_file, sim_time]),
+        Node(
+            package=PACKAGE, executable='recorder', name='recorder',
+            namespace=namespace, output='screen', parameters=[params_file, sim_time],
+            condition=IfCondition(LaunchConfiguration('record'))),
+    ])
