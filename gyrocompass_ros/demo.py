@@ -31,6 +31,7 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.utilities import get_rmw_implementation_identifier
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
@@ -187,7 +188,7 @@ def print_report(rows, simulator: PlatformSimulator, monitor: PlatformMonitor, w
     print(f'wall time {wall_s:.2f} s, achieved real-time factor '
           f'{simulator.achieved_real_time_factor():.1f} (requested '
           f'{simulator.options.real_time_factor:g}), over DDS '
-          f'({os.environ.get("RMW_IMPLEMENTATION", "default RMW")})')
+          f'({get_rmw_implementation_identifier()})')
     received = monitor.received()
     print(f"{'topic':<30} {'published':>9} {'received':>9} {'lost':>5}")
     for topic in TOPICS:
@@ -206,6 +207,8 @@ def parse_args(argv=None) -> DemoOptions:
     p.add_argument('--params-file', help='ROS params file (default: the paper case)')
     p.add_argument('--domain-id', type=int, help='ROS domain id (default: ROS_DOMAIN_ID or 0)')
     a = p.parse_args(argv)
+    if a.params_file and not os.path.isfile(a.params_file):
+        p.error(f'no such params file: {a.params_file}')
     return DemoOptions(a.real_time_factor, a.duration, a.index_at, a.every, a.params_file,
                        a.domain_id)
 

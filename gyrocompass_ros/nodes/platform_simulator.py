@@ -40,7 +40,7 @@ VEHICLE_FRAME = 'base_link'
 GIMBAL_JOINT = 'azimuth'
 TRUTH_VARIANCE = 1e-12          # rad^2 on the truth orientation (it is exact)
 TICK_S = 0.01                   # wall period of the pacing timer
-LOG_PERIOD_S = 10.0             # wall period of the real-time-factor log line
+LOG_PERIOD_S = 30.0             # wall period of the real-time-factor log line
 QOS_DEPTH = 2000                # > 1800 steps: a 15-min paper run fits in the history
 
 TOPICS = ('/clock', 'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
@@ -125,7 +125,6 @@ class PlatformSimulator(Node):
         super().__init__(NODE_NAME, **kwargs)
         self.physics = declare_schema(self, PlatformParams)
         self.options = declare_schema(self, SimulatorNodeParams)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
 
         qos = sensor_qos(self.options.qos_depth)
         self._clock_pub = (self.create_publisher(ClockMsg, '/clock', qos)
@@ -144,8 +143,10 @@ class PlatformSimulator(Node):
         self._pacer = Pacer(self.options.real_time_factor, self._wall_s())
         self._started = False
         self._last_t: float | None = None   # stamp of the last published sample
+        self._finished_wall = math.nan       # wall time at which duration_s was reached
         self._last_log = self._pacer.wall0
         self.create_timer(TICK_S, self._tick, clock=self._wall)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(
             f'platform at latitude {self.physics.latitude_deg} deg, heading '
             f'{self.physics.vehicle_heading_deg} deg, step {self.model.h} s, real-time factor '
@@ -167,8 +168,10 @@ class PlatformSimulator(Node):
                 and self._last_t > duration - self.model.h / 2)
 
     def achieved_real_time_factor(self) -> float:
-        """Real-time factor achieved since the last start, reset or factor change."""
-        return self._pacer.achieved(self._wall_s(), self.model.t)
+        """Real-time factor achieved since the last start, reset or factor change
+        (until ``duration_s`` was reached)."""
+        wall = self._finished_wall if self.finished else self._wall_s()
+        return self._pacer.achieved(wall, self.model.t)
 
     def _wall_s(self) -> float:
         return self._wall.now().nanoseconds * 1e-9
@@ -186,6 +189,7 @@ class PlatformSimulator(Node):
         while not self.finished and self.model.t <= due and self._wall_s() - now < TICK_S:
             self._publish(self.model.sample())
             if self.finished:
+                self._finished_wall = self._wall_s()
                 self._log_rate(f'reached duration_s = {self.options.duration_s} s')
                 break
             self.model.step()
@@ -269,7 +273,11 @@ class PlatformSimulator(Node):
 
 def main(args=None) -> int:
     """Run the node; a refused start-up parameter is one error line and exit status 1."""
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:        # rcl refused the arguments, e.g. an unreadable params file
+        print(f'{NODE_NAME}: {exc}', file=sys.stderr)
+        return 1
     node = None
     try:
         node = PlatformSimulator()
