@@ -2,6 +2,7 @@
 import math
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -39,6 +40,16 @@ MSG_TYPES = {
 }
 
 
+def isolated():
+    """Node keyword arguments for a private namespace, /clock included.
+
+    Concurrent test runs can share a domain id; a namespace per test keeps their
+    topics, services and parameter services apart.
+    """
+    ns = f'/test_{uuid.uuid4().hex[:12]}'
+    return dict(namespace=ns, cli_args=['--ros-args', '-r', f'/clock:={ns}/clock'])
+
+
 def seconds(stamp):
     return stamp.sec + stamp.nanosec * 1e-9
 
@@ -46,8 +57,8 @@ def seconds(stamp):
 class Collector(Node):
     """Keeps every message of every simulator topic."""
 
-    def __init__(self, context):
-        super().__init__('collector', context=context)
+    def __init__(self, context, **kwargs):
+        super().__init__('collector', context=context, **kwargs)
         self.msgs = {topic: [] for topic in MSG_TYPES}
         for topic, kind in MSG_TYPES.items():
             self.create_subscription(kind, topic, self.msgs[topic].append, sensor_qos())
@@ -69,9 +80,10 @@ class Collector(Node):
 def start(ros_context, executor):
     """start(**overrides) -> (simulator, collector), both spinning in `executor`."""
     def make(**overrides):
-        collector = Collector(ros_context)
+        where = isolated()
+        collector = Collector(ros_context, **where)
         overrides.setdefault('wait_for_subscribers', 1)
-        sim = PlatformSimulator(context=ros_context, parameter_overrides=[
+        sim = PlatformSimulator(context=ros_context, **where, parameter_overrides=[
             Parameter(k, value=v) for k, v in overrides.items()])
         executor.add_node(collector)
         executor.add_node(sim)
