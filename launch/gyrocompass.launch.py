@@ -30,10 +30,12 @@ def generate_launch_description() -> LaunchDescription:
             description='parameters for every node (config/default.yaml or config/paper.yaml)'),
         DeclareLaunchArgument('namespace', default_value='',
                               description='namespace of all nodes and topics'),
-        DeclareLaunchArgument('real_time_factor', default_value='1.0',
-                              description='simulated seconds per wall-clock second (overrides the params file)'),
-        DeclareLaunchArgument('duration_s', default_value='0.0',
-                              description='simulator stops at this simulation time, 0 = never (overrides the params file)'),
+        DeclareLaunchArgument(
+            'real_time_factor', default_value='1.0',
+            description='simulated seconds per wall-clock second (overrides the params file)'),
+        DeclareLaunchArgument(
+            'duration_s', default_value='0.0',
+            description='simulator stops at this simulation time, 0 = never (overrides the params file)'),
         DeclareLaunchArgument('record', default_value='true',
                               description='record all topics to MCAP with the recorder node'),
         Node(
