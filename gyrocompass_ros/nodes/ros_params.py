@@ -124,7 +124,8 @@ def declare_schema(node: Node, schema: type[S]) -> S:
     """Declare every field of ``schema`` as a parameter of ``node`` and return the values.
 
     Values come from the overrides (``--params-file``, ``-p``, ``parameter_overrides``)
-    or the schema defaults.  Afterwards every change is validated by
+    or the schema defaults.  A field already declared (a name two schemas of one node
+    share) is kept as it is.  Afterwards every change is validated by
     :func:`validator`.
 
     Raises
@@ -134,6 +135,8 @@ def declare_schema(node: Node, schema: type[S]) -> S:
         schema); the message names the parameter.
     """
     for f in dataclasses.fields(schema):
+        if node.has_parameter(f.name):
+            continue
         try:
             node.declare_parameter(f.name, _default(f), descriptor(f))
         except InvalidParameterTypeException:
