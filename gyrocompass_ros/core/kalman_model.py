@@ -27,16 +27,32 @@ from scipy.linalg import expm
 
 from .params import AlignmentParams, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
-N_STATE = 10
+N_STATE = 10          # the states of eq. 2
+N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y (two-position filter)
 N_MEAS = 4
 STATE_NAMES = ('alpha_x', 'alpha_y', 'V_x', 'V_y', 'u_xi', 'u_eta',
-               'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y')
-H = np.zeros((N_MEAS, N_STATE))
-H[0, 0] = H[1, 1] = H[2, 2] = H[3, 3] = 1.0
+               'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y', 'accel_bias_x', 'accel_bias_y')
 
 
-def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: float = 0.0) -> np.ndarray:
-    """Continuous state matrix ``A`` (10 x 10) of eq. 2.
+def measurement_matrix(n: int = N_STATE) -> np.ndarray:
+    """``H``: the accelerometer angles and integrator outputs are the first four states."""
+    H = np.zeros((N_MEAS, n))
+    H[0, 0] = H[1, 1] = H[2, 2] = H[3, 3] = 1.0
+    return H
+
+
+H = measurement_matrix()
+
+
+def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: float = 0.0,
+                 accel_bias: bool = False) -> np.ndarray:
+    """Continuous state matrix ``A`` (10 x 10, or 12 x 12 with ``accel_bias``) of eq. 2.
+
+    With ``accel_bias`` the tilt states are the accelerometer angles as *measured*,
+    ``alpha + b`` (the loop levels the measured angle, so ``V`` keeps eq. 2's form),
+    and ``b`` is constant.  A turn rotates the true tilt but not the body-fixed bias,
+    which is why the two-position filter needs ``b``: rotating the measured angle as a
+    whole would leave a ``2 b`` step unexplained at a 180 deg turn.
 
     Parameters
     ----------
@@ -52,7 +68,8 @@ def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: floa
     uz = EARTH_RATE * np.sin(p.latitude_deg * DEG)
     ku, kn, mu = p.k_u, p.k_n_m_s, p.random_drift_mu_per_s
     w = chi_rate
-    A = np.zeros((N_STATE, N_STATE))
+    n = N_BIAS_STATE if accel_bias else N_STATE
+    A = np.zeros((n, n))
     # alpha_x' = -Vy/R + uz ay - u_xi + ebar_x + etil_x   (- w ay while turning)
     A[0, [1, 3, 4, 6, 8]] = [uz, -1.0 / R, -1.0, 1.0, 1.0]
     # alpha_y' =  Vx/R - uz ax - u_eta + ebar_y + etil_y   (+ w ax while turning)
@@ -60,6 +77,9 @@ def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: floa
     if variant == 'consistent':
         A[0, 1] -= w
         A[1, 0] += w
+        if accel_bias:             # the true tilt is the measured angle less b
+            A[0, 11] = -A[0, 1]
+            A[1, 10] = -A[1, 0]
         # Vx' = -ku g ay - kn ay'      Vy' = ku g ax + kn ax'
         A[2] = -kn * A[1]
         A[2, 1] += -ku * g
@@ -77,7 +97,7 @@ def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: floa
     return A
 
 
-def process_noise_density(p: AlignmentParams) -> np.ndarray:
+def process_noise_density(p: AlignmentParams, n: int = N_STATE) -> np.ndarray:
     """Continuous white-noise intensity ``G Qc G^T`` (10 x 10) of the consistent model.
 
     The Gauss-Markov drift gets ``2 mu sigma^2``; the Earth-rate components a small
@@ -88,7 +108,7 @@ def process_noise_density(p: AlignmentParams) -> np.ndarray:
     sigma = p.random_drift_sigma_deg_h * DEG / 3600.0
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
     wz = p.azimuth_drift_deg_h * DEG / 3600.0
-    Qc = np.zeros((N_STATE, N_STATE))
+    Qc = np.zeros((n, n))
     Qc[8, 8] = Qc[9, 9] = 2.0 * p.random_drift_mu_per_s * sigma ** 2
     Qc[4, 4] = Qc[5, 5] = (u_n * wz) ** 2 * p.duration_s
     return Qc
@@ -107,32 +127,57 @@ def discretise(A: np.ndarray, Qc: np.ndarray, h: float) -> tuple[np.ndarray, np.
     return F, 0.5 * (Q + Q.T)
 
 
-def transition(p: AlignmentParams, variant: str, chi_rate: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def transition(p: AlignmentParams, variant: str, chi_rate: float = 0.0,
+               accel_bias: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """Discrete ``(F, Q)`` for one step ``h`` of the given variant.
 
     ``consistent``: ``F = expm(A h)``, ``Q`` from the process-noise intensity.
     ``paper``: ``F = I + A h`` and ``Q = I``, as printed.
     """
-    A = state_matrix(p, variant, chi_rate)
+    A = state_matrix(p, variant, chi_rate, accel_bias)
     if variant == 'paper':
         return np.eye(N_STATE) + A * p.step_s, np.eye(N_STATE)
-    return discretise(A, process_noise_density(p), p.step_s)
+    return discretise(A, process_noise_density(p, A.shape[0]), p.step_s)
 
 
 def measurement_noise(p: AlignmentParams) -> np.ndarray:
     return np.diag([p.tilt_sigma_rad ** 2] * 2 + [p.velocity_sigma_m_s ** 2] * 2)
 
 
-def rotation(angle: float) -> np.ndarray:
+def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE, tilt_only: bool = False) -> np.ndarray:
     """State map of an instantaneous platform turn by ``angle`` (clockwise azimuth).
 
-    Rotates ``(ax, ay)`` and ``(u_xi, u_eta)`` in platform axes; ``V`` and drifts stay.
+    Rotates the tilt and ``(u_xi, u_eta)`` in platform axes; the drifts (and biases)
+    stay.  The positional path of the levelling loop (``Vx' = ... - k_n ay'``,
+    ``Vy' = ... + k_n ax'``) turns the tilt's rotation into a step of ``V``, included
+    with ``k_n``.  With ``n = 12`` the tilt states are measured angles ``alpha + b``:
+    only ``alpha`` rotates.  ``tilt_only`` leaves ``u`` alone (used for the azimuth
+    loop's small motions, whose mean the estimator cannot know).
     """
     c, s = np.cos(angle), np.sin(angle)
-    T = np.eye(N_STATE)
-    for i, j in ((0, 1), (4, 5)):
-        T[np.ix_([i, j], [i, j])] = [[c, -s], [s, c]]
+    Rot = np.array([[c, -s], [s, c]])
+    T = np.eye(n)
+    if not tilt_only:
+        T[4:6, 4:6] = Rot
+    D = np.zeros((2, n))                     # change of the true tilt, in terms of x
+    D[:, 0:2] = Rot - np.eye(2)
+    if n == N_BIAS_STATE:
+        D[:, 10:12] = np.eye(2) - Rot
+    T[0:2] += D
+    T[2] += -k_n * D[1]
+    T[3] += k_n * D[0]
     return T
+
+
+def rotation_uncertainty(x: np.ndarray, angle: float, sigma: float, k_n: float) -> np.ndarray:
+    """Covariance added by an uncertain turn angle: ``g g^T sigma^2``, ``g = dT/dangle x``.
+
+    ``x`` is ``(n, B)``; the outer products are averaged over the runs.
+    """
+    eps = 1e-6
+    n = x.shape[0]
+    g = (rotation(angle + eps, k_n, n) - rotation(angle - eps, k_n, n)) @ x / (2 * eps)
+    return (g @ g.T) / x.shape[1] * sigma ** 2
 
 
 def state_scale(p: AlignmentParams) -> np.ndarray:
@@ -174,7 +219,7 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
     blocks = []
     for k in range(n_blocks):
         if k == turn_at:
-            T = rotation(np.pi) @ T
+            T = rotation(np.pi, p.k_n_m_s) @ T
         blocks.append(W @ H @ T @ S)
         T = F @ T
     O = np.vstack(blocks)

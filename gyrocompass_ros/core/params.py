@@ -154,6 +154,12 @@ def _indexing_error():
                  '(each turn draws uniformly within +-bound)', min=0.0, max=60.0)
 
 
+def _azimuth_tau():
+    return param(30.0, 's', 'time constant of the azimuth loop holding the platform to the vehicle by the '
+                 'angle sensor; vehicle swing reaches the platform through it (30 s smooths 1 deg/8 s ~24x; '
+                 '0 = free azimuth)', min=0.0)
+
+
 def _slew_rate():
     return param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0, min_open=True, max=360.0)
 
@@ -195,10 +201,7 @@ class PlatformParams(Schema):
                                        max=45.0)
     swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
                                   min_open=True)
-    azimuth_stabilisation_tau_s: float = param(
-        30.0, 's', 'time constant of the azimuth loop holding the platform to the vehicle by the '
-        'angle sensor; vehicle swing reaches the platform through it (30 s smooths 1 deg/8 s ~24x; '
-        '0 = free azimuth)', min=0.0)
+    azimuth_stabilisation_tau_s: float = _azimuth_tau()
     indexing_error_arcmin: float = _indexing_error()
     gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
                                        min=0.0)
@@ -240,10 +243,13 @@ class AlignmentParams(Schema):
     random_drift_mu_per_s: float = _gm_mu()
     indexing_error_arcmin: float = _indexing_error()
     slew_rate_deg_s: float = _slew_rate()
+    azimuth_stabilisation_tau_s: float = _azimuth_tau()
     step_s: float = _step()
     # double gyrocompassing schedule
-    position_time_s: float = param(450.0, 's', 'double: time spent in each position (settling + window)',
-                                   min=0.0, min_open=True)
+    position1_time_s: float = param(540.0, 's', 'double: time in position 1 (settling + window)',
+                                    min=0.0, min_open=True)
+    position2_time_s: float = param(340.0, 's', 'double: time in position 2 after the turn ends',
+                                    min=0.0, min_open=True)
     window_s: float = param(30.0, 's', 'double: averaging window at the end of each position',
                             min=0.0, min_open=True)
     # Kalman schedule and tuning
@@ -257,6 +263,8 @@ class AlignmentParams(Schema):
                                       min_open=True)
     drift_prior_deg_h: float = param(3.0, 'deg/h', 'Kalman: prior std of the systematic x/y drifts',
                                      min=0.0, min_open=True)
+    accel_bias_prior_g: float = param(1e-4, 'g', 'two-position Kalman: prior std of the accelerometer '
+                                      'biases (the turn makes them observable)', min=0.0, min_open=True)
     azimuth_drift_deg_h: float = param(0.3, 'deg/h', 'uncompensated azimuth drift allowed for '
                                        '(process noise on the Earth-rate components)', min=0.0)
     azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
@@ -266,5 +274,5 @@ class AlignmentParams(Schema):
                                      min=0.0, min_open=True)
 
     def check(self) -> None:
-        if self.window_s > self.position_time_s:
-            raise ParameterError('window_s', self.window_s, 'must not exceed position_time_s')
+        if self.window_s > min(self.position1_time_s, self.position2_time_s):
+            raise ParameterError('window_s', self.window_s, 'must not exceed the time in a position')

@@ -40,9 +40,12 @@ Error sources and their models (all documented in README):
   steady-state response, of amplitude ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s,
   tau = 30 s: 0.042 deg, 24x smaller), and the azimuth drift ``ez`` leaves a bounded
   offset ``ez tau`` (0.0025 deg for 0.3 deg/h) instead of growing without end;
-* 180 deg indexing at the gimbal slew rate; the angle sensor + servo stop the turn
-  at a true angle ``180 deg + delta``, ``delta`` uniform in +-``indexing_error``,
-  while the sensor reads the nominal angle.  The gimbal reading carries white noise.
+* 180 deg indexing at the gimbal slew rate, over a whole number of steps
+  (:func:`turn_steps`); the angle sensor + servo stop the turn at a true angle
+  ``180 deg + delta``, ``delta`` uniform in +-``indexing_error``, while the sensor
+  reads the nominal angle.  The gimbal reading carries white noise; its reported
+  rate is that of the step that ends at the sample (so a sample says whether the
+  platform turned since the previous one).
 
 Integration is classical RK4 with step ``h`` (the drift held over the step).
 """
@@ -68,7 +71,7 @@ class Sample:
     velocity: np.ndarray           # (B, 2) integrator outputs [m/s]
     gimbal_angle: np.ndarray       # (B,) angle-sensor reading, platform vs vehicle [rad]
     gimbal_rate: np.ndarray        # (B,) rate of the noise-free reading [rad/s]
-    turning: np.ndarray            # (B,) bool, a 180 deg turn is in progress
+    turning: np.ndarray            # (B,) bool, the platform turned since the last sample
     # truth (for evaluation; an estimator never reads these)
     vehicle_heading: np.ndarray    # (B,) true vehicle heading, clockwise from north [rad]
     platform_azimuth: np.ndarray   # (B,) true azimuth of the platform y axis [rad]
@@ -130,7 +133,7 @@ class PlatformModel:
         tau = _stack(r, 'azimuth_stabilisation_tau_s')
         self.az_hold = np.divide(1.0, tau, out=np.zeros_like(tau), where=tau > 0)
         self.swing_lag = np.arctan(wtau)
-        self.slew = _stack(r, 'slew_rate_deg_s') * DEG
+        self.turn_duration = np.array([turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s for p in r])
         self.index_err = _stack(r, 'indexing_error_arcmin') * ARCMIN
         self.reset()
 
@@ -159,16 +162,21 @@ class PlatformModel:
         self._w = None
 
     # ------------------------------------------------------------------ azimuth
-    def _index_angle(self, t):
-        """True indexing angle, its rate and the turn progress in [0, 1] at time t."""
+    def _index_angle(self, t, interval_mid=None):
+        """True indexing angle at time t, the turn rate and the turn progress in [0, 1].
+
+        A turn lasts a whole number of steps (``turn_steps``) at the constant rate
+        ``(180 deg + delta) / duration``, starting at a step boundary; the rate is that
+        of the step whose midpoint is ``interval_mid`` (default: the step ending at t),
+        so RK4 never straddles the start or the end of a turn.
+        """
         span = self.idx_to - self.idx_from
-        dur = np.abs(span) / self.slew
-        tau = np.clip(t - self.idx_t0, 0.0, None)
-        ramp = tau < dur
-        progress = np.where(ramp, tau / np.where(dur > 0, dur, 1.0), 1.0)
-        angle = self.idx_from + span * progress
-        rate = np.where(ramp, np.sign(span) * self.slew, 0.0)
-        return angle, rate, progress
+        dur = self.turn_duration
+        progress = np.clip((t - self.idx_t0) / dur, 0.0, 1.0)
+        mid = t - self.h / 2 if interval_mid is None else interval_mid
+        ramp = (mid > self.idx_t0) & (mid < self.idx_t0 + dur)
+        rate = np.where(ramp, span / dur, 0.0)
+        return self.idx_from + span * progress, rate, progress
 
     def _swing(self, t):
         """Vehicle swing (psi - psi0) and the platform's residual of it, with rates."""
@@ -179,16 +187,16 @@ class PlatformModel:
         res_rate = self.swing_A * self.swing_gain * self.swing_w * np.cos(wt - self.swing_lag)
         return veh, veh_rate, res, res_rate
 
-    def _basis(self, t):
+    def _basis(self, t, interval_mid=None):
         """Azimuth chi of the reference basis and its rate at time t."""
-        idx, idx_rate, _ = self._index_angle(t)
+        idx, idx_rate, _ = self._index_angle(t, interval_mid)
         _, _, res, res_rate = self._swing(t)
         return self.psi0 + idx + res, idx_rate + res_rate
 
     # ------------------------------------------------------------------ dynamics
-    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray) -> np.ndarray:
+    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray, interval_mid=None) -> np.ndarray:
         """Right-hand side of eq. 1 for state ``y = [ax, ay, az, Vx, Vy]`` (B, 5)."""
-        chi, chi_rate = self._basis(t)
+        chi, chi_rate = self._basis(t, interval_mid)
         u_xi = -self.u_N * np.sin(chi)
         u_eta = self.u_N * np.cos(chi)
         ax, ay, az, vx, vy = y.T
@@ -215,10 +223,11 @@ class PlatformModel:
             w = self._current_noise()
             eps = self.eps_bar + self.eps_tilde
             t, y = self.t, self.y
-            k1 = self.derivative(t, y, eps)
-            k2 = self.derivative(t + h / 2, y + h / 2 * k1, eps)
-            k3 = self.derivative(t + h / 2, y + h / 2 * k2, eps)
-            k4 = self.derivative(t + h, y + h * k3, eps)
+            mid = t + h / 2
+            k1 = self.derivative(t, y, eps, mid)
+            k2 = self.derivative(mid, y + h / 2 * k1, eps, mid)
+            k3 = self.derivative(mid, y + h / 2 * k2, eps, mid)
+            k4 = self.derivative(t + h, y + h * k3, eps, mid)
             self.y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             self.eps_tilde = self.gm_phi[:, None] * self.eps_tilde + self.gm_q[:, None] * w[:, :3]
             self._w = None
@@ -275,7 +284,7 @@ class PlatformModel:
             velocity=vel + std[:, 2:4] * w[:, 5:7],
             gimbal_angle=gimbal_true - sensor_err + std[:, 4] * w[:, 7],
             gimbal_rate=idx_rate + res_rate - veh_rate,
-            turning=progress < 1.0,
+            turning=idx_rate != 0.0,
             vehicle_heading=psi,
             platform_azimuth=chi_p,
             drift=self.eps_bar + self.eps_tilde,
@@ -294,6 +303,11 @@ class PlatformModel:
         u_eta = self.u_N * np.cos(chi)
         return np.stack([self.R * (u_eta - self.eps_bar[:, 1]),
                          self.R * (self.eps_bar[:, 0] - u_xi)], axis=1)
+
+
+def turn_steps(slew_rate_deg_s: float, step_s: float) -> int:
+    """Number of steps a 180 deg turn takes at (at most) the slew rate."""
+    return max(1, int(np.ceil(180.0 / (slew_rate_deg_s * step_s) - 1e-9)))
 
 
 def correction_rate(velocity: np.ndarray, radius: float = EARTH_RADIUS) -> np.ndarray:
