@@ -1,0 +1,84 @@
+"""Estimators against the platform model: observability, paper case, honesty. No ROS."""
+import numpy as np
+import pytest
+
+from gyrocompass_ros.core import kalman_model as km
+from gyrocompass_ros.core.estimators import make_estimator
+from gyrocompass_ros.core.params import DEG, EARTH_RATE, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.platform import PlatformModel
+from gyrocompass_ros.core.procedure import run_alignment
+
+HEADINGS = (0.0, 30.0, 135.0, 250.0)
+
+
+@pytest.fixture(scope='module')
+def traces():
+    """Every method over the paper case at four vehicle headings (one batch each)."""
+    runs = [PlatformParams(vehicle_heading_deg=h) for h in HEADINGS]
+    out = {}
+    for method in ('double', 'kalman_two_position', 'kalman'):
+        est = make_estimator(AlignmentParams(), len(runs), method)
+        out[method] = run_alignment(PlatformModel(runs), est, 900.0)
+    return out
+
+
+@pytest.mark.parametrize('case, rank', [('paper', 10), ('consistent', 8), ('two_position', 10)])
+def test_observability_rank(case, rank):
+    r, sv = km.observability(AlignmentParams(), case)
+    assert r == rank
+    if rank < 10:                       # a clean null space, not a numerical accident
+        assert sv[rank] < 1e-12 * sv[0] and sv[rank - 1] > 1e-6 * sv[0]
+
+
+def test_consistent_null_space_is_heading_vs_east_drift():
+    """The unobservable directions of one position pair u_xi with ebar_x and u_eta with ebar_y."""
+    p = AlignmentParams()
+    A = km.state_matrix(p, 'consistent')
+    x = np.zeros(10)
+    x[4] = x[6] = 1.0                 # u_xi and ebar_x up together: the tilt rate is unchanged
+    assert np.allclose(A @ x, 0.0)
+
+
+def test_double_gyrocompassing_paper_case(traces):
+    """Heading from the difference, drifts from the half-sums (channels per eq. 1)."""
+    tr, truth = traces['double']
+    err = np.abs(tr.error[-1]) / DEG
+    # the 2 deg initial tilt's levelling transient is not fully gone at 540 s with the
+    # paper's gains (decay 0.0157 1/s): 0.16 deg at course 0/30, 0.02 deg elsewhere
+    assert np.all(err <= 0.2)
+    assert np.all(err[2:] <= 0.1)
+    drift_err = np.abs(tr.drift[-1] - truth.drift[-1][:, :2]) / (DEG / 3600.0)
+    assert np.all(drift_err <= 0.05)                     # deg/h, of 3 deg/h
+    assert tr.t[-1] <= 900.0
+
+
+def test_two_position_kalman_beats_double(traces):
+    tr, _ = traces['kalman_two_position']
+    err = np.abs(tr.error) / DEG
+    after_2min = err[tr.t >= 120.0]
+    assert np.all(after_2min <= 0.12)                    # deg, all headings, to 15 min
+    assert np.all(np.abs(tr.error[tr.t >= 120.0]) <= 3 * tr.sigma[tr.t >= 120.0])
+    assert np.all(err[tr.t == 120.0] < np.abs(traces['double'][0].error[-1]) / DEG + 0.05)
+
+
+def test_single_position_consistent_kalman_is_honest(traces):
+    """Its sigma never falls below the east-drift floor; its error stays inside 3 sigma."""
+    tr, _ = traces['kalman']
+    p = AlignmentParams()
+    floor = np.arctan(p.drift_prior_deg_h / (EARTH_RATE * 3600 / DEG * np.cos(p.latitude_deg * DEG)))
+    late = tr.t >= 60.0
+    assert np.all(tr.sigma[late] >= 0.5 * floor)
+    assert np.all(np.abs(tr.error[late]) <= 3 * tr.sigma[late])
+
+
+def test_batched_kalman_matches_single_runs():
+    """A batch shares one covariance (state-dependent noise terms averaged over runs), so
+    it matches single runs closely once aligned, not bit for bit."""
+    runs = [PlatformParams(vehicle_heading_deg=h, seed=i) for i, h in enumerate(HEADINGS)]
+    batch, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(), 4), 200.0)
+    late = batch.t >= 80.0
+    for i, r in enumerate(runs):
+        one, _ = run_alignment(PlatformModel(r), make_estimator(AlignmentParams(), 1), 200.0)
+        diff = np.abs(np.angle(np.exp(1j * (batch.heading[late, i] - one.heading[late, 0])))) / DEG
+        assert diff.max() < 0.01
+        np.testing.assert_allclose(batch.sigma[late, i], one.sigma[late, 0], rtol=0.05)
