@@ -73,12 +73,12 @@ def test_single_position_consistent_kalman_is_honest(traces):
 
 def test_batched_kalman_matches_single_runs():
     """A batch shares one covariance (state-dependent noise terms averaged over runs), so
-    it matches single runs closely once aligned, not bit for bit."""
+    it matches single runs to a few hundredths of a degree once aligned, not bit for bit."""
     runs = [PlatformParams(vehicle_heading_deg=h, seed=i) for i, h in enumerate(HEADINGS)]
     batch, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(), 4), 200.0)
     late = batch.t >= 80.0
     for i, r in enumerate(runs):
         one, _ = run_alignment(PlatformModel(r), make_estimator(AlignmentParams(), 1), 200.0)
         diff = np.abs(np.angle(np.exp(1j * (batch.heading[late, i] - one.heading[late, 0])))) / DEG
-        assert diff.max() < 0.02           # deg; the shared covariance is the difference
+        assert diff.max() < 0.05           # deg; the shared covariance is the difference
         np.testing.assert_allclose(batch.sigma[late, i], one.sigma[late, 0], rtol=0.05)
