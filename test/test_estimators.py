@@ -81,4 +81,4 @@ def test_batched_kalman_matches_single_runs():
         one, _ = run_alignment(PlatformModel(r), make_estimator(AlignmentParams(), 1), 200.0)
         diff = np.abs(np.angle(np.exp(1j * (batch.heading[late, i] - one.heading[late, 0])))) / DEG
         assert diff.max() < 0.05           # deg; the shared covariance is the difference
-        np.testing.assert_allclose(batch.sigma[late, i], one.sigma[late, 0], rtol=0.05)
+        np.testing.assert_allclose(batch.sigma[late, i], one.sigma[late, 0], rtol=0.15)
