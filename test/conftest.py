@@ -63,3 +63,27 @@ def spin_until(executor, predicate, timeout_s, step_s=0.01):
             return False
         executor.spin_once(timeout_sec=step_s)
     return True
+
+
+class MatchedCount:
+    """A ``matched`` event callback: ``count`` is how many peers DDS has matched.
+
+    A peer appears in the graph (``get_subscription_count``) before DDS has matched it,
+    and what is published in between is lost; wait on ``count`` instead.
+    """
+
+    def __init__(self):
+        self.count = 0
+
+    def __call__(self, info):
+        self.count = info.current_count
+
+
+def create_matched_publisher(node, msg_type, topic, qos):
+    """Create a publisher and return ``(publisher, MatchedCount)``."""
+    from rclpy.event_handler import PublisherEventCallbacks
+
+    matched = MatchedCount()
+    pub = node.create_publisher(msg_type, topic, qos,
+                                event_callbacks=PublisherEventCallbacks(matched=matched))
+    return pub, matched
