@@ -1,0 +1,272 @@
+"""Node ``recorder``: record topics into a rosbag2 bag with MCAP storage.
+
+Subscriptions are serialized (``raw=True``): the CDR bytes are written as received,
+stamped with the node's clock (so ``use_sim_time`` stamps them with ``/clock``).  Topics
+are found through the graph API as their publishers appear; each subscription's QoS is
+adapted to the publishers' offers as rosbag2 does (reliable if all offer reliable,
+transient-local if all offer it, so the latched heading topics are recorded too) and
+the offered profiles are stored in the bag.  SIGINT, SIGTERM and rclpy shutdown all
+finalise the bag (summary, footer, ``metadata.yaml``).
+
+Parameters
+----------
+output_dir : str
+    Bag directory to create; default ``bags/rec_YYYYmmdd_HHMMSS`` under the current
+    directory.  An existing directory is never overwritten.
+topics : string array
+    Topics to record; default every topic of the contract (DESIGN.md §4) that appears.
+compression : str
+    MCAP chunk compression: ``none``, ``zstd`` or ``lz4``.
+split_size_mb, split_duration_s : float
+    Start a new file at this size / span of message time; 0 never splits.
+flush_period_s : float
+    Longest time a received message stays in memory (what a SIGKILL can lose).
+discovery_period_s : float
+    How often the graph is searched for topics not yet recorded.
+queue_depth : int
+    Depth of each subscription's history.
+"""
+from __future__ import annotations
+
+import datetime
+import importlib
+import signal
+import threading
+import time
+from pathlib import Path
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+
+from gyrocompass_ros.bag import BagError, BagWriter
+
+CONTRACT_TOPICS = (
+    '/clock',
+    'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
+    'sim/truth/heading', 'sim/truth/gyro_drift',
+    'alignment/heading', 'alignment/heading_deg', 'alignment/gyro_drift',
+    '/diagnostics',
+)
+SIGNAL_POLL_S = 0.1      # longest wait before a SIGINT/SIGTERM is noticed
+DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
+DRAIN_TIMEOUT_S = 1.0    # ... which never lasts longer than this
+
+
+def message_class(msgtype: str):
+    """Import the Python class of a message type such as ``'std_msgs/msg/Float64'``."""
+    package, interface, name = msgtype.split('/')
+    return getattr(importlib.import_module(f'{package}.{interface}'), name)
+
+
+def qos_to_dict(qos: QoSProfile) -> dict:
+    """A QoS profile in rosbag2's metadata form (version 9)."""
+    def duration(d):
+        sec, nsec = divmod(d.nanoseconds, 10**9)
+        return {'sec': sec, 'nsec': nsec}
+    return {
+        'history': qos.history.name.lower(),
+        'depth': qos.depth,
+        'reliability': qos.reliability.name.lower(),
+        'durability': qos.durability.name.lower(),
+        'deadline': duration(qos.deadline),
+        'lifespan': duration(qos.lifespan),
+        'liveliness': qos.liveliness.name.lower(),
+        'liveliness_lease_duration': duration(qos.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': qos.avoid_ros_namespace_conventions,
+    }
+
+
+def adapted_qos(offers, depth: int) -> QoSProfile:
+    """A subscription QoS that matches every offered profile (rosbag2's rule).
+
+    Reliable when all publishers are reliable, transient-local when all are
+    transient-local; otherwise best effort / volatile, which match anything.
+    """
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=(ReliabilityPolicy.RELIABLE
+                     if all(q.reliability == ReliabilityPolicy.RELIABLE for q in offers)
+                     else ReliabilityPolicy.BEST_EFFORT),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL
+                    if all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offers)
+                    else DurabilityPolicy.VOLATILE))
+
+
+def default_output_dir(now: datetime.datetime | None = None) -> Path:
+    """A fresh ``bags/rec_YYYYmmdd_HHMMSS[_N]`` directory name under the cwd."""
+    now = now or datetime.datetime.now()
+    base = Path.cwd() / 'bags' / now.strftime('rec_%Y%m%d_%H%M%S')
+    path, n = base, 1
+    while path.exists():
+        path, n = base.with_name(f'{base.name}_{n}'), n + 1
+    return path
+
+
+class Recorder(Node):
+    """Record topics into a bag; see the module docstring for the parameters.
+
+    Raises
+    ------
+    BagError
+        If the output directory exists or cannot be created, or the compression is
+        unknown.
+    ValueError
+        If a parameter is invalid.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        number = ParameterDescriptor(dynamic_typing=True)   # accept 1 as well as 1.0
+        output_dir = self.declare_parameter('output_dir', '').value
+        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY).value
+        compression = self.declare_parameter('compression', 'none').value
+        split_size_mb = self._number('split_size_mb', 0.0, number)
+        split_duration_s = self._number('split_duration_s', 0.0, number)
+        flush_period_s = self._number('flush_period_s', 0.5, number)
+        discovery_period_s = self._number('discovery_period_s', 0.5, number)
+        self._depth = self.declare_parameter('queue_depth', 1000).value
+        if flush_period_s <= 0 or discovery_period_s <= 0 or self._depth <= 0:
+            raise ValueError('flush_period_s, discovery_period_s and queue_depth must be > 0')
+
+        self.bag_path = Path(output_dir) if output_dir else default_output_dir()
+        self._writer = BagWriter(
+            self.bag_path, compression=compression,
+            split_size_bytes=int(split_size_mb * 1024 * 1024),
+            split_duration_ns=int(split_duration_s * 1e9),
+            flush_interval_s=flush_period_s)
+        self._lock = threading.Lock()
+        self._wanted = {self.resolve_topic_name(t) for t in (topics or CONTRACT_TOPICS)}
+        self._recorded = {}
+        self.context.on_shutdown(self.close)
+        self.create_timer(flush_period_s, self._flush)
+        self._discovery = self.create_timer(discovery_period_s, self._discover)
+        self.get_logger().info(f'recording into {self.bag_path}')
+        self._discover()
+
+    @property
+    def recorded_topics(self) -> list[str]:
+        """Topics subscribed to so far."""
+        return sorted(self._recorded)
+
+    @property
+    def topic_counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        return self._writer.topic_counts
+
+    @property
+    def message_count(self) -> int:
+        """Messages written."""
+        return self._writer.message_count
+
+    def close(self) -> None:
+        """Finalise the bag and log what was recorded; later calls do nothing."""
+        with self._lock:
+            if self._writer.closed:
+                return
+            self._writer.close()
+        counts = ', '.join(f'{t}: {n}' for t, n in self._writer.topic_counts.items())
+        self.get_logger().info(f'bag {self.bag_path} closed, {self._writer.message_count} '
+                               f"messages ({counts or 'no topics'})")
+
+    def _number(self, name, default, descriptor) -> float:
+        value = self.declare_parameter(name, default, descriptor).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"parameter '{name}' = {value!r} refused: must be a number")
+        return float(value)
+
+    def _discover(self) -> None:
+        """Subscribe to the wanted topics that have publishers now."""
+        types = dict(self.get_topic_names_and_types())
+        for topic in sorted(self._wanted - self._recorded.keys()):
+            offers = self.get_publishers_info_by_topic(topic)
+            if topic in types and offers:
+                self._subscribe(topic, types[topic][0], offers)
+        if self._wanted <= self._recorded.keys():
+            self._discovery.cancel()
+
+    def _subscribe(self, topic: str, msgtype: str, offers) -> None:
+        profiles = [o.qos_profile for o in offers]
+        hashes = {str(o.topic_type_hash) for o in offers}
+        type_hash = hashes.pop() if len(hashes) == 1 else ''
+        try:
+            msg_class = message_class(msgtype)
+            with self._lock:
+                if self._writer.closed:
+                    return
+                self._writer.add_topic(
+                    topic, msgtype, offered_qos_profiles=[qos_to_dict(q) for q in profiles],
+                    type_hash=type_hash if type_hash.startswith('RIHS01_') else None)
+        except (ImportError, AttributeError, ValueError, BagError) as exc:
+            self.get_logger().warning(f"not recording '{topic}': {exc}")
+            self._wanted.discard(topic)
+            return
+        self._recorded[topic] = self.create_subscription(
+            msg_class, topic, self._writer_callback(topic),
+            adapted_qos(profiles, self._depth), raw=True)
+        self.get_logger().info(f"recording '{topic}' ({msgtype})")
+
+    def _writer_callback(self, topic: str):
+        clock, write, lock = self.get_clock(), self._writer.write, self._lock
+
+        def on_message(data: bytes, info: dict) -> None:
+            with lock:
+                if not self._writer.closed:
+                    write(topic, clock.now().nanoseconds, data, info['source_timestamp'])
+        return on_message
+
+    def _flush(self) -> None:
+        """Hand buffered messages to the OS even while the topics are quiet."""
+        with self._lock:
+            if not self._writer.closed:
+                self._writer.flush()
+
+
+def _drain(executor, recorder: Recorder) -> None:
+    """Take what the subscriptions still hold: spin until two quiet rounds or a deadline."""
+    deadline = time.monotonic() + DRAIN_TIMEOUT_S
+    quiet = 0
+    while quiet < 2 and time.monotonic() < deadline:
+        before = recorder.message_count
+        executor.spin_once(timeout_sec=DRAIN_QUIET_S)
+        quiet = quiet + 1 if recorder.message_count == before else 0
+
+
+def main(args=None):
+    """Record until SIGINT/SIGTERM or rclpy shutdown, then finalise the bag.
+
+    The signals only stop the spinning (rclpy's own handlers would shut the context
+    down at once): what the subscriptions hold at that moment is still written, then
+    the bag is closed.
+    """
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    recorder = None
+    try:
+        recorder = Recorder()
+        executor = SingleThreadedExecutor()
+        executor.add_node(recorder)
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
+        _drain(executor, recorder)
+    except (BagError, ValueError) as exc:
+        rclpy.logging.get_logger('recorder').error(str(exc))
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if recorder is not None:
+            recorder.close()
+            recorder.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
