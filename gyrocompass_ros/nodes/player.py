@@ -1,0 +1,246 @@
+"""Node ``player``: replay a rosbag2 bag onto its original topics.
+
+Messages are published serialized, exactly as recorded (no decoding), at their
+recorded spacing divided by ``rate``.  Each topic's publisher takes the QoS its
+original publishers offered (reliability and durability; so the heading topics are
+replayed transient-local), with depth 1 for transient-local topics (the latest value,
+as the contract publishes them) and a deep queue otherwise.
+
+Parameters
+----------
+bag : str
+    Bag directory or ``.mcap`` file (required).
+rate : float
+    Playback speed factor; 2.0 plays twice as fast.
+publish_clock : bool
+    Publish ``/clock`` with the bag's time (the recorded ``/clock`` is then not
+    replayed): before each batch of messages, the stamp of its last message, and at
+    ``clock_rate_hz`` in between.
+clock_rate_hz : float
+    Rate of the ``/clock`` messages between bag messages.
+start_offset_s : float
+    Skip this much of the bag's beginning.
+loop : bool
+    Start again at the end instead of stopping.
+topics : string array
+    Replay only these topics (default all).
+wait_for_subscribers : int
+    Hold playback until this many subscriptions, summed over the replayed topics and
+    ``/clock``, are matched (DDS matched events, so nothing is lost to discovery).
+"""
+from __future__ import annotations
+
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+
+from gyrocompass_ros.bag import BagError, BagReader
+from gyrocompass_ros.nodes.recorder import message_class
+
+TICK_S = 0.001
+VOLATILE_DEPTH = 1000
+CLOCK_TOPIC = '/clock'
+CLOCK_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+
+
+def offered_qos(profiles) -> QoSProfile:
+    """The QoS to replay a topic with, from its recorded offered profiles.
+
+    Parameters
+    ----------
+    profiles : list of dict
+        Offered profiles in rosbag2's version-9 form.
+
+    Returns
+    -------
+    QoSProfile
+        Reliable unless every original publisher was best effort; transient-local
+        (depth 1) if they all were, volatile (depth 1000) otherwise.
+    """
+    reliabilities = {p['reliability'] for p in profiles}
+    durabilities = {p['durability'] for p in profiles}
+    transient = durabilities == {'transient_local'}
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=1 if transient else VOLATILE_DEPTH,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if reliabilities == {'best_effort'}
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient
+                    else DurabilityPolicy.VOLATILE))
+
+
+class Player(Node):
+    """Replay a bag; see the module docstring for the parameters.
+
+    The node does its work in a timer, so it runs in any executor next to other
+    nodes.  :attr:`finished` completes when the end of the bag is reached (never
+    with ``loop``).
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read or lacks a requested topic.
+    ValueError
+        If a parameter is invalid.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__('player', **kwargs)
+        number = ParameterDescriptor(dynamic_typing=True)   # accept 1 as well as 1.0
+        bag = self.declare_parameter('bag', '').value
+        self._rate = self._number('rate', 1.0, number)
+        self._publish_clock = self.declare_parameter('publish_clock', False).value
+        clock_rate_hz = self._number('clock_rate_hz', 100.0, number)
+        start_offset_s = self._number('start_offset_s', 0.0, number)
+        self._loop = self.declare_parameter('loop', False).value
+        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY).value
+        self._wait_for = self.declare_parameter('wait_for_subscribers', 0).value
+        if not bag:
+            raise ValueError("parameter 'bag' is required: the bag directory or .mcap file")
+        if self._rate <= 0 or clock_rate_hz <= 0 or start_offset_s < 0:
+            raise ValueError('rate and clock_rate_hz must be > 0, start_offset_s >= 0')
+
+        self._reader = BagReader(bag)
+        available = self._reader.topics
+        wanted = topics or list(available)
+        if missing := [t for t in wanted if t not in available]:
+            self._reader.close()
+            raise BagError(f"{bag}: no topic {', '.join(missing)} in the bag "
+                           f"(it has {', '.join(available)})")
+        if self._publish_clock:
+            wanted = [t for t in wanted if t != CLOCK_TOPIC]
+        self._topics = wanted
+        self._matched = dict.fromkeys(wanted, 0)
+        self._replay_publishers = {t: self._create_replay_publisher(t, available[t])
+                            for t in wanted}
+        self._clock_pub = None
+        if self._publish_clock:
+            self._matched[CLOCK_TOPIC] = 0
+            self._clock_pub = self.create_publisher(
+                ClockMsg, CLOCK_TOPIC, CLOCK_QOS,
+                event_callbacks=PublisherEventCallbacks(matched=self._on_matched(CLOCK_TOPIC)))
+        self._clock_period = 1.0 / clock_rate_hz
+        self._bag_t0 = self._reader.start_ns + int(start_offset_s * 1e9)
+        self.published = 0
+        self.finished = Future()
+        self._messages = None
+        self._next = None
+        self._pass_start = 0
+        self._wall_t0 = 0.0
+        self._last_clock_wall = 0.0
+        self._waiting_logged = False
+        self.create_timer(TICK_S, self._tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def close(self) -> None:
+        """Release the bag."""
+        self._reader.close()
+
+    def wait_for_acks(self, timeout_s: float = 2.0) -> None:
+        """Wait until reliable subscribers have acknowledged everything published."""
+        for pub in self._replay_publishers.values():
+            pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+
+    def _number(self, name, default, descriptor) -> float:
+        value = self.declare_parameter(name, default, descriptor).value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"parameter '{name}' = {value!r} refused: must be a number")
+        return float(value)
+
+    def _on_matched(self, topic):
+        def on_matched(info):
+            self._matched[topic] = info.current_count
+        return on_matched
+
+    def _create_replay_publisher(self, topic, meta):
+        try:
+            msg_class = message_class(meta.msgtype)
+        except (ImportError, AttributeError, ValueError) as exc:
+            raise BagError(f"cannot replay '{topic}': no Python type {meta.msgtype} "
+                           f'({exc})') from None
+        return self.create_publisher(
+            msg_class, topic, offered_qos(meta.offered_qos_profiles),
+            event_callbacks=PublisherEventCallbacks(matched=self._on_matched(topic)))
+
+    def _start(self) -> None:
+        self._messages = self._reader.messages(self._topics, start_ns=self._bag_t0)
+        self._next = next(self._messages, None)
+        self._pass_start = self.published
+        self._wall_t0 = time.monotonic()
+        self.get_logger().info(
+            f'playing {self._reader.path} ({", ".join(self._topics)}) at rate {self._rate:g}')
+
+    def _tick(self) -> None:
+        if self.finished.done():
+            return
+        if self._messages is None:
+            if sum(self._matched.values()) < self._wait_for:
+                if not self._waiting_logged:
+                    self.get_logger().info(f'waiting for {self._wait_for} subscriptions')
+                    self._waiting_logged = True
+                return
+            self._start()
+        now = time.monotonic()
+        playback_ns = self._bag_t0 + int((now - self._wall_t0) * self._rate * 1e9)
+        due = []
+        while self._next is not None and self._next.timestamp_ns <= playback_ns:
+            due.append(self._next)
+            self._next = next(self._messages, None)
+        if self._clock_pub is not None and (
+                due or now - self._last_clock_wall >= self._clock_period):
+            self._publish_clock_at(due[-1].timestamp_ns if due else playback_ns)
+            self._last_clock_wall = now
+        for m in due:
+            self._replay_publishers[m.topic].publish(m.rawdata)
+        self.published += len(due)
+        if self._next is None:
+            self._end_of_bag()
+
+    def _publish_clock_at(self, stamp_ns: int) -> None:
+        msg = ClockMsg()
+        msg.clock.sec, msg.clock.nanosec = divmod(stamp_ns, 10**9)
+        self._clock_pub.publish(msg)
+
+    def _end_of_bag(self) -> None:
+        if self._loop and self.published > self._pass_start:
+            self.get_logger().info(f'end of bag after {self.published} messages; looping')
+            self._start()
+            return
+        self.get_logger().info(f'playback of {self._reader.path} done: '
+                               f'{self.published} messages published')
+        self.finished.set_result(self.published)
+
+
+def main(args=None):
+    """Play the bag until its end (forever with ``loop``) or SIGINT/SIGTERM."""
+    rclpy.init(args=args)
+    player = None
+    try:
+        player = Player()
+        executor = SingleThreadedExecutor()
+        executor.add_node(player)
+        executor.spin_until_future_complete(player.finished)
+        player.wait_for_acks()
+    except (BagError, ValueError) as exc:
+        rclpy.logging.get_logger('player').error(str(exc))
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if player is not None:
+            player.close()
+            player.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
