@@ -86,8 +86,18 @@ def test_sigkill_leaves_a_recoverable_prefix(ros_context, executor, publisher, t
     with pytest.raises(BagError, match='not finalised'):
         BagReader(tmp_path / 'bag')
     report = recover_bag(tmp_path / 'bag')
-    print(f'sent {sent}, {sent_1s_before} 1 s before the kill, recovered {report.message_count}')
-    assert sent_1s_before <= report.message_count <= sent
+    assert sent_1s_before <= report.message_count <= sent, \
+        f'sent {sent}, {sent_1s_before} 1 s before the kill, recovered {report.message_count}'
     with BagReader(report.output) as bag:
         values = [m.vector.x for *_, m in bag.decoded_messages()]
     assert values == [float(i) for i in range(report.message_count)]
+
+
+def test_refuses_an_existing_output_dir_in_one_line(ros_context, tmp_path):
+    (tmp_path / 'bag').mkdir()
+    proc = start_recorder(ros_context, tmp_path / 'bag')
+    output, _ = proc.communicate(timeout=30)
+    assert proc.returncode == 1
+    [line] = output.strip().splitlines()
+    assert 'exists already; not overwriting' in line
+    assert list((tmp_path / 'bag').iterdir()) == []
