@@ -18,7 +18,7 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
-from gyrocompass_ros.bag import BagWriter  # noqa: E402
+from gyrocompass_ros.bag import BagError, BagWriter  # noqa: E402
 from gyrocompass_ros.nodes.player import Player  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -156,6 +156,12 @@ def test_loop_starts_again(ros_context, executor, bag):
     values = [m.vector.x for m in listener.tilt]
     assert values[:2 * N_TILT + 1] == [float(i % N_TILT) for i in range(2 * N_TILT + 1)]
     assert not player.finished.done()
+
+
+def test_unknown_topic_is_refused(ros_context, bag):
+    with pytest.raises(BagError, match='no topic /nope in the bag'):
+        Player(context=ros_context, parameter_overrides=[
+            Parameter('bag', value=str(bag)), Parameter('topics', value=['/nope'])])
 
 
 def run_player(ros_context, *params):

@@ -82,8 +82,15 @@ class Player(Node):
     """Replay a bag; see the module docstring for the parameters.
 
     The node does its work in a timer, so it runs in any executor next to other
-    nodes.  :attr:`finished` completes when the end of the bag is reached (never
-    with ``loop``).
+    nodes.
+
+    Attributes
+    ----------
+    finished : rclpy.task.Future
+        Done, with the number of messages published, at the end of the bag (never
+        with ``loop``).
+    published : int
+        Messages published so far (``/clock`` not counted).
 
     Raises
     ------
@@ -110,18 +117,16 @@ class Player(Node):
             raise ValueError('rate and clock_rate_hz must be > 0, start_offset_s >= 0')
 
         self._reader = BagReader(bag)
-        available = self._reader.topics
-        wanted = topics or list(available)
-        if missing := [t for t in wanted if t not in available]:
+        try:
+            self._topics = self._replayed_topics(topics)
+            self._matched = dict.fromkeys(self._topics, 0)
+            self._replay_publishers = {
+                t: self._create_replay_publisher(t, self._reader.topics[t].msgtype,
+                                                 self._reader.topics[t].offered_qos_profiles)
+                for t in self._topics}
+        except BagError:
             self._reader.close()
-            raise BagError(f"{bag}: no topic {', '.join(missing)} in the bag "
-                           f"(it has {', '.join(available)})")
-        if self._publish_clock:
-            wanted = [t for t in wanted if t != CLOCK_TOPIC]
-        self._topics = wanted
-        self._matched = dict.fromkeys(wanted, 0)
-        self._replay_publishers = {t: self._create_replay_publisher(t, available[t])
-                            for t in wanted}
+            raise
         self._clock_pub = None
         if self._publish_clock:
             self._matched[CLOCK_TOPIC] = 0
@@ -160,14 +165,22 @@ class Player(Node):
             self._matched[topic] = info.current_count
         return on_matched
 
-    def _create_replay_publisher(self, topic, meta):
+    def _replayed_topics(self, requested) -> list[str]:
+        available = self._reader.topics
+        if missing := [t for t in requested or () if t not in available]:
+            raise BagError(f"{self._reader.path}: no topic {', '.join(missing)} in the bag "
+                           f"(it has {', '.join(available)})")
+        return [t for t in requested or available
+                if not (self._publish_clock and t == CLOCK_TOPIC)]
+
+    def _create_replay_publisher(self, topic, msgtype, offered_profiles):
         try:
-            msg_class = message_class(meta.msgtype)
+            msg_class = message_class(msgtype)
         except (ImportError, AttributeError, ValueError) as exc:
-            raise BagError(f"cannot replay '{topic}': no Python type {meta.msgtype} "
+            raise BagError(f"cannot replay '{topic}': no Python type {msgtype} "
                            f'({exc})') from None
         return self.create_publisher(
-            msg_class, topic, offered_qos(meta.offered_qos_profiles),
+            msg_class, topic, offered_qos(offered_profiles),
             event_callbacks=PublisherEventCallbacks(matched=self._on_matched(topic)))
 
     def _start(self) -> None:
