@@ -53,12 +53,15 @@ def test_double_gyrocompassing_paper_case(traces):
 
 
 def test_two_position_kalman_beats_double(traces):
+    """<= 0.1 deg from 2 min on (to 5 min; later the random drift wanders, and so does the
+    error, inside its growing sigma), within 3 sigma throughout, and far sooner than double."""
     tr, _ = traces['kalman_two_position']
-    err = np.abs(tr.error) / DEG
-    after_2min = err[tr.t >= 120.0]
-    assert np.all(after_2min <= 0.12)                    # deg, all headings, to 15 min
-    assert np.all(np.abs(tr.error[tr.t >= 120.0]) <= 3 * tr.sigma[tr.t >= 120.0])
-    assert np.all(err[tr.t == 120.0] < np.abs(traces['double'][0].error[-1]) / DEG + 0.05)
+    window = (tr.t >= 120.0) & (tr.t <= 300.0)
+    assert np.all(np.abs(tr.error[window]) <= 0.1 * DEG)
+    late = tr.t >= 60.0
+    assert np.all(np.abs(tr.error[late]) <= 3 * tr.sigma[late])
+    double, _ = traces['double']
+    assert np.all(np.isnan(double.heading[tr.t <= 300.0]))    # double has no answer yet
 
 
 def test_single_position_consistent_kalman_is_honest(traces):
@@ -71,14 +74,13 @@ def test_single_position_consistent_kalman_is_honest(traces):
     assert np.all(np.abs(tr.error[late]) <= 3 * tr.sigma[late])
 
 
-def test_batched_kalman_matches_single_runs():
-    """A batch shares one covariance (state-dependent noise terms averaged over runs), so
-    it matches single runs to a few hundredths of a degree once aligned, not bit for bit."""
+@pytest.mark.parametrize('method', ['kalman_two_position', 'kalman', 'double'])
+def test_batch_equals_single_runs(method):
+    """Every run has its own covariance: run i of a batch is the single run, to rounding."""
     runs = [PlatformParams(vehicle_heading_deg=h, seed=i) for i, h in enumerate(HEADINGS)]
-    batch, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(), 4), 200.0)
-    late = batch.t >= 80.0
+    p = AlignmentParams(position1_time_s=60.0, position2_time_s=60.0)
+    batch, _ = run_alignment(PlatformModel(runs), make_estimator(p, 4, method), 200.0)
     for i, r in enumerate(runs):
-        one, _ = run_alignment(PlatformModel(r), make_estimator(AlignmentParams(), 1), 200.0)
-        diff = np.abs(np.angle(np.exp(1j * (batch.heading[late, i] - one.heading[late, 0])))) / DEG
-        assert diff.max() < 0.05           # deg; the shared covariance is the difference
-        np.testing.assert_allclose(batch.sigma[late, i], one.sigma[late, 0], rtol=0.15)
+        one, _ = run_alignment(PlatformModel(r), make_estimator(p, 1, method), 200.0)
+        np.testing.assert_allclose(batch.heading[:, i], one.heading[:, 0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(batch.sigma[:, i], one.sigma[:, 0], rtol=1e-9)

@@ -19,17 +19,14 @@ horizontal drift estimates.  The vehicle heading follows from the gimbal reading
   variant ``consistent`` or ``paper``; with ``two_position=True`` it runs through a
   180 deg turn with the turn in the model, which makes every state observable.
 
-The Kalman filters of a batch share one covariance (the runs share the filter model
-and the measurement schedule); filterpy's ``predict``/``update`` propagate it and
-give the gain, which is applied to every run's state.  With ``B = 1`` this is the
-ordinary filter.
+Every run of a batch has its own covariance (``core.kalman_batch``: filterpy's
+predict/update equations over a run axis), so run ``i`` of a batch is the single run
+with the same readings.
 """
 from __future__ import annotations
 
 import numpy as np
-from filterpy.kalman import predict as kf_predict
-from filterpy.kalman import update as kf_update
-
+from . import kalman_batch as kb
 from . import kalman_model as km
 from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams
 from .platform import turn_steps
@@ -240,7 +237,7 @@ class DoubleGyrocompass(Estimator):
 
 
 class KalmanEstimator(Estimator):
-    """The 10-state Kalman estimator of eq. 2, single- or two-position.
+    """The Kalman estimator of eq. 2, single- or two-position, one covariance per run.
 
     Parameters
     ----------
@@ -249,6 +246,25 @@ class KalmanEstimator(Estimator):
     variant : {'consistent', 'paper'}
     two_position : bool
         Run through a 180 deg turn at ``index_time_s`` (consistent model only).
+
+    Notes
+    -----
+    The single-position filters have the 10 states of eq. 2.  The two-position filter
+    adds four, each because the turn makes it matter:
+
+    * the accelerometer biases ``b``: a turn rotates the tilt but not the body-fixed
+      bias, so without them the ``2 b`` step at a 180 deg turn is unexplained (~1 deg);
+    * the servo error ``delta`` of the turn (prior: uniform within the indexing error):
+      the platform stops at ``180 deg + delta`` while the angle sensor reads 180 deg;
+      it enters as an uncertain extra rotation at the end of the turn, and the heading
+      subtracts it from the reading;
+    * the azimuth drift ``e_z``: the platform follows the azimuth loop, which turns it at
+      ``-(reading - command) / tau - e_z`` (the residual of the vehicle swing, seen in
+      the gimbal reading, less the drift the loop balances).  With the paper's 2 deg
+      tilt that small motion rotates the tilt enough to matter.
+
+    The state-dependent terms (the rotation's effect on the state) are linearised at
+    the estimate, as in an extended filter.
     """
 
     name = 'kalman'
@@ -261,32 +277,35 @@ class KalmanEstimator(Estimator):
             raise ValueError('the two-position filter needs the consistent model')
         self.needs_index = two_position
         self.name = 'kalman_two_position' if two_position else f'kalman_{self.variant}'
-        self.F, self.Q = km.transition(p, self.variant)
+        self.n = km.N_TWO_POSITION if two_position else km.N_STATE
+        self.F, self.Q = km.transition(p, self.variant, n=self.n)
         if two_position:
-            self.F, self.Q = km.transition(p, 'consistent', accel_bias=True)
             rate = np.pi / (turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s)
-            self.F_turn = {s: km.transition(p, 'consistent', s * rate, accel_bias=True) for s in (-1, 1)}
-        self.n = self.F.shape[0]
-        self.H = km.measurement_matrix(self.n)
+            self.F_turn = {s: km.transition(p, 'consistent', s * rate, n=self.n) for s in (-1, 1)}
+            self.D = km.rotation_derivative(p.k_n_m_s, self.n)
+            self.follow_loop = p.azimuth_stabilisation_tau_s > 0
         self.Rm = km.measurement_noise(p)
         super().__init__(p, batch)
 
     def reset(self):
         super().reset()
         self._command = 0.0
-        self.x = None      # (n, B) states of all runs
-        self.P = None      # (10, 10) shared covariance
+        self._gimbal = None
+        self._w_prev = None
+        self.x = None      # (B, n) states
+        self.P = None      # (B, n, n) covariances
 
     def _init(self, tilt, velocity):
         p = self.p
-        self.x = np.zeros((self.n, self.B))
-        self.x[0:2] = np.asarray(tilt, float).T
-        self.x[2:4] = np.asarray(velocity, float).T
         drift = p.drift_prior_deg_h * DEG / 3600.0
         gm = p.random_drift_sigma_deg_h * DEG / 3600.0
         sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [self.u_N] * 2 + [drift] * 2 + [gm] * 2
-        sd += [p.accel_bias_prior_g] * 2 if self.n == km.N_BIAS_STATE else []
-        self.P = np.diag(np.square(sd))
+        if self.two_position:
+            sd += [p.accel_bias_prior_g] * 2 + [2 * self.index_sigma, max(p.azimuth_drift_deg_h, 1e-6) * DEG / 3600]
+        self.x = np.zeros((self.B, self.n))
+        self.x[:, 0:2] = tilt
+        self.x[:, 2:4] = velocity
+        self.P = np.broadcast_to(np.diag(np.square(sd)), (self.B, self.n, self.n)).copy()
 
     def wants_index(self) -> bool:
         if self.two_position and not self.index_requested and self.elapsed >= self.p.index_time_s:
@@ -295,63 +314,82 @@ class KalmanEstimator(Estimator):
         return False
 
     def update(self, t, tilt, velocity, gimbal_angle, gimbal_rate):
+        tilt = np.asarray(tilt, float)
+        velocity = np.asarray(velocity, float)
+        gimbal_angle = np.asarray(gimbal_angle, float)
         if self.t0 is None:
             self.t0 = self.t = t
             self._init(tilt, velocity)
             self.phase = 'position1'
         else:
-            # predict from the previous sample, with the platform rate of that step
             self.t = t
-            rate = self._track_turn(gimbal_rate) if self.two_position else 0.0
-            F, Q = self.F_turn[int(np.sign(rate))] if rate else (self.F, self.Q)
-            command = self.turn_sign * self.turn_angle        # nominal gimbal angle now
-            if self.two_position and self.p.azimuth_stabilisation_tau_s > 0:
-                # the azimuth loop turns the platform towards the commanded gimbal angle at
-                # -(reading - command) / tau (the residual of the vehicle swing), which
-                # rotates the tilt (and, through k_n, steps V): over the step, the trapezoid
-                # of the two readings, known to the change of the rate.  The Earth-rate
-                # states are left alone: the loop's mean rate is the unknown azimuth drift
-                # it balances, so integrating it would walk the heading; the residual
-                # azimuth jitter enters the heading sigma instead.
-                w0 = self._azimuth_rate(self._gimbal, self._command)
-                w1 = self._azimuth_rate(gimbal_angle, command)
-                h = self.p.step_s
-                F = km.rotation((w0 + w1) / 2 * h, self.p.k_n_m_s, self.n, tilt_only=True) @ F
-                dQ = km.rotation_uncertainty(self.x, 0.0, abs(w1 - w0) * h / 2, self.p.k_n_m_s)
-                dQ[4:6, :] = dQ[:, 4:6] = 0.0
-                Q = Q + dQ
-            self._command = command
-            self.x = F @ self.x
-            _, self.P = kf_predict(np.zeros((self.n, 1)), self.P, F, Q)
-            if rate and self.turn_angle >= np.pi - 1e-9:
-                # the servo stops within the indexing error of the nominal 180 deg
-                self.P = self.P + km.rotation_uncertainty(self.x, 0.0, 2 * self.index_sigma, self.p.k_n_m_s)
-            if self.phase == 'turning' and self.turn_ended is not None:
-                self.phase = 'position2'
-        self._gimbal = np.asarray(gimbal_angle, float)
-        z = np.vstack([np.asarray(tilt, float).T, np.asarray(velocity, float).T])   # (4, B)
-        _, self.P, _, K, _, _ = kf_update(np.zeros((self.n, 1)), self.P, np.zeros((km.N_MEAS, 1)),
-                                          self.Rm, self.H, return_all=True)
-        self.x = self.x + K @ (z - self.H @ self.x)
+            self._predict(gimbal_angle, gimbal_rate)
+        self._gimbal = gimbal_angle
+        z = np.concatenate([tilt, velocity], axis=1)
+        self.x, self.P, _, _ = kb.update_direct(self.x, self.P, z, self.Rm)
         self._publish_estimate()
 
-    def _azimuth_rate(self, gimbal_angle, command: float) -> float:
-        """Platform azimuth rate from the azimuth loop: -(gimbal - commanded) / tau."""
-        error = wrap_pi(np.asarray(gimbal_angle, float) - command)
-        return float(np.mean(error)) / -self.p.azimuth_stabilisation_tau_s
+    def _predict(self, gimbal_angle, gimbal_rate):
+        """Propagate from the previous sample with the model the platform followed."""
+        if not self.two_position:
+            self.x, self.P = kb.predict(self.x, self.P, self.F, self.Q)
+            return
+        rate = self._track_turn(gimbal_rate)
+        F, Q = self.F_turn[int(np.sign(rate))] if rate else (self.F, self.Q)
+        command = self.turn_sign * self.turn_angle            # nominal gimbal angle now
+        x = self.x
+        DF = self.D @ F
+        DFx = np.einsum('ij,bj->bi', DF, x)                          # d x' / d angle
+        a = np.zeros(self.B)                                         # extra rotation [rad]
+        cols = {}
+        if rate:
+            # the servo's error: the turn is 180 deg + delta at a constant rate
+            a += x[:, km.I_DELTA] / self.n_turn
+            cols[km.I_DELTA] = DFx / self.n_turn
+        if self.follow_loop:
+            # rotation over the step: trapezoid of the loop rate at the two readings, less
+            # the azimuth drift (a state) and the tilt's coupling into the azimuth channel
+            w0 = self._loop_rate(self._gimbal, self._command)
+            w1 = self._loop_rate(gimbal_angle, command)
+            wm = w0 if self._w_prev is None else self._w_prev
+            self._w_prev = w0
+            h = self.p.step_s
+            coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
+            a += ((w0 + w1) / 2 - x[:, km.I_EZ] - coupling) * h
+            cols[km.I_EZ] = -h * DFx
+            # the trapezoid's error, h^3 w'' / 12, from the rate's second difference
+            doubt = (np.abs(w1 - 2 * w0 + wm) * h / 12)[:, None, None]
+            Q = Q + doubt ** 2 * DFx[:, :, None] * DFx[:, None, :]
+        Fb = F + a[:, None, None] * DF
+        for i, col in cols.items():
+            Fb[:, :, i] += col
+        self.x = np.einsum('ij,bj->bi', F, x) + a[:, None] * DFx
+        self.P = Fb @ self.P @ np.swapaxes(Fb, -1, -2) + Q
+        self._command = command
+        if self.phase == 'turning' and self.turn_ended is not None:
+            self.phase = 'position2'
+
+    def _loop_rate(self, gimbal_angle, command: float) -> np.ndarray:
+        """Platform azimuth rate the azimuth loop commands: -(gimbal - command) / tau."""
+        return wrap_pi(gimbal_angle - command) / -self.p.azimuth_stabilisation_tau_s
 
     def _publish_estimate(self):
-        u_xi, u_eta = self.x[4], self.x[5]
-        self.platform_azimuth = np.arctan2(-u_xi, u_eta)
+        x = self.x
+        u_xi, u_eta = x[:, 4], x[:, 5]
+        # the angle sensor reads the nominal turn: heading = azimuth - reading - delta
+        delta = x[:, km.I_DELTA] if self.two_position else 0.0
+        self.platform_azimuth = np.arctan2(-u_xi, u_eta) - delta
         r2 = np.maximum(u_xi ** 2 + u_eta ** 2, (1e-3 * self.u_N) ** 2)   # no estimate yet: sigma huge
-        J = np.stack([-u_eta / r2, u_xi / r2])                     # d chi / d (u_xi, u_eta), (2, B)
-        Pu = self.P[4:6, 4:6]
-        var = np.einsum('ib,ij,jb->b', J, Pu, J)
-        if self.two_position and self.turn_started is not None:
-            var = var + self.index_sigma ** 2                      # the turn's unknown servo error
-        self.azimuth_sigma = np.sqrt(var + self.jitter ** 2)
-        self.drift = self.x[6:8].T.copy()
-        self.drift_sigma = np.broadcast_to(np.sqrt(np.diag(self.P)[6:8]), (self.B, 2)).copy()
+        J = np.zeros((self.B, self.n))
+        J[:, 4] = -u_eta / r2
+        J[:, 5] = u_xi / r2
+        if self.two_position:
+            J[:, km.I_DELTA] = -1.0
+        var = np.einsum('bi,bij,bj->b', J, self.P, J)
+        jitter = 0.0 if self.two_position and self.follow_loop else self.jitter
+        self.azimuth_sigma = np.sqrt(var + jitter ** 2)
+        self.drift = x[:, 6:8].copy()
+        self.drift_sigma = np.sqrt(np.diagonal(self.P, axis1=1, axis2=2)[:, 6:8])
         if self.elapsed <= self.p.duration_s:
             self._mark_aligned()
 

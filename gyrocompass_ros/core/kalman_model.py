@@ -28,10 +28,13 @@ from scipy.linalg import expm
 from .params import AlignmentParams, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 N_STATE = 10          # the states of eq. 2
-N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y (two-position filter)
+N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y
+N_TWO_POSITION = 14   # ... and the turn's servo error delta and the azimuth drift e_z
+I_DELTA, I_EZ = 12, 13
 N_MEAS = 4
 STATE_NAMES = ('alpha_x', 'alpha_y', 'V_x', 'V_y', 'u_xi', 'u_eta',
-               'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y', 'accel_bias_x', 'accel_bias_y')
+               'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y', 'accel_bias_x', 'accel_bias_y',
+               'turn_error', 'azimuth_drift')
 
 
 def measurement_matrix(n: int = N_STATE) -> np.ndarray:
@@ -45,7 +48,7 @@ H = measurement_matrix()
 
 
 def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: float = 0.0,
-                 accel_bias: bool = False) -> np.ndarray:
+                 accel_bias: bool = False, n: int | None = None) -> np.ndarray:
     """Continuous state matrix ``A`` (10 x 10, or 12 x 12 with ``accel_bias``) of eq. 2.
 
     With ``accel_bias`` the tilt states are the accelerometer angles as *measured*,
@@ -68,7 +71,7 @@ def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: floa
     uz = EARTH_RATE * np.sin(p.latitude_deg * DEG)
     ku, kn, mu = p.k_u, p.k_n_m_s, p.random_drift_mu_per_s
     w = chi_rate
-    n = N_BIAS_STATE if accel_bias else N_STATE
+    n = n or (N_BIAS_STATE if accel_bias else N_STATE)
     A = np.zeros((n, n))
     # alpha_x' = -Vy/R + uz ay - u_xi + ebar_x + etil_x   (- w ay while turning)
     A[0, [1, 3, 4, 6, 8]] = [uz, -1.0 / R, -1.0, 1.0, 1.0]
@@ -100,17 +103,19 @@ def state_matrix(p: AlignmentParams, variant: str = 'consistent', chi_rate: floa
 def process_noise_density(p: AlignmentParams, n: int = N_STATE) -> np.ndarray:
     """Continuous white-noise intensity ``G Qc G^T`` (10 x 10) of the consistent model.
 
-    The Gauss-Markov drift gets ``2 mu sigma^2``; the Earth-rate components a small
-    random walk standing for the uncompensated azimuth drift (the platform azimuth,
-    hence ``u`` in platform axes, wanders at up to ``azimuth_drift_deg_h``; the
-    intensity makes the walk reach that rate's effect after ``duration_s``).
+    The Gauss-Markov drift gets ``2 mu sigma^2``.  Without an azimuth-drift state
+    (``n < 14``) the Earth-rate components get a small random walk standing for the
+    uncompensated azimuth drift (the platform azimuth, hence ``u`` in platform axes,
+    wanders at up to ``azimuth_drift_deg_h``; the intensity makes the walk reach that
+    rate's effect after ``duration_s``).
     """
     sigma = p.random_drift_sigma_deg_h * DEG / 3600.0
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
     wz = p.azimuth_drift_deg_h * DEG / 3600.0
     Qc = np.zeros((n, n))
     Qc[8, 8] = Qc[9, 9] = 2.0 * p.random_drift_mu_per_s * sigma ** 2
-    Qc[4, 4] = Qc[5, 5] = (u_n * wz) ** 2 * p.duration_s
+    if n < N_TWO_POSITION:          # the two-position filter has the azimuth drift as a state
+        Qc[4, 4] = Qc[5, 5] = (u_n * wz) ** 2 * p.duration_s
     return Qc
 
 
@@ -128,13 +133,14 @@ def discretise(A: np.ndarray, Qc: np.ndarray, h: float) -> tuple[np.ndarray, np.
 
 
 def transition(p: AlignmentParams, variant: str, chi_rate: float = 0.0,
-               accel_bias: bool = False) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete ``(F, Q)`` for one step ``h`` of the given variant.
+               n: int = N_STATE) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete ``(F, Q)`` for one step ``h`` of the given variant and state size.
 
     ``consistent``: ``F = expm(A h)``, ``Q`` from the process-noise intensity.
-    ``paper``: ``F = I + A h`` and ``Q = I``, as printed.
+    ``paper``: ``F = I + A h`` and ``Q = I``, as printed.  ``n = 12`` or ``14`` adds
+    the accelerometer biases (and the turn error and azimuth drift, constant states).
     """
-    A = state_matrix(p, variant, chi_rate, accel_bias)
+    A = state_matrix(p, variant, chi_rate, accel_bias=n >= N_BIAS_STATE, n=n)
     if variant == 'paper':
         return np.eye(N_STATE) + A * p.step_s, np.eye(N_STATE)
     return discretise(A, process_noise_density(p, A.shape[0]), p.step_s)
@@ -161,11 +167,26 @@ def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE, tilt_only: bool =
         T[4:6, 4:6] = Rot
     D = np.zeros((2, n))                     # change of the true tilt, in terms of x
     D[:, 0:2] = Rot - np.eye(2)
-    if n == N_BIAS_STATE:
+    if n >= N_BIAS_STATE:
         D[:, 10:12] = np.eye(2) - Rot
     T[0:2] += D
     T[2] += -k_n * D[1]
     T[3] += k_n * D[0]
+    return T
+
+
+def rotation_derivative(k_n: float, n: int) -> np.ndarray:
+    """``d rotation(angle) / d angle`` at 0: the state change per radian of platform turn."""
+    T = np.zeros((n, n))
+    T[0, [1]] = -1.0
+    T[1, [0]] = 1.0
+    if n >= N_BIAS_STATE:
+        T[0, 11] = 1.0
+        T[1, 10] = -1.0
+    T[4, 5] = -1.0
+    T[5, 4] = 1.0
+    T[2] = -k_n * T[1]
+    T[3] = k_n * T[0]
     return T
 
 
