@@ -8,6 +8,7 @@ never with sleeps.
 """
 import os
 import time
+import uuid
 
 import pytest
 
@@ -87,3 +88,16 @@ def create_matched_publisher(node, msg_type, topic, qos):
     pub = node.create_publisher(msg_type, topic, qos,
                                 event_callbacks=PublisherEventCallbacks(matched=matched))
     return pub, matched
+
+
+@pytest.fixture
+def private_ns():
+    """Node keyword arguments for a namespace of the test's own.
+
+    Concurrent test runs can share a domain id; a namespace per test keeps their
+    traffic apart.  The contract's absolute topics (``/clock``, ``/diagnostics``) are
+    remapped into the namespace too.
+    """
+    ns = f'/test_{uuid.uuid4().hex[:12]}'
+    return dict(namespace=ns, cli_args=['--ros-args', '-r', f'/clock:={ns}/clock',
+                                        '-r', f'/diagnostics:={ns}/diagnostics'])

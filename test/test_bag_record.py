@@ -26,13 +26,14 @@ from gyrocompass_ros.nodes.recorder import Recorder  # noqa: E402
 SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
-# topic -> (type, QoS, publish every n-th round)
+# contract topic -> (type, QoS, publish every n-th round); the nodes of a test share a
+# private namespace (conftest.private_ns), so the bag has e.g. /test_1a2b/platform/tilt.
 TOPICS = {
-    '/platform/tilt': (Vector3Stamped, SENSOR_QOS, 1),
-    '/platform/integrator_velocity': (Vector3Stamped, SENSOR_QOS, 1),
-    '/platform/gimbal': (JointState, SENSOR_QOS, 2),
-    '/alignment/heading': (Imu, LATCHED_QOS, 5),
-    '/alignment/heading_deg': (Float64, LATCHED_QOS, 5),
+    'platform/tilt': (Vector3Stamped, SENSOR_QOS, 1),
+    'platform/integrator_velocity': (Vector3Stamped, SENSOR_QOS, 1),
+    'platform/gimbal': (JointState, SENSOR_QOS, 2),
+    'alignment/heading': (Imu, LATCHED_QOS, 5),
+    'alignment/heading_deg': (Float64, LATCHED_QOS, 5),
     '/diagnostics': (DiagnosticArray, SENSOR_QOS, 10),
 }
 T0_NS = 1_700_000_000 * 10**9
@@ -73,13 +74,14 @@ def expected_indices(topic, rounds):
 class ContractPublisher(Node):
     """Publishes the contract topics with the contract's QoS and known contents."""
 
-    def __init__(self, context, topics=TOPICS):
-        super().__init__('contract_publisher', context=context)
+    def __init__(self, context, names, topics=TOPICS):
+        super().__init__('contract_publisher', context=context, **names)
         self.pubs, self.matched = {}, {}
         for topic in topics:
             kind, qos, _ = TOPICS[topic]
             self.pubs[topic], self.matched[topic] = create_matched_publisher(
                 self, kind, topic, qos)
+        self.full_names = {t: self.resolve_topic_name(t) for t in topics}
 
     def all_matched(self):
         return all(m.count >= 1 for m in self.matched.values())
@@ -93,16 +95,21 @@ class ContractPublisher(Node):
         return n
 
 
-def record(ros_context, executor, out, rounds, topics=TOPICS, **params):
-    """Record `rounds` rounds of the contract topics through a Recorder; return it."""
-    source = ContractPublisher(ros_context, topics)
+def record(ros_context, executor, names, out, rounds, topics=TOPICS, **params):
+    """Record `rounds` rounds of the contract topics through a Recorder.
+
+    Returns the recorder and the publisher node, whose ``full_names`` maps each
+    contract topic to its name in the bag.
+    """
+    source = ContractPublisher(ros_context, names, topics)
     overrides = [Parameter('output_dir', value=str(out))]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
-    recorder = Recorder(context=ros_context, parameter_overrides=overrides)
+    recorder = Recorder(context=ros_context, parameter_overrides=overrides, **names)
     executor.add_node(source)
     executor.add_node(recorder)
-    assert spin_until(executor, lambda: set(recorder.recorded_topics) >= set(topics)
-                      and source.all_matched(), 15), recorder.recorded_topics
+    assert spin_until(executor, lambda: set(recorder.recorded_topics)
+                      >= set(source.full_names.values()) and source.all_matched(), 15), \
+        recorder.recorded_topics
     published = 0
     for i in range(rounds):
         published += source.publish_round(i)
@@ -114,41 +121,47 @@ def record(ros_context, executor, out, rounds, topics=TOPICS, **params):
 
 
 @pytest.fixture
-def contract_bag(ros_context, executor, tmp_path):
-    """A bag of 200 rounds (600 messages) recorded without compression."""
-    recorder, source = record(ros_context, executor, tmp_path / 'bag', 200)
-    hashes = {t: str(source.get_publishers_info_by_topic(t)[0].topic_type_hash)
+def contract_bag(ros_context, executor, private_ns, tmp_path):
+    """A bag of 200 rounds (600 messages) recorded without compression.
+
+    Returns its path, the recorder, the bag name of each contract topic and the type
+    hash its publisher announced.
+    """
+    recorder, source = record(ros_context, executor, private_ns, tmp_path / 'bag', 200)
+    names = source.full_names
+    hashes = {t: str(source.get_publishers_info_by_topic(names[t])[0].topic_type_hash)
               for t in TOPICS}
-    return tmp_path / 'bag', recorder, hashes
+    return tmp_path / 'bag', recorder, names, hashes
 
 
 def test_rosbags_reads_back_every_message(contract_bag):
-    path, recorder, _ = contract_bag
+    path, recorder, names, _ = contract_bag
+    contract = {full: t for t, full in names.items()}
     with BagReader(path) as bag:
         assert bag.message_count == recorder.message_count == 600
-        assert {t: m.message_count for t, m in bag.topics.items()} == \
+        assert {contract[t]: m.message_count for t, m in bag.topics.items()} == \
             {t: len(expected_indices(t, 200)) for t in TOPICS}
-        assert bag.topics['/platform/gimbal'].msgtype == 'sensor_msgs/msg/JointState'
+        assert bag.topics[names['platform/gimbal']].msgtype == 'sensor_msgs/msg/JointState'
         got = {t: [] for t in TOPICS}
         times = [m.timestamp_ns for m in bag.messages()]
         for topic, msgtype, t_ns, msg in bag.decoded_messages():
-            got[topic].append(msg)
+            got[contract[topic]].append(msg)
     assert times == sorted(times) and bag.start_ns == times[0] and bag.end_ns == times[-1]
-    tilt = got['/platform/tilt']
+    tilt = got['platform/tilt']
     assert [m.vector.x for m in tilt] == [float(i) for i in range(200)]
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in tilt] == \
         [stamp_ns(i) for i in range(200)]
-    assert [m.vector.x for m in got['/platform/integrator_velocity']] == \
+    assert [m.vector.x for m in got['platform/integrator_velocity']] == \
         [-float(i) for i in range(200)]
-    assert [m.position[0] for m in got['/platform/gimbal']] == \
-        pytest.approx([0.001 * i for i in expected_indices('/platform/gimbal', 200)])
-    assert [m.data for m in got['/alignment/heading_deg']] == \
-        [0.5 * i for i in expected_indices('/alignment/heading_deg', 200)]
+    assert [m.position[0] for m in got['platform/gimbal']] == \
+        pytest.approx([0.001 * i for i in expected_indices('platform/gimbal', 200)])
+    assert [m.data for m in got['alignment/heading_deg']] == \
+        [0.5 * i for i in expected_indices('alignment/heading_deg', 200)]
     assert got['/diagnostics'][-1].status[0].message == 'round 190'
 
 
 def test_mcap_reader_agrees_with_rosbags(contract_bag):
-    path, _, _ = contract_bag
+    path, _, names, _ = contract_bag
     with BagReader(path) as bag:
         via_rosbags = [(m.topic, m.timestamp_ns, m.rawdata) for m in bag.messages()]
     via_mcap = []
@@ -160,7 +173,7 @@ def test_mcap_reader_agrees_with_rosbags(contract_bag):
                     log_time_order=True):
                 assert schema.encoding == 'ros2msg' and channel.message_encoding == 'cdr'
                 via_mcap.append((channel.topic, message.log_time, message.data))
-                if channel.topic == '/platform/tilt':
+                if channel.topic == names['platform/tilt']:
                     i = round(decoded.vector.x)
                     assert decoded.header.stamp.sec * 10**9 + decoded.header.stamp.nanosec \
                         == stamp_ns(i) and decoded.vector.y == 2.0 * i
@@ -168,15 +181,15 @@ def test_mcap_reader_agrees_with_rosbags(contract_bag):
 
 
 def test_metadata_yaml_is_rosbag2_version_9(contract_bag):
-    path, _, hashes = contract_bag
+    path, _, names, hashes = contract_bag
     info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
     assert info['relative_file_paths'] == ['bag_0.mcap'] == [f['path'] for f in info['files']]
     assert info['message_count'] == 600 == info['files'][0]['message_count']
     topics = {t['topic_metadata']['name']: t for t in info['topics_with_message_count']}
-    assert set(topics) == set(TOPICS)
-    for name, entry in topics.items():
-        meta = entry['topic_metadata']
+    assert set(topics) == set(names.values())
+    for name, full in names.items():
+        meta = topics[full]['topic_metadata']
         assert meta['serialization_format'] == 'cdr'
         assert meta['type_description_hash'] == hashes[name]
         assert meta['type_description_hash'].startswith('RIHS01_')
@@ -195,11 +208,11 @@ def test_metadata_yaml_is_rosbag2_version_9(contract_bag):
 
 
 def test_latched_topic_published_before_recording_is_recorded(ros_context, executor,
-                                                              tmp_path):
-    source = ContractPublisher(ros_context, ['/alignment/heading_deg'])
+                                                              private_ns, tmp_path):
+    source = ContractPublisher(ros_context, private_ns, ['alignment/heading_deg'])
     source.publish_round(0)
     recorder = Recorder(context=ros_context, parameter_overrides=[
-        Parameter('output_dir', value=str(tmp_path / 'bag'))])
+        Parameter('output_dir', value=str(tmp_path / 'bag'))], **private_ns)
     executor.add_node(source)
     executor.add_node(recorder)
     assert spin_until(executor, lambda: recorder.message_count == 1, 15)
@@ -210,19 +223,23 @@ def test_latched_topic_published_before_recording_is_recorded(ros_context, execu
 
 
 @pytest.mark.parametrize('compression', ['zstd', 'lz4'])
-def test_compressed_chunks_round_trip(ros_context, executor, tmp_path, compression):
-    record(ros_context, executor, tmp_path / 'bag', 100, compression=compression)
+def test_compressed_chunks_round_trip(ros_context, executor, private_ns, tmp_path,
+                                      compression):
+    _, source = record(ros_context, executor, private_ns, tmp_path / 'bag', 100,
+                       compression=compression)
     with open(tmp_path / 'bag' / 'bag_0.mcap', 'rb') as f:
         chunks = make_reader(f).get_summary().chunk_indexes
     assert chunks and {c.compression for c in chunks} == {compression}
     assert sum(c.compressed_size for c in chunks) < sum(c.uncompressed_size for c in chunks)
     with BagReader(tmp_path / 'bag') as bag:
-        tilt = [m.vector.x for *_, m in bag.decoded_messages(['/platform/tilt'])]
+        tilt = [m.vector.x for *_, m in
+                bag.decoded_messages([source.full_names['platform/tilt']])]
     assert tilt == [float(i) for i in range(100)]
 
 
-def test_split_by_size_lists_every_file(ros_context, executor, tmp_path):
-    record(ros_context, executor, tmp_path / 'bag', 300, split_size_mb=0.01)
+def test_split_by_size_lists_every_file(ros_context, executor, private_ns, tmp_path):
+    _, source = record(ros_context, executor, private_ns, tmp_path / 'bag', 300,
+                       split_size_mb=0.01)
     path = tmp_path / 'bag'
     info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     files = sorted(p.name for p in path.glob('*.mcap'))
@@ -235,23 +252,24 @@ def test_split_by_size_lists_every_file(ros_context, executor, tmp_path):
                + earlier['duration']['nanoseconds'])
         assert end <= later['starting_time']['nanoseconds_since_epoch']
     with BagReader(path) as bag:
-        tilt = [m.vector.x for *_, m in bag.decoded_messages(['/platform/tilt'])]
+        tilt = [m.vector.x for *_, m in
+                bag.decoded_messages([source.full_names['platform/tilt']])]
     assert tilt == [float(i) for i in range(300)]
 
 
-def test_recorder_stamps_with_sim_time(ros_context, executor, tmp_path):
-    clock_node = Node('clock_source', context=ros_context)
+def test_recorder_stamps_with_sim_time(ros_context, executor, private_ns, tmp_path):
+    clock_node = Node('clock_source', context=ros_context, **private_ns)
     clock_pub, clock_matched = create_matched_publisher(clock_node, Clock, '/clock', 10)
-    source = ContractPublisher(ros_context, ['/platform/tilt'])
+    source = ContractPublisher(ros_context, private_ns, ['platform/tilt'])
     recorder = Recorder(context=ros_context, parameter_overrides=[
         Parameter('output_dir', value=str(tmp_path / 'bag')),
         Parameter('topics', value=['platform/tilt']),
-        Parameter('use_sim_time', value=True)])
+        Parameter('use_sim_time', value=True)], **private_ns)
     for node in (clock_node, source, recorder):
         executor.add_node(node)
     assert spin_until(executor, lambda: clock_matched.count >= 1 and source.all_matched(), 15)
     for i in range(5):
-        clock_pub.publish(Clock(clock=make_message('/platform/tilt', 100 * i).header.stamp))
+        clock_pub.publish(Clock(clock=make_message('platform/tilt', 100 * i).header.stamp))
         assert spin_until(executor, lambda: recorder.get_clock().now().nanoseconds
                           == stamp_ns(100 * i), 10)
         source.publish_round(i)
@@ -268,7 +286,7 @@ def write_tilt_bag(path, n, **kwargs):
         writer.add_topic('/platform/tilt', VECTOR3)
         for i in range(n):
             writer.write('/platform/tilt', stamp_ns(i),
-                         serialize_message(make_message('/platform/tilt', i)))
+                         serialize_message(make_message('platform/tilt', i)))
     return writer
 
 
@@ -328,7 +346,7 @@ def test_recover_keeps_every_whole_chunk(tmp_path, compression):
         writer.add_topic('/platform/tilt', VECTOR3)
         for i in range(300):
             writer.write('/platform/tilt', stamp_ns(i),
-                         serialize_message(make_message('/platform/tilt', i)))
+                         serialize_message(make_message('platform/tilt', i)))
             if i % 100 == 99:
                 writer.flush()       # one chunk (and its message index) per 100 messages
                 sizes.append(writer.files[0].stat().st_size)

@@ -18,14 +18,16 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from gyrocompass_ros.bag import BagError, BagReader, recover_bag  # noqa: E402
 
 pytestmark = pytest.mark.ros
-TOPIC = '/platform/tilt'
+TOPIC = 'platform/tilt'
 QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def start_recorder(ros_context, out):
+def start_recorder(ros_context, private_ns, out):
+    """The recorder process, in the test's domain and namespace."""
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()))
     return subprocess.Popen(
         [sys.executable, '-m', 'gyrocompass_ros.nodes.recorder', '--ros-args',
+         '-r', f"__ns:={private_ns['namespace']}",
          '-p', f'output_dir:={out}', '-p', f'topics:=[{TOPIC}]'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
@@ -38,16 +40,17 @@ def tilt(i):
 
 
 @pytest.fixture
-def publisher(ros_context, executor):
-    node = Node('tilt_source', context=ros_context)
+def publisher(ros_context, executor, private_ns):
+    node = Node('tilt_source', context=ros_context, **private_ns)
     executor.add_node(node)
     return create_matched_publisher(node, Vector3Stamped, TOPIC, QOS)
 
 
 @pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_signal_finalises_the_bag(ros_context, executor, publisher, tmp_path, signum):
+def test_signal_finalises_the_bag(ros_context, executor, private_ns, publisher, tmp_path,
+                                  signum):
     pub, matched = publisher
-    proc = start_recorder(ros_context, tmp_path / 'bag')
+    proc = start_recorder(ros_context, private_ns, tmp_path / 'bag')
     try:
         assert spin_until(executor, lambda: matched.count >= 1, 20), 'recorder never matched'
         for i in range(500):
@@ -63,9 +66,10 @@ def test_signal_finalises_the_bag(ros_context, executor, publisher, tmp_path, si
         assert [m.vector.x for *_, m in bag.decoded_messages()] == [float(i) for i in range(500)]
 
 
-def test_sigkill_leaves_a_recoverable_prefix(ros_context, executor, publisher, tmp_path):
+def test_sigkill_leaves_a_recoverable_prefix(ros_context, executor, private_ns, publisher,
+                                            tmp_path):
     pub, matched = publisher
-    proc = start_recorder(ros_context, tmp_path / 'bag')
+    proc = start_recorder(ros_context, private_ns, tmp_path / 'bag')
     try:
         assert spin_until(executor, lambda: matched.count >= 1, 20), 'recorder never matched'
         # 200 msg/s for 2.5 s; remember how many were out 1 s before the kill.
@@ -93,9 +97,9 @@ def test_sigkill_leaves_a_recoverable_prefix(ros_context, executor, publisher, t
     assert values == [float(i) for i in range(report.message_count)]
 
 
-def test_refuses_an_existing_output_dir_in_one_line(ros_context, tmp_path):
+def test_refuses_an_existing_output_dir_in_one_line(ros_context, private_ns, tmp_path):
     (tmp_path / 'bag').mkdir()
-    proc = start_recorder(ros_context, tmp_path / 'bag')
+    proc = start_recorder(ros_context, private_ns, tmp_path / 'bag')
     output, _ = proc.communicate(timeout=30)
     assert proc.returncode == 1
     [line] = output.strip().splitlines()

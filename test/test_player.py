@@ -3,6 +3,7 @@ import os
 import subprocess
 import sys
 import time
+import uuid
 
 import pytest
 
@@ -22,6 +23,10 @@ from gyrocompass_ros.bag import BagError, BagWriter  # noqa: E402
 from gyrocompass_ros.nodes.player import Player  # noqa: E402
 
 pytestmark = pytest.mark.ros
+# The bag's topics live in a namespace of this run's own, so that concurrent test runs
+# sharing a domain id cannot mix their traffic; the player's /clock is remapped there.
+NS = f'/test_{uuid.uuid4().hex[:12]}'
+TILT, HEADING, CLOCK = f'{NS}/platform/tilt', f'{NS}/alignment/heading_deg', f'{NS}/clock'
 T0_NS = 1_700_000_000 * 10**9
 TILT_STEP_NS = 20_000_000           # 50 tilt messages over 0.98 s
 N_TILT = 50
@@ -56,23 +61,22 @@ def bag(tmp_path_factory):
     player must not replay when it publishes its own."""
     path = tmp_path_factory.mktemp('player') / 'bag'
     with BagWriter(path) as writer:
-        writer.add_topic('/platform/tilt', 'geometry_msgs/msg/Vector3Stamped',
+        writer.add_topic(TILT, 'geometry_msgs/msg/Vector3Stamped',
                          offered_qos_profiles=offered('volatile'))
-        writer.add_topic('/alignment/heading_deg', 'std_msgs/msg/Float64',
+        writer.add_topic(HEADING, 'std_msgs/msg/Float64',
                          offered_qos_profiles=offered('transient_local'))
-        writer.add_topic('/clock', 'rosgraph_msgs/msg/Clock',
+        writer.add_topic(CLOCK, 'rosgraph_msgs/msg/Clock',
                          offered_qos_profiles=offered('volatile'))
         for i in range(N_TILT):
             t = T0_NS + i * TILT_STEP_NS
-            writer.write('/clock', t, serialize_message(
+            writer.write(CLOCK, t, serialize_message(
                 Clock(clock=stamp(t + RECORDED_CLOCK_OFFSET_NS))))
             msg = Vector3Stamped()
             msg.header.stamp = stamp(t)
             msg.vector.x = float(i)
-            writer.write('/platform/tilt', t, serialize_message(msg))
+            writer.write(TILT, t, serialize_message(msg))
             if i % HEADING_EVERY == 0:
-                writer.write('/alignment/heading_deg', t,
-                             serialize_message(Float64(data=float(i))))
+                writer.write(HEADING, t, serialize_message(Float64(data=float(i))))
     return path
 
 
@@ -82,10 +86,10 @@ class Listener(Node):
     def __init__(self, context, name='listener'):
         super().__init__(name, context=context)
         self.tilt, self.tilt_wall, self.heading, self.clock = [], [], [], []
-        self.create_subscription(Vector3Stamped, '/platform/tilt', self._on_tilt, RELIABLE)
-        self.create_subscription(Float64, '/alignment/heading_deg',
-                                 lambda m: self.heading.append(m.data), LATCHED)
-        self.create_subscription(Clock, '/clock', lambda m: self.clock.append(ns(m.clock)),
+        self.create_subscription(Vector3Stamped, TILT, self._on_tilt, RELIABLE)
+        self.create_subscription(Float64, HEADING, lambda m: self.heading.append(m.data),
+                                 LATCHED)
+        self.create_subscription(Clock, CLOCK, lambda m: self.clock.append(ns(m.clock)),
                                  RELIABLE)
 
     def _on_tilt(self, msg):
@@ -97,7 +101,8 @@ def play(ros_context, executor, bag, **params):
     listener = Listener(ros_context)
     overrides = [Parameter('bag', value=str(bag)), Parameter('wait_for_subscribers', value=3)]
     overrides += [Parameter(k, value=v) for k, v in params.items()]
-    player = Player(context=ros_context, parameter_overrides=overrides)
+    player = Player(context=ros_context, parameter_overrides=overrides,
+                    cli_args=['--ros-args', '-r', f'/clock:={CLOCK}'])
     executor.add_node(listener)
     executor.add_node(player)
     return player, listener
@@ -124,7 +129,7 @@ def test_replay_keeps_counts_order_values_and_clock(ros_context, executor, bag):
 @pytest.mark.parametrize('rate', [1.0, 4.0])
 def test_rate_scales_the_recorded_spacing(ros_context, executor, bag, rate):
     player, listener = play(ros_context, executor, bag, rate=rate,
-                            topics=['/platform/tilt'], wait_for_subscribers=1)
+                            topics=[TILT], wait_for_subscribers=1)
     assert spin_until(executor, lambda: len(listener.tilt) == N_TILT, 15)
     span_s = (N_TILT - 1) * TILT_STEP_NS * 1e-9 / rate
     wall_s = listener.tilt_wall[-1] - listener.tilt_wall[0]
@@ -134,16 +139,14 @@ def test_rate_scales_the_recorded_spacing(ros_context, executor, bag, rate):
 
 def test_start_offset_and_latched_replay(ros_context, executor, bag):
     player, listener = play(ros_context, executor, bag, rate=5.0, start_offset_s=0.5,
-                            wait_for_subscribers=2, topics=['/platform/tilt',
-                                                            '/alignment/heading_deg'])
+                            wait_for_subscribers=2, topics=[TILT, HEADING])
     assert spin_until(executor, player.finished.done, 15)
     assert spin_until(executor, lambda: len(listener.tilt) == N_TILT - 25, 5)
     assert listener.tilt[0].vector.x == 25.0
     # heading_deg is replayed transient-local (depth 1): a late subscriber gets the last.
     late = Node('late', context=ros_context)
     got = []
-    late.create_subscription(Float64, '/alignment/heading_deg', lambda m: got.append(m.data),
-                             LATCHED)
+    late.create_subscription(Float64, HEADING, lambda m: got.append(m.data), LATCHED)
     executor.add_node(late)
     assert spin_until(executor, lambda: got, 10)
     assert got == [45.0]
@@ -151,7 +154,7 @@ def test_start_offset_and_latched_replay(ros_context, executor, bag):
 
 def test_loop_starts_again(ros_context, executor, bag):
     player, listener = play(ros_context, executor, bag, rate=20.0, loop=True,
-                            topics=['/platform/tilt'], wait_for_subscribers=1)
+                            topics=[TILT], wait_for_subscribers=1)
     assert spin_until(executor, lambda: len(listener.tilt) >= 2 * N_TILT + 1, 15)
     values = [m.vector.x for m in listener.tilt]
     assert values[:2 * N_TILT + 1] == [float(i % N_TILT) for i in range(2 * N_TILT + 1)]

@@ -13,9 +13,9 @@ bag : str
 rate : float
     Playback speed factor; 2.0 plays twice as fast.
 publish_clock : bool
-    Publish ``/clock`` with the bag's time (the recorded ``/clock`` is then not
-    replayed): before each batch of messages, the stamp of its last message, and at
-    ``clock_rate_hz`` in between.
+    Publish ``/clock`` with the bag's time (a recorded topic that would be published
+    on the same name is then not replayed): before each batch of messages, the stamp
+    of its last message, and at ``clock_rate_hz`` in between.
 clock_rate_hz : float
     Rate of the ``/clock`` messages between bag messages.
 start_offset_s : float
@@ -170,8 +170,9 @@ class Player(Node):
         if missing := [t for t in requested or () if t not in available]:
             raise BagError(f"{self._reader.path}: no topic {', '.join(missing)} in the bag "
                            f"(it has {', '.join(available)})")
+        clock = self.resolve_topic_name(CLOCK_TOPIC)   # remapping included
         return [t for t in requested or available
-                if not (self._publish_clock and t == CLOCK_TOPIC)]
+                if not (self._publish_clock and self.resolve_topic_name(t) == clock)]
 
     def _create_replay_publisher(self, topic, msgtype, offered_profiles):
         try:
