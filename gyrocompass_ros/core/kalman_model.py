@@ -209,7 +209,8 @@ def state_scale(p: AlignmentParams) -> np.ndarray:
     return np.array([1e-3, 1e-3, 100.0, 100.0, u_n, u_n, drift, drift, gm, gm])
 
 
-def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks: int = N_STATE):
+def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks: int = N_STATE,
+                  return_null_space: bool = False):
     """Rank and singular values of the (scaled) observability matrix.
 
     Parameters
@@ -227,6 +228,8 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
     singular_values : ndarray
         Descending, of ``O S`` with measurements scaled by their noise and states by
         their typical magnitude (``state_scale``).
+    null_space : ndarray, optional
+        Unobservable directions (rows, in scaled states), with ``return_null_space``.
     """
     variant = 'paper' if case == 'paper' else 'consistent'
     if case not in ('paper', 'consistent', 'two_position'):
@@ -244,6 +247,8 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
         blocks.append(W @ H @ T @ S)
         T = F @ T
     O = np.vstack(blocks)
-    sv = np.linalg.svd(O, compute_uv=False)
+    _, sv, Vt = np.linalg.svd(O)
     rank = int(np.sum(sv > sv[0] * 1e-10))
+    if return_null_space:
+        return rank, sv, Vt[rank:]
     return rank, sv
