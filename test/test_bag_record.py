@@ -1,4 +1,5 @@
 """The bag layer and the recorder node: record over DDS, read back two independent ways."""
+import datetime
 import glob
 
 import pytest
@@ -21,7 +22,9 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 
 from gyrocompass_ros.bag import BagError, BagReader, BagWriter, recover_bag  # noqa: E402
-from gyrocompass_ros.nodes.recorder import Recorder  # noqa: E402
+from gyrocompass_ros.nodes.recorder import Recorder, default_output_dir  # noqa: E402
+
+pytestmark = pytest.mark.ros
 
 SENSOR_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 LATCHED_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -277,6 +280,15 @@ def test_recorder_stamps_with_sim_time(ros_context, executor, private_ns, tmp_pa
     recorder.close()
     with BagReader(tmp_path / 'bag') as bag:
         assert [m.timestamp_ns for m in bag.messages()] == [stamp_ns(100 * i) for i in range(5)]
+
+
+def test_default_output_dir_is_fresh_and_timestamped(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    now = datetime.datetime(2024, 5, 17, 13, 4, 5)
+    first = default_output_dir(now)
+    assert first == tmp_path / 'bags' / 'rec_20240517_130405'
+    first.mkdir(parents=True)
+    assert default_output_dir(now) == tmp_path / 'bags' / 'rec_20240517_130405_1'
 
 
 # -- the bag layer alone -----------------------------------------------------------------
