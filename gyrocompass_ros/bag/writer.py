@@ -125,7 +125,9 @@ class BagWriter:
     compression : {'none', 'zstd', 'lz4'}
         MCAP chunk compression.
     split_size_bytes : int
-        Start a new file once the current one reaches this size; 0 never splits.
+        Start a new file once the current one reaches this size (the chunk in
+        progress counted uncompressed, so compressed files split a little early);
+        0 never splits.
     split_duration_ns : int
         Start a new file once its messages span this much time; 0 never splits.
     chunk_size : int
