@@ -252,3 +252,44 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
     if return_null_space:
         return rank, sv, Vt[rank:]
     return rank, sv
+
+
+class LinearWorld:
+    """A world that obeys eq. 2's linear model exactly (``F = expm(A h)``), batched.
+
+    For checking a filter against the model it was built on: the paper's variant
+    against a world with the paper's own ``A`` (where drift and heading are separable,
+    which the physical platform does not allow).  States ``(B, 10)``; the Gauss-Markov
+    drift is driven with its exact discretisation; readings carry white noise.
+    """
+
+    def __init__(self, p: AlignmentParams, variant: str, heading_rad, drift_rad_s, tilt_rad=(0.0, 0.0),
+                 seed: int = 0):
+        heading = np.atleast_1d(np.asarray(heading_rad, float))
+        self.B = heading.size
+        self.p = p
+        self.F = expm(state_matrix(p, variant) * p.step_s)
+        u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
+        self.x = np.zeros((self.B, N_STATE))
+        self.x[:, 0:2] = tilt_rad
+        self.x[:, 4] = -u_n * np.sin(heading)
+        self.x[:, 5] = u_n * np.cos(heading)
+        self.x[:, 6:8] = drift_rad_s
+        self.rng = np.random.default_rng(seed)
+        self.phi = np.exp(-p.random_drift_mu_per_s * p.step_s)
+        self.gm = p.random_drift_sigma_deg_h * DEG / 3600.0 * np.sqrt(1.0 - self.phi ** 2)
+        self.noise = np.sqrt(np.diag(measurement_noise(p)))
+        self.t = 0.0
+
+    def reading(self):
+        """``(tilt, velocity)`` with white noise, each ``(B, 2)``."""
+        z = self.x[:, :N_MEAS] + self.noise * self.rng.standard_normal((self.B, N_MEAS))
+        return z[:, 0:2], z[:, 2:4]
+
+    def heading(self):
+        return np.arctan2(-self.x[:, 4], self.x[:, 5])
+
+    def step(self):
+        self.x = self.x @ self.F.T
+        self.x[:, 8:10] = self.phi * self.x[:, 8:10] + self.gm * self.rng.standard_normal((self.B, 2))
+        self.t += self.p.step_s
