@@ -386,6 +386,9 @@ class KalmanEstimator(Estimator):
         if self.two_position:
             J[:, km.I_DELTA] = -1.0
         var = np.einsum('bi,bij,bj->b', J, self.P, J)
+        # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
+        # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
+        var = np.where(u_xi ** 2 + u_eta ** 2 < (1e-3 * self.u_N) ** 2, UNALIGNED_SIGMA ** 2, var)
         jitter = 0.0 if self.two_position and self.follow_loop else self.jitter
         self.azimuth_sigma = np.sqrt(var + jitter ** 2)
         self.drift = x[:, 6:8].copy()
