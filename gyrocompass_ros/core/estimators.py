@@ -282,7 +282,9 @@ class KalmanEstimator(Estimator):
         if two_position:
             rate = np.pi / (turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s)
             self.F_turn = {s: km.transition(p, 'consistent', s * rate, n=self.n) for s in (-1, 1)}
-            self.D = km.rotation_derivative(p.k_n_m_s, self.n)
+            D = km.rotation_derivative(p.k_n_m_s, self.n)
+            self.DF = D @ self.F
+            self.DF_turn = {s: D @ F for s, (F, _) in self.F_turn.items()}
             self.follow_loop = p.azimuth_stabilisation_tau_s > 0
         self.Rm = km.measurement_noise(p)
         super().__init__(p, batch)
@@ -338,8 +340,8 @@ class KalmanEstimator(Estimator):
         F, Q = self.F_turn[int(np.sign(rate))] if rate else (self.F, self.Q)
         command = self.turn_sign * self.turn_angle            # nominal gimbal angle now
         x = self.x
-        DF = self.D @ F
-        DFx = np.einsum('ij,bj->bi', DF, x)                          # d x' / d angle
+        DF = self.DF_turn[int(np.sign(rate))] if rate else self.DF
+        DFx = x @ DF.T                                               # d x' / d angle
         a = np.zeros(self.B)                                         # extra rotation [rad]
         cols = {}
         if rate:
@@ -360,11 +362,7 @@ class KalmanEstimator(Estimator):
             # the trapezoid's error, h^3 w'' / 12, from the rate's second difference
             doubt = (np.abs(w1 - 2 * w0 + wm) * h / 12)[:, None, None]
             Q = Q + doubt ** 2 * DFx[:, :, None] * DFx[:, None, :]
-        Fb = F + a[:, None, None] * DF
-        for i, col in cols.items():
-            Fb[:, :, i] += col
-        self.x = np.einsum('ij,bj->bi', F, x) + a[:, None] * DFx
-        self.P = Fb @ self.P @ np.swapaxes(Fb, -1, -2) + Q
+        self.x, self.P = kb.predict_perturbed(x, self.P, F, DF, a, cols, Q)
         self._command = command
         if self.phase == 'turning' and self.turn_ended is not None:
             self.phase = 'position2'

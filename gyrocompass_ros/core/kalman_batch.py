@@ -1,10 +1,9 @@
 """Kalman predict/update for a batch of independent filters, one covariance per run.
 
-The textbook equations of ``filterpy.kalman.predict`` / ``update`` (Joseph form),
-written over a leading run axis so the Monte Carlo study steps a thousand filters with
-a few array operations.  ``x`` is ``(B, n)``, ``P`` is ``(B, n, n)``; ``F`` and ``Q`` are
-``(n, n)`` (shared) or ``(B, n, n)`` (per run).  With ``B = 1`` this is the ordinary
-filter; ``test/test_kalman_batch.py`` checks it against filterpy step for step.
+The textbook equations of ``filterpy.kalman.predict`` / ``update``, written over a
+leading run axis so the Monte Carlo study steps a thousand filters with a few array
+operations.  ``x`` is ``(B, n)``, ``P`` is ``(B, n, n)``.  With ``B = 1`` this is the ordinary filter; ``test/test_kalman_batch.py`` checks it
+against filterpy step for step.
 """
 from __future__ import annotations
 
@@ -12,25 +11,41 @@ import numpy as np
 
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
-    """``x = F x``, ``P = F P F^T + Q`` for every run."""
-    x = np.einsum('...ij,...j->...i', F, x)
-    P = F @ P @ np.swapaxes(F, -1, -2) + Q
-    return x, P
+    """``x = F x``, ``P = F P F^T + Q`` with ``F`` shared by the runs."""
+    B, n, _ = P.shape
+    PF = (P.reshape(B * n, n) @ F.T).reshape(B, n, n)          # P F^T: one product for all runs
+    return x @ F.T, F @ PF + Q
+
+
+def predict_perturbed(x, P, F, DF, a, cols, Q):
+    """Predict with a per-run transition ``F_b = F + a_b DF + sum_j c_bj e_j^T``.
+
+    ``F``, ``DF`` are shared ``(n, n)``; ``a`` is ``(B,)``; ``cols`` maps a state index
+    ``j`` to a per-run column ``c_j`` ``(B, n)`` added to ``F_b`` (a linearised
+    dependence of the next state on state ``j``); ``Q`` is ``(n, n)`` or ``(B, n, n)``.
+    The state moves with the mean: ``x = F x + a DF x`` (the columns' states are
+    already inside ``a``).
+    """
+    Fb = F + a[:, None, None] * DF
+    for j, c in cols.items():
+        Fb[:, :, j] += c
+    x = x @ F.T + a[:, None] * (x @ DF.T)
+    return x, Fb @ P @ np.swapaxes(Fb, 1, 2) + Q
 
 
 def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
-    """Update with measurements of the first ``m`` states (``H = [I 0]``), Joseph form.
+    """Update with measurements of the first ``m`` states (``H = [I 0]``).
 
-    Returns ``x, P, y, S`` with the innovation ``y`` (B, m) and its covariance ``S``
-    (B, m, m), e.g. for consistency checks.
+    ``P = P - K S K^T`` (symmetrised), which equals filterpy's Joseph form for the
+    optimal gain.  Returns ``x, P, y, S`` with the innovation ``y`` (B, m) and its
+    covariance ``S`` (B, m, m), e.g. for consistency checks.
     """
     m = z.shape[-1]
     y = z - x[:, :m]
-    S = P[:, :m, :m] + R
-    K = P[:, :, :m] @ np.linalg.inv(S)                       # (B, n, m)
+    PH = P[:, :, :m]                                          # P H^T, (B, n, m)
+    S = PH[:, :m, :] + R
+    K = PH @ np.linalg.inv(S)                                 # (B, n, m)
     x = x + np.einsum('bij,bj->bi', K, y)
-    n = x.shape[-1]
-    I_KH = np.broadcast_to(np.eye(n), P.shape).copy()
-    I_KH[:, :, :m] -= K
-    P = I_KH @ P @ np.swapaxes(I_KH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    P = P - K @ np.swapaxes(PH, 1, 2)
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
     return x, P, y, S
