@@ -28,12 +28,13 @@ from __future__ import annotations
 import numpy as np
 from . import kalman_batch as kb
 from . import kalman_model as km
-from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams
+from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, AlignmentParams
 from .platform import turn_steps
 
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
+_TREND_FACTOR = 0.35      # double: residual levelling transient per unit of window trend / omega_n
 
 
 def wrap_pi(angle):
@@ -132,21 +133,38 @@ class Estimator:
 
 
 class _WindowMean:
-    """Running mean of V and of the gimbal reading over a time window, per run."""
+    """Running mean of V over a time window, per run, with its trend.
+
+    The trend tells how far the levelling loop still is from steady state: a decaying
+    oscillation of amplitude ``E`` changes at most at ``E omega_n``, so
+    ``|dV/dt| / omega_n`` is the residual transient the mean still carries.
+    """
 
     def __init__(self, batch):
         self.n = 0
+        self.t = self.t2 = 0.0
         self.v = np.zeros((batch, 2))
         self.v2 = np.zeros((batch, 2))
+        self.tv = np.zeros((batch, 2))
 
-    def add(self, velocity):
+    def add(self, t, velocity):
         self.n += 1
+        self.t += t
+        self.t2 += t * t
         self.v += velocity
         self.v2 += velocity ** 2
+        self.tv += t * velocity
 
     @property
     def mean(self):
         return self.v / max(self.n, 1)
+
+    @property
+    def slope(self):
+        """Least-squares dV/dt over the window, (B, 2)."""
+        n = max(self.n, 2)
+        var_t = self.t2 / n - (self.t / n) ** 2
+        return (self.tv / n - (self.t / n) * (self.v / n)) / max(var_t, 1e-12)
 
     @property
     def sem(self):
@@ -207,7 +225,7 @@ class DoubleGyrocompass(Estimator):
         if self.turn_started is None:
             if e >= P1 - W and not self.index_requested:
                 self.phase = 'position1'
-                self.w1.add(velocity)
+                self.w1.add(e, velocity)
             return
         if self.turn_ended is None:
             return
@@ -215,7 +233,7 @@ class DoubleGyrocompass(Estimator):
         if self.phase == 'turning':
             self.phase = 'position2'
         if P - W <= e2 < P:
-            self.w2.add(velocity)
+            self.w2.add(e, velocity)
         elif e2 >= P and self.phase == 'position2':
             self._solve()
 
@@ -225,12 +243,18 @@ class DoubleGyrocompass(Estimator):
         chi1 = np.arctan2(v1[:, 1] - v2[:, 1], v1[:, 0] - v2[:, 0])
         self.platform_azimuth = wrap_pi(chi1 + np.pi)          # now in position 2
         self.drift = np.stack([(v1[:, 1] + v2[:, 1]) / (2 * R), -(v1[:, 0] + v2[:, 0]) / (2 * R)], axis=1)
-        # sigma: half the indexing error (uniform), the unseen jitter, window noise
+        # sigma: half the indexing error (uniform), the unseen jitter, the levelling
+        # transient left in the windows (from their trends), window noise
         sem = np.hypot(self.w1.sem, self.w2.sem)                 # (B, 2) of the difference
         noise = np.hypot(sem[:, 0], sem[:, 1]) / np.sqrt(2.0) / (2 * R * self.u_N)
-        self.azimuth_sigma = np.sqrt(self.index_sigma ** 2 + self.jitter ** 2 + noise ** 2)
+        omega_n = np.sqrt(self.p.k_u * GRAVITY / R)
+        # the trend bounds the residual amplitude; the heading feels a third of it on
+        # average (factor calibrated by the Monte Carlo study, NEES ~ 1)
+        resid = _TREND_FACTOR * np.hypot(self.w1.slope, self.w2.slope) / omega_n   # (B, 2) [m/s]
+        transient = np.hypot(resid[:, 0], resid[:, 1]) / np.sqrt(2.0) / (2 * R * self.u_N)
+        self.azimuth_sigma = np.sqrt(self.index_sigma ** 2 + self.jitter ** 2 + noise ** 2 + transient ** 2)
         gm = self.p.random_drift_sigma_deg_h * DEG / 3600.0
-        self.drift_sigma = np.sqrt((sem / (2 * R)) ** 2 + gm ** 2)[:, ::-1]
+        self.drift_sigma = np.sqrt((sem / (2 * R)) ** 2 + (resid / (2 * R)) ** 2 + gm ** 2)[:, ::-1]
         self.phase = 'done'
         self._mark_aligned()
         self.phase = 'done'
