@@ -50,24 +50,33 @@ def scenario(base: PlatformParams, n: int, seed: int) -> list[PlatformParams]:
     return [base.replace(vehicle_heading_deg=float(h), seed=int(s)) for h, s in zip(headings, seeds)]
 
 
-def run_method(method: str, runs: list[PlatformParams], ap: AlignmentParams, duration_s: float,
-               block: int, every: int, progress) -> MethodResult:
-    """All runs of one method, ``block`` runs at a time."""
+def run_methods(methods, runs: list[PlatformParams], ap: AlignmentParams, duration_s: float,
+                block: int, every: int, progress) -> list[MethodResult]:
+    """All runs of methods that share a turn schedule, ``block`` runs at a time."""
     t0 = time.perf_counter()
-    parts = []
+    parts = {m: [] for m in methods}
     for start in range(0, len(runs), block):
         chunk = runs[start:start + block]
-        trace, _ = run_alignment(PlatformModel(chunk), make_estimator(ap, len(chunk), method),
-                                 duration_s, record_every=every)
-        parts.append(trace)
-        progress(method, start + len(chunk), len(runs))
-    error = np.concatenate([p.error for p in parts], axis=1)
-    sigma = np.concatenate([p.sigma for p in parts], axis=1)
-    return MethodResult(
-        method=method, t=parts[0].t, error=error, sigma=sigma,
-        heading=np.array([r.vehicle_heading_deg for r in runs]) * DEG,
-        time_to_bound=np.concatenate([p.time_to(BOUND) for p in parts]),
-        wall_s=time.perf_counter() - t0)
+        traces, _ = run_alignment(PlatformModel(chunk), [make_estimator(ap, len(chunk), m) for m in methods],
+                                  duration_s, record_every=every)
+        for m, trace in zip(methods, traces):
+            parts[m].append(trace)
+        progress('+'.join(methods), start + len(chunk), len(runs))
+    wall = (time.perf_counter() - t0) / len(methods)
+    heading = np.array([r.vehicle_heading_deg for r in runs]) * DEG
+    return [MethodResult(
+        method=m, t=parts[m][0].t,
+        error=np.concatenate([p.error for p in parts[m]], axis=1),
+        sigma=np.concatenate([p.sigma for p in parts[m]], axis=1),
+        heading=heading,
+        time_to_bound=np.concatenate([p.time_to(BOUND) for p in parts[m]]),
+        wall_s=wall) for m in methods]
+
+
+def schedule_groups(methods) -> list[list[str]]:
+    """Methods that can share one model run: those that never turn go together."""
+    still = [m for m in methods if m in ('kalman', 'single')]
+    return ([still] if still else []) + [[m] for m in methods if m not in still]
 
 
 def summarise(r: MethodResult) -> dict:
@@ -76,7 +85,7 @@ def summarise(r: MethodResult) -> dict:
     lo, hi = stats.nees_bounds(n)
     p95 = stats.error_percentiles(r.error)['p95']
     below = np.flatnonzero(p95 <= BOUND)
-    out = {'runs': n, 'wall_s': round(r.wall_s, 2),
+    out = {'runs': n, 'wall_s': round(r.wall_s, 2),   # shared model runs: split evenly
            # per run: the time after which |error| stays within 0.1 deg to the end
            'time_to_0.1deg_p95_s': stats.time_to_percentile(r.time_to_bound),
            'time_to_0.1deg_p50_s': stats.time_to_percentile(r.time_to_bound, 50.0),
@@ -193,7 +202,9 @@ def run(n: int, methods, duration_s: float, seed: int, block: int, every: int, p
     base = subset(PlatformParams, params)
     ap = subset(AlignmentParams, params)
     runs = scenario(base, n, seed)
-    results = [run_method(m, runs, ap, duration_s, block, every, progress) for m in methods]
+    by_name = {r.method: r for group in schedule_groups(methods)
+               for r in run_methods(group, runs, ap, duration_s, block, every, progress)}
+    results = [by_name[m] for m in methods]
     summary = {'runs': n, 'seed': seed, 'duration_s': duration_s,
                'methods': {r.method: summarise(r) for r in results}}
     if out is not None:

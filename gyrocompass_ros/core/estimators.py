@@ -19,9 +19,8 @@ horizontal drift estimates.  The vehicle heading follows from the gimbal reading
   variant ``consistent`` or ``paper``; with ``two_position=True`` it runs through a
   180 deg turn with the turn in the model, which makes every state observable.
 
-Every run of a batch has its own covariance (``core.kalman_batch``: filterpy's
-predict/update equations over a run axis), so run ``i`` of a batch is the single run
-with the same readings.
+The Kalman filters use ``core.kalman_batch`` (filterpy's predict/update equations
+over a run axis); run ``i`` of a batch is the single run with the same readings.
 """
 from __future__ import annotations
 
@@ -331,7 +330,10 @@ class KalmanEstimator(Estimator):
         self.x = np.zeros((self.B, self.n))
         self.x[:, 0:2] = tilt
         self.x[:, 2:4] = velocity
-        self.P = np.broadcast_to(np.diag(np.square(sd)), (self.B, self.n, self.n)).copy()
+        # the two-position filter's covariance depends on each run's state (linearised
+        # rotations); the linear single-position filters share one for all runs
+        runs = self.B if self.two_position else 1
+        self.P = np.broadcast_to(np.diag(np.square(sd)), (runs, self.n, self.n)).copy()
 
     def wants_index(self) -> bool:
         if self.two_position and not self.index_requested and self.elapsed >= self.p.index_time_s:
@@ -407,14 +409,14 @@ class KalmanEstimator(Estimator):
         J[:, 5] = u_xi / r2
         if self.two_position:
             J[:, km.I_DELTA] = -1.0
-        var = np.einsum('bi,bij,bj->b', J, self.P, J)
+        var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(self.P, (self.B, self.n, self.n)), J)
         # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
         # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
         var = np.where(u_xi ** 2 + u_eta ** 2 < (1e-3 * self.u_N) ** 2, UNALIGNED_SIGMA ** 2, var)
         jitter = 0.0 if self.two_position and self.follow_loop else self.jitter
         self.azimuth_sigma = np.sqrt(var + jitter ** 2)
         self.drift = x[:, 6:8].copy()
-        self.drift_sigma = np.sqrt(np.diagonal(self.P, axis1=1, axis2=2)[:, 6:8])
+        self.drift_sigma = np.broadcast_to(np.sqrt(np.diagonal(self.P, axis1=1, axis2=2)[:, 6:8]), (self.B, 2)).copy()
         if self.elapsed <= self.p.duration_s:
             self._mark_aligned()
 

@@ -2,7 +2,9 @@
 
 The textbook equations of ``filterpy.kalman.predict`` / ``update``, written over a
 leading run axis so the Monte Carlo study steps a thousand filters with a few array
-operations.  ``x`` is ``(B, n)``, ``P`` is ``(B, n, n)``.  With ``B = 1`` this is the ordinary filter; ``test/test_kalman_batch.py`` checks it
+operations.  ``x`` is ``(B, n)``, ``P`` is ``(B, n, n)``, or ``(1, n, n)`` shared by all
+runs when the covariance cannot depend on the data (a linear filter whose runs share
+the model and the schedule).  With ``B = 1`` this is the ordinary filter; ``test/test_kalman_batch.py`` checks it
 against filterpy step for step.
 """
 from __future__ import annotations
@@ -45,7 +47,7 @@ def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
     PH = P[:, :, :m]                                          # P H^T, (B, n, m)
     S = PH[:, :m, :] + R
     K = PH @ np.linalg.inv(S)                                 # (B, n, m)
-    x = x + np.einsum('bij,bj->bi', K, y)
+    x = x + (K @ y[:, :, None])[:, :, 0]
     P = P - K @ np.swapaxes(PH, 1, 2)
     P = 0.5 * (P + np.swapaxes(P, 1, 2))
     return x, P, y, S

@@ -194,11 +194,17 @@ class PlatformModel:
         return self.psi0 + idx + res, idx_rate + res_rate
 
     # ------------------------------------------------------------------ dynamics
-    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray, interval_mid=None) -> np.ndarray:
-        """Right-hand side of eq. 1 for state ``y = [ax, ay, az, Vx, Vy]`` (B, 5)."""
+    def earth_rate(self, t: float, interval_mid=None):
+        """``(u_xi, u_eta, chi_rate)`` of the reference basis at time t, each (B,)."""
         chi, chi_rate = self._basis(t, interval_mid)
-        u_xi = -self.u_N * np.sin(chi)
-        u_eta = self.u_N * np.cos(chi)
+        return -self.u_N * np.sin(chi), self.u_N * np.cos(chi), chi_rate
+
+    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray, interval_mid=None, basis=None) -> np.ndarray:
+        """Right-hand side of eq. 1 for state ``y = [ax, ay, az, Vx, Vy]`` (B, 5).
+
+        ``basis`` may pass ``earth_rate(t, interval_mid)`` already computed.
+        """
+        u_xi, u_eta, chi_rate = basis if basis is not None else self.earth_rate(t, interval_mid)
         ax, ay, az, vx, vy = y.T
         dax = -vy / self.R + self.u_z * ay - u_xi - u_eta * az + eps[:, 0] - chi_rate * ay
         day = vx / self.R - self.u_z * ax - u_eta + u_xi * az + eps[:, 1] + chi_rate * ax
@@ -224,10 +230,11 @@ class PlatformModel:
             eps = self.eps_bar + self.eps_tilde
             t, y = self.t, self.y
             mid = t + h / 2
-            k1 = self.derivative(t, y, eps, mid)
-            k2 = self.derivative(mid, y + h / 2 * k1, eps, mid)
-            k3 = self.derivative(mid, y + h / 2 * k2, eps, mid)
-            k4 = self.derivative(t + h, y + h * k3, eps, mid)
+            at_mid = self.earth_rate(mid, mid)                      # shared by stages 2 and 3
+            k1 = self.derivative(t, y, eps, basis=self.earth_rate(t, mid))
+            k2 = self.derivative(mid, y + h / 2 * k1, eps, basis=at_mid)
+            k3 = self.derivative(mid, y + h / 2 * k2, eps, basis=at_mid)
+            k4 = self.derivative(t + h, y + h * k3, eps, basis=self.earth_rate(t + h, mid))
             self.y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
             self.eps_tilde = self.gm_phi[:, None] * self.eps_tilde + self.gm_q[:, None] * w[:, :3]
             self._w = None

@@ -53,43 +53,51 @@ def feed(estimator: Estimator, s: Sample) -> None:
     estimator.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
 
 
-def run_alignment(model: PlatformModel, estimator: Estimator, duration_s: float,
-                  record_every: int = 1, progress=None) -> tuple[Trace, TruthTrace]:
-    """Run one estimator over ``model`` (all its runs) for ``duration_s`` of sim time.
+def run_alignment(model: PlatformModel, estimator, duration_s: float,
+                  record_every: int = 1, progress=None):
+    """Run estimators over ``model`` (all its runs) for ``duration_s`` of sim time.
 
-    The estimator decides when to turn (``wants_index``); the model turns.  Returns the
-    estimator's trace and the truth, sampled every ``record_every`` steps.
+    ``estimator`` is one :class:`Estimator` or a list of estimators that share the turn
+    schedule (e.g. those that never turn); the model turns when one of them asks.
+    Returns ``(trace, truth)`` for one estimator, ``(traces, truth)`` for a list,
+    sampled every ``record_every`` steps.
     """
+    estimators = list(estimator) if isinstance(estimator, (list, tuple)) else [estimator]
     n = int(round(duration_s / model.h)) + 1
     rows = []
+    samples = []
     for k in range(n):
         s = model.sample()
-        feed(estimator, s)
-        if estimator.wants_index():
+        for est in estimators:
+            feed(est, s)
+        if any([est.wants_index() for est in estimators]):
             model.command_index()
         if k % record_every == 0:
-            rows.append((s.t, estimator.heading(s.gimbal_angle), estimator.azimuth_sigma.copy(),
-                         estimator.drift.copy(), estimator.drift_sigma.copy(), s))
+            samples.append(s)
+            rows.append([(est.heading(s.gimbal_angle), est.azimuth_sigma.copy(), est.drift.copy(),
+                          est.drift_sigma.copy()) for est in estimators])
         if progress is not None:
             progress(k + 1, n)
         if k < n - 1:
             model.step()
-    t = np.array([r[0] for r in rows])
-    heading = np.array([r[1] for r in rows])
+    t = np.array([s.t for s in samples])
     truth = TruthTrace(
         t=t,
-        vehicle_heading=np.array([r[5].vehicle_heading for r in rows]),
-        drift=np.array([r[5].drift for r in rows]),
-        alpha=np.array([r[5].alpha for r in rows]),
-        velocity=np.array([r[5].true_velocity for r in rows]),
-        gimbal_angle=np.array([r[5].gimbal_angle for r in rows]),
+        vehicle_heading=np.array([s.vehicle_heading for s in samples]),
+        drift=np.array([s.drift for s in samples]),
+        alpha=np.array([s.alpha for s in samples]),
+        velocity=np.array([s.true_velocity for s in samples]),
+        gimbal_angle=np.array([s.gimbal_angle for s in samples]),
     )
-    trace = Trace(
-        name=estimator.name, t=t, heading=heading,
-        sigma=np.array([r[2] for r in rows]),
-        error=wrap_pi(heading - truth.vehicle_heading),
-        drift=np.array([r[3] for r in rows]),
-        drift_sigma=np.array([r[4] for r in rows]),
-        time_aligned=estimator.time_aligned,
-    )
-    return trace, truth
+    traces = []
+    for j, est in enumerate(estimators):
+        heading = np.array([r[j][0] for r in rows])
+        traces.append(Trace(
+            name=est.name, t=t, heading=heading,
+            sigma=np.array([r[j][1] for r in rows]),
+            error=wrap_pi(heading - truth.vehicle_heading),
+            drift=np.array([r[j][2] for r in rows]),
+            drift_sigma=np.array([r[j][3] for r in rows]),
+            time_aligned=est.time_aligned,
+        ))
+    return (traces if isinstance(estimator, (list, tuple)) else traces[0]), truth
