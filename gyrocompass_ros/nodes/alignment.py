@@ -1,0 +1,606 @@
+"""ROS 2 node ``alignment``: azimuth alignment (true north) of the platform (DESIGN.md §4).
+
+The node is the ROS adapter of :func:`~gyrocompass_ros.core.estimators.make_estimator`;
+it does over topics what :func:`~gyrocompass_ros.core.procedure.run_alignment` does
+over the model:
+
+1. subscribe ``platform/tilt``, ``platform/integrator_velocity`` and
+   ``platform/gimbal`` (reliable, depth ``qos_depth``, as the simulator publishes);
+2. match the three by header stamp (exactly: the simulator stamps one step's readings
+   alike) and feed each complete sample to the estimator, in stamp order;
+3. call ``platform/index`` (std_srvs/Trigger, asynchronously) when the estimator's
+   schedule wants the 180 deg turn (``wants_index()``); the estimator follows the turn
+   from the gimbal rate, and the vehicle heading is ``platform azimuth - gimbal angle``
+   of each sample;
+4. publish, stamped with the sample's stamp, at every sample once an estimate exists:
+   ``alignment/heading`` (sensor_msgs/Imu), ``alignment/heading_deg``
+   (std_msgs/Float64) and ``alignment/gyro_drift`` (geometry_msgs/Vector3Stamped);
+   ``/diagnostics`` about once per ``diagnostics_period_s`` of node-clock time, at
+   every phase change and restart, and once per wall second while the clock stands
+   still.
+
+Run it with ``use_sim_time:=true`` (the launch file, the main job and the tests do):
+its timers and the stale-topic test then follow ``/clock``, and a backward jump of
+``/clock`` (``sim/reset``, a bag played again or looped) restarts the alignment.
+
+Bad input never reaches the estimator: a message with a NaN/Inf value, an unreadable
+gimbal message, a stamp not later than the topic's previous one or than the last fed
+sample (out of order), or (on sim time) a stamp more than ``max_future_s`` ahead of
+``/clock`` (in flight from before a clock jump) is rejected and counted; a sample
+whose partner messages never arrive is dropped (``unmatched_samples``).
+
+Parameters: every field of :class:`~gyrocompass_ros.core.params.AlignmentParams` (set
+at runtime they are validated at once and take effect at the next restart; ``method``
+and ``kalman_variant`` are read-only) and of :class:`AlignmentNodeParams` (at once).
+"""
+from __future__ import annotations
+
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.time import Time
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import Trigger
+
+from gyrocompass_ros.core.estimators import UNALIGNED_SIGMA, make_estimator
+from gyrocompass_ros.core.params import DEG_PER_H, AlignmentParams, ParameterError, Schema, param
+from gyrocompass_ros.core.rep103 import heading_to_quaternion
+from gyrocompass_ros.nodes.platform_simulator import (GIMBAL_JOINT, PLATFORM_FRAME, QOS_DEPTH,
+                                                      sensor_qos)
+from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
+
+NODE_NAME = 'alignment'
+STATUS_NAME = 'alignment'
+TILT, VELOCITY, GIMBAL = 'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal'
+SENSOR_TOPICS = (TILT, VELOCITY, GIMBAL)
+OUTPUT_TOPICS = ('alignment/heading', 'alignment/heading_deg', 'alignment/gyro_drift',
+                 '/diagnostics')
+MAX_PENDING = 256          # incomplete samples kept while waiting for their partners
+WALL_TICK_S = 1.0          # wall period of the stale check while the clock stands still
+MIN_VARIANCE = 1e-12       # rad^2; a covariance entry is never zero
+
+
+@dataclass(frozen=True)
+class AlignmentNodeParams(Schema):
+    """Parameters of the alignment node itself (frames, timeouts, reporting)."""
+    frame_id: str = param('base_link', '', 'frame_id of alignment/heading (the vehicle)',
+                          read_only=True)
+    qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the sensor subscriptions (as the '
+                           'simulator publishes)', min=1, max=1000000, read_only=True)
+    stale_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much time of its '
+                                   'stamps (or of /clock) without a usable message while the others '
+                                   'arrive', min=0.0, min_open=True)
+    stale_wall_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much wall-clock '
+                                        'time without a usable message', min=0.0, min_open=True)
+    max_future_s: float = param(2.0, 's', 'on sim time, a message stamped more than this ahead of '
+                                '/clock is rejected (it was in flight when the clock jumped back)',
+                                min=0.0)
+    diagnostics_period_s: float = param(1.0, 's', 'period of /diagnostics in node-clock time',
+                                        min=0.0, min_open=True)
+    roll_pitch_sigma_deg: float = param(1.0, 'deg', 'sigma given to roll and pitch in '
+                                        'alignment/heading (not measured: the vehicle is taken level)',
+                                        min=0.0, min_open=True, max=180.0)
+    unaligned_sigma_deg: float = param(180.0, 'deg', 'yaw sigma given in alignment/heading until the '
+                                       'alignment is aligned', min=0.0, min_open=True, max=1e6)
+    index_retry_s: float = param(5.0, 's', 'a refused or unreachable platform/index is tried again '
+                                 'after this much time', min=0.0, min_open=True)
+    index_attempts: int = param(3, '1', 'platform/index calls before the turn is given up',
+                                min=1, max=100)
+
+
+def heading_qos() -> QoSProfile:
+    """QoS of the heading topics: reliable, TRANSIENT_LOCAL, depth 1 (the latest estimate)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def stamp_ns(stamp) -> int:
+    """A ``builtin_interfaces/Time`` in integer nanoseconds (exact, for matching)."""
+    return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+
+def heading_deg(heading_rad: float) -> float:
+    """Degrees clockwise from true north in [0, 360) (rounding never gives 360)."""
+    deg = math.degrees(heading_rad) % 360.0
+    return 0.0 if deg >= 360.0 else deg
+
+
+def heading_msg(stamp, frame_id: str, heading_rad: float, yaw_variance: float,
+                roll_pitch_variance: float) -> Imu:
+    """``sensor_msgs/Imu`` of a vehicle heading: REP-103 ENU quaternion (yaw = pi/2 - heading),
+    orientation covariance in rad^2 (roll, pitch, yaw), angular velocity and linear
+    acceleration marked not provided (covariance[0] = -1)."""
+    msg = Imu()
+    msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    q = heading_to_quaternion(heading_rad)
+    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = map(float, q)
+    cov = [0.0] * 9
+    cov[0] = cov[4] = max(float(roll_pitch_variance), MIN_VARIANCE)
+    cov[8] = max(float(yaw_variance), MIN_VARIANCE)
+    msg.orientation_covariance = cov
+    msg.angular_velocity_covariance[0] = -1.0
+    msg.linear_acceleration_covariance[0] = -1.0
+    return msg
+
+
+def _finite(*values) -> bool:
+    return all(math.isfinite(v) for v in values)
+
+
+class AlignmentNode(Node):
+    """The azimuth alignment as a ROS 2 node; keyword arguments go to ``Node``.
+
+    Attributes
+    ----------
+    estimator : gyrocompass_ros.core.estimators.Estimator
+        The estimator being fed (rebuilt at a restart if parameters changed).
+    received, published : collections.Counter
+        Messages received per sensor topic and published per output topic.
+    rejected : collections.Counter
+        Rejected messages by reason (``nonfinite``, ``malformed``, ``out_of_order``,
+        ``future``), since the node started.
+    samples, unmatched, restarts : int
+        Samples fed (since the last restart), samples dropped for a missing partner
+        message, restarts (since the node started).
+
+    Raises
+    ------
+    ParameterError
+        A start-up parameter value is refused; the message names the parameter.
+    """
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.params = declare_schema(self, AlignmentParams)
+        self.options = declare_schema(self, AlignmentNodeParams)
+        self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self.estimator = make_estimator(self.params)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+
+        self.received: Counter[str] = Counter()
+        self.published: Counter[str] = Counter()
+        self.rejected: Counter[str] = Counter()
+        self.unmatched = 0
+        self.restarts = 0
+        self._alive_wall = dict.fromkeys(SENSOR_TOPICS, self._wall_s())
+        self._stale: set[str] = set()
+        self._last_diag_wall = -math.inf
+        self._clear()
+
+        latched = heading_qos()
+        self._heading_pub = self.create_publisher(Imu, 'alignment/heading', latched)
+        self._heading_deg_pub = self.create_publisher(Float64, 'alignment/heading_deg', latched)
+        self._drift_pub = self.create_publisher(Vector3Stamped, 'alignment/gyro_drift', 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self._index_client = self.create_client(Trigger, 'platform/index')
+        self.create_service(Trigger, 'alignment/restart', self._on_restart)
+
+        qos = sensor_qos(self.options.qos_depth)
+        self.create_subscription(Vector3Stamped, TILT, self._on_tilt, qos)
+        self.create_subscription(JointState, GIMBAL, self._on_gimbal, qos)
+        self.create_subscription(Vector3Stamped, VELOCITY, self._on_velocity, qos)
+
+        # rcl calls this from the /clock callback when sim time goes backwards
+        self._jump_handle = self.get_clock().create_jump_callback(
+            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
+                          on_clock_change=False),
+            post_callback=self._on_clock_jump)
+        self._diag_timer = self.create_timer(self.options.diagnostics_period_s, self._on_diag_timer)
+        self.create_timer(WALL_TICK_S, self._on_wall_timer, clock=self._wall)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+
+        self.get_logger().info(
+            f'alignment by {self.estimator.name} at latitude {self.params.latitude_deg} deg, '
+            f'duration {self.params.duration_s:g} s, aligned below {self.params.aligned_sigma_deg:g} deg')
+        if not self.use_sim_time:
+            self.get_logger().warning(
+                'use_sim_time is false: set it true with the simulator or a bag (--clock), or '
+                'clock jumps cannot restart the alignment and timers follow the wall clock')
+
+    # ------------------------------------------------------------------ state
+    def _clear(self) -> None:
+        """Forget everything of the current alignment (not the counters)."""
+        self._pending: dict[int, dict[str, tuple]] = {}
+        self._last_stamp = dict.fromkeys(SENSOR_TOPICS)     # per topic, last accepted [ns]
+        self._last_fed: int | None = None                   # stamp of the last fed sample [ns]
+        self._epoch_stamp: int | None = None                # first accepted stamp since restart
+        self.samples = 0
+        self.heading = math.nan                             # last published heading [rad]
+        self.last_stamp_s = math.nan
+        self._index = dict(wanted=False, attempts=0, future=None, retry_at=None,
+                           wanted_at=None, given_up=False, status='not requested')
+        self._generation = getattr(self, '_generation', 0) + 1
+
+    def _wall_s(self) -> float:
+        return self._wall.now().nanoseconds * 1e-9
+
+    def _clock_s(self) -> float:
+        return self.get_clock().now().nanoseconds * 1e-9
+
+    @property
+    def phase(self) -> str:
+        """``waiting`` before the first sample, then the estimator's phase."""
+        return 'waiting' if self.samples == 0 else self.estimator.phase
+
+    @property
+    def aligned(self) -> bool:
+        return self.estimator.time_aligned is not None
+
+    @property
+    def result(self) -> str:
+        """``aligned``, ``failed`` (not aligned within ``duration_s``) or ``aligning``."""
+        if self.aligned:
+            return 'aligned'
+        if self.samples and self.estimator.elapsed >= self.deadline_s:
+            return 'failed'
+        return 'aligning'
+
+    @property
+    def deadline_s(self) -> float:
+        """Elapsed time by which the alignment must be aligned: ``duration_s``, later by as
+        much as the turn started after the schedule wanted it (the service call's latency;
+        the double schedule counts position 2 from the end of the turn)."""
+        ix, started = self._index, self.estimator.turn_started
+        if ix['wanted_at'] is None or ix['given_up']:
+            return self.params.duration_s
+        late = (started if started is not None else self.estimator.elapsed) - ix['wanted_at']
+        return self.params.duration_s + max(late, 0.0)
+
+    @property
+    def rejected_samples(self) -> int:
+        """Sensor messages rejected since the node started (all reasons)."""
+        return sum(self.rejected.values())
+
+    @property
+    def pending(self) -> int:
+        """Incomplete samples waiting for their partner messages."""
+        return len(self._pending)
+
+    # ------------------------------------------------------------------ input
+    def _on_tilt(self, msg: Vector3Stamped) -> None:
+        self._receive(TILT, msg.header.stamp, (msg.vector.x, msg.vector.y))
+
+    def _on_velocity(self, msg: Vector3Stamped) -> None:
+        self._receive(VELOCITY, msg.header.stamp, (msg.vector.x, msg.vector.y))
+
+    def _on_gimbal(self, msg: JointState) -> None:
+        try:
+            i = list(msg.name).index(GIMBAL_JOINT) if msg.name else 0
+            values = (msg.position[i], msg.velocity[i])
+        except (ValueError, IndexError):
+            self._reject(GIMBAL, 'malformed', f"no angle and rate of joint '{GIMBAL_JOINT}'")
+            return
+        self._receive(GIMBAL, msg.header.stamp, values)
+
+    def _reject(self, topic: str, reason: str, detail: str) -> None:
+        self.rejected[reason] += 1
+        if self.rejected[reason] == 1 or self.rejected[reason] % 100 == 0:
+            self.get_logger().warning(f'{topic}: message rejected ({reason}: {detail}); '
+                                      f'{self.rejected[reason]} {reason} so far')
+
+    def _receive(self, topic: str, stamp, values: tuple) -> None:
+        """Check one sensor message, keep it until its sample is complete, then feed."""
+        self.received[topic] += 1
+        t = stamp_ns(stamp)
+        if not _finite(*values):
+            self._reject(topic, 'nonfinite', f'values {values} at {t * 1e-9:.3f} s')
+            return
+        last = max((s for s in (self._last_stamp[topic], self._last_fed) if s is not None), default=None)
+        if last is not None and t <= last:
+            self._reject(topic, 'out_of_order', f'stamp {t * 1e-9:.3f} s, not after {last * 1e-9:.3f} s')
+            return
+        if self.use_sim_time:
+            now = self.get_clock().now().nanoseconds
+            if t > now + self.options.max_future_s * 1e9:
+                self._reject(topic, 'future', f'stamp {t * 1e-9:.3f} s ahead of /clock {now * 1e-9:.3f} s'
+                             + (' (no /clock received?)' if now == 0 else ''))
+                return
+        self._last_stamp[topic] = t
+        self._alive_wall[topic] = self._wall_s()
+        if self._epoch_stamp is None:
+            self._epoch_stamp = t
+        entry = self._pending.setdefault(t, {})
+        entry[topic] = values
+        if len(entry) == len(SENSOR_TOPICS):
+            self._feed_complete(t)
+        elif len(self._pending) > MAX_PENDING:
+            del self._pending[min(self._pending)]
+            self.unmatched += 1
+
+    def _feed_complete(self, t: int) -> None:
+        """Feed the complete sample ``t``; older incomplete ones can no longer complete
+        (each topic arrives in stamp order), so they are dropped."""
+        for older in [s for s in self._pending if s < t]:
+            del self._pending[older]
+            self.unmatched += 1
+        entry = self._pending.pop(t)
+        (ax, ay), (vx, vy), (angle, rate) = entry[TILT], entry[VELOCITY], entry[GIMBAL]
+        before = (self.phase, self.result)
+        gimbal = np.array([angle])
+        self.estimator.update(t * 1e-9, np.array([[ax, ay]]), np.array([[vx, vy]]), gimbal,
+                              np.array([rate]))
+        self._last_fed = t
+        self.samples += 1
+        self.last_stamp_s = t * 1e-9
+        if self.estimator.wants_index():
+            self._index.update(wanted=True, attempts=0, retry_at=None, status='wanted',
+                               wanted_at=self.estimator.elapsed)
+        if self._index['wanted']:
+            self._command_index()
+        self._publish_estimate(Time(nanoseconds=t).to_msg(), gimbal)
+        if (self.phase, self.result) != before:
+            self._on_phase_change(*before)
+
+    # ------------------------------------------------------------------ index
+    def _command_index(self) -> None:
+        """Call ``platform/index`` unless a call is out or a retry is not yet due."""
+        ix = self._index
+        now = self.estimator.elapsed
+        if ix['future'] is not None or (ix['retry_at'] is not None and now < ix['retry_at']):
+            return
+        if ix['attempts'] >= self.options.index_attempts:
+            return
+        ix['attempts'] += 1
+        if not self._index_client.service_is_ready():
+            ix['retry_at'] = now + self.options.index_retry_s
+            ix['status'] = f'platform/index not available (attempt {ix["attempts"]})'
+            self._index_failed(ix['status'])
+            return
+        ix['status'] = f'requested at {self.last_stamp_s:.1f} s'
+        self.get_logger().info(f'commanding the 180 deg turn at t = {self.last_stamp_s:.1f} s '
+                               f'(elapsed {now:.1f} s)')
+        generation = self._generation
+        ix['future'] = self._index_client.call_async(Trigger.Request())
+        ix['future'].add_done_callback(lambda f: self._on_index_reply(f, generation))
+
+    def _on_index_reply(self, future, generation: int) -> None:
+        if generation != self._generation:      # an answer to a call before the restart
+            return
+        ix = self._index
+        ix['future'] = None
+        reply = future.result()
+        if reply is not None and reply.success:
+            ix.update(wanted=False, status=f'commanded: {reply.message}')
+            self.get_logger().info(f'platform/index: {reply.message}')
+        else:
+            ix['retry_at'] = self.estimator.elapsed + self.options.index_retry_s
+            ix['status'] = f'refused: {reply.message if reply is not None else "no reply"}'
+            self._index_failed(ix['status'])
+
+    def _index_failed(self, status: str) -> None:
+        ix = self._index
+        if ix['attempts'] >= self.options.index_attempts:
+            ix.update(wanted=False, given_up=True)
+            ix['status'] = f'given up after {ix["attempts"]} attempts, last {status}'
+            self.get_logger().error(f'platform/index {ix["status"]}; the alignment cannot turn')
+            self._publish_diagnostics()
+        else:
+            self.get_logger().warning(f'platform/index {status}; trying again in '
+                                      f'{self.options.index_retry_s:g} s')
+
+    # ------------------------------------------------------------------ output
+    def _publish_estimate(self, stamp, gimbal: np.ndarray) -> None:
+        """Heading, heading_deg and drift of this sample, once an estimate exists."""
+        est = self.estimator
+        heading = float(est.heading(gimbal)[0])
+        sigma = float(est.azimuth_sigma[0])
+        # an estimate exists once the heading is a number and its sigma below the
+        # estimators' "no estimate" value (the Kalman filters' first sample has u = 0)
+        if math.isfinite(heading) and sigma < UNALIGNED_SIGMA:
+            self.heading = heading
+            if not self.aligned:
+                sigma = max(sigma, math.radians(self.options.unaligned_sigma_deg))
+            rp = math.radians(self.options.roll_pitch_sigma_deg) ** 2
+            self._heading_pub.publish(heading_msg(stamp, self.options.frame_id, heading,
+                                                  sigma ** 2, rp))
+            self._heading_deg_pub.publish(Float64(data=heading_deg(heading)))
+            self.published['alignment/heading'] += 1
+            self.published['alignment/heading_deg'] += 1
+        drift = est.drift[0]
+        if np.all(np.isfinite(drift)):
+            msg = Vector3Stamped()
+            msg.header.stamp = stamp
+            msg.header.frame_id = PLATFORM_FRAME
+            # the estimators do not estimate the azimuth drift: z is NaN, "not provided"
+            msg.vector.x, msg.vector.y, msg.vector.z = float(drift[0]), float(drift[1]), math.nan
+            self._drift_pub.publish(msg)
+            self.published['alignment/gyro_drift'] += 1
+
+    def _on_phase_change(self, phase: str, result: str) -> None:
+        """Log a change of phase or result (from ``phase``, ``result``) and report it at once."""
+        est, log = self.estimator, self.get_logger()
+        if self.phase != phase:
+            log.info(f'phase {phase} -> {self.phase} at t = {self.last_stamp_s:.1f} s')
+        if self.result != result and self.result == 'aligned':
+            log.info(f'aligned at t = {self.last_stamp_s:.1f} s (after {est.time_aligned:.1f} s): '
+                     f'heading {heading_deg(self.heading):.3f} deg, sigma '
+                     f'{math.degrees(est.azimuth_sigma[0]):.3f} deg')
+        elif self.result != result and self.result == 'failed':
+            log.error(f'not aligned within {self.deadline_s:g} s (duration_s): sigma '
+                      f'{math.degrees(est.azimuth_sigma[0]):.3g} deg > aligned_sigma_deg = '
+                      f'{self.params.aligned_sigma_deg:g}')
+        self._publish_diagnostics()
+
+    def stale_topics(self) -> list[str]:
+        """Sensor topics without a usable message for ``stale_timeout_s`` of stamp time
+        while others arrive, or for ``stale_wall_timeout_s`` of wall time."""
+        o = self.options
+        wall = self._wall_s()
+        # the newest stamp of any sensor topic, not /clock: /clock is always current
+        # while the sensor queues may lag behind it when the node is busy
+        ref = max((s for s in self._last_stamp.values() if s is not None), default=None)
+        stale = []
+        for topic in SENSOR_TOPICS:
+            last = self._last_stamp[topic]
+            if last is None:
+                last = self._epoch_stamp
+            if wall - self._alive_wall[topic] > o.stale_wall_timeout_s or (
+                    last is not None and ref is not None and ref - last > o.stale_timeout_s * 1e9):
+                stale.append(topic)
+        return stale
+
+    def _check_stale(self) -> bool:
+        """Update the stale set, log changes; True if it changed."""
+        stale = set(self.stale_topics())
+        if stale == self._stale:
+            return False
+        for topic in sorted(stale - self._stale):
+            self.get_logger().error(f'{topic} is stale: no usable message for '
+                                    f'{self.options.stale_timeout_s:g} s (sim) or '
+                                    f'{self.options.stale_wall_timeout_s:g} s (wall)')
+        for topic in sorted(self._stale - stale):
+            self.get_logger().info(f'{topic} is back')
+        self._stale = stale
+        return True
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """The ``alignment`` status: level, one-line message and the key/values."""
+        est = self.estimator
+        stale = sorted(self._stale)
+        sigma_deg = min(math.degrees(float(est.azimuth_sigma[0])), 180.0)
+        result = self.result
+        if stale:
+            level, message = DiagnosticStatus.ERROR, f'stale: {", ".join(stale)}'
+        elif result == 'failed':
+            level, message = DiagnosticStatus.ERROR, (
+                f'not aligned within {self.deadline_s:g} s '
+                f'(sigma {sigma_deg:.3g} deg)')
+        elif result == 'aligned':
+            level, message = DiagnosticStatus.OK, (
+                f'aligned: heading {heading_deg(self.heading):.3f} deg, sigma {sigma_deg:.3f} deg')
+        else:
+            level, message = DiagnosticStatus.WARN, f'aligning ({self.phase}), sigma {sigma_deg:.3g} deg'
+        if self._index['given_up']:
+            level = DiagnosticStatus.ERROR
+            message += f'; platform/index {self._index["status"]}'
+        drift = est.drift[0] / DEG_PER_H
+        drift_sigma = est.drift_sigma[0] / DEG_PER_H
+        values = {
+            'phase': self.phase,
+            'method': self.params.method,
+            'variant': (self.params.kalman_variant if self.params.method == 'kalman'
+                        else 'consistent' if self.params.method == 'kalman_two_position' else ''),
+            'heading_deg': f'{heading_deg(self.heading):.4f}' if math.isfinite(self.heading) else 'nan',
+            'heading_sigma_deg': f'{sigma_deg:.4f}',
+            'elapsed_s': f'{est.elapsed:.1f}',
+            'time_aligned_s': f'{est.time_aligned:.1f}' if self.aligned else '',
+            'result': result,
+            'stamp_s': f'{self.last_stamp_s:.1f}' if self.samples else '',
+            'samples': str(self.samples),
+            'rejected_samples': str(self.rejected_samples),
+            'rejected_nonfinite': str(self.rejected['nonfinite']),
+            'rejected_malformed': str(self.rejected['malformed']),
+            'rejected_out_of_order': str(self.rejected['out_of_order']),
+            'rejected_future': str(self.rejected['future']),
+            'unmatched_samples': str(self.unmatched),
+            'stale_topics': ', '.join(stale),
+            'index': self._index['status'],
+            'restarts': str(self.restarts),
+            'drift_x_deg_h': f'{drift[0]:.4f}',
+            'drift_y_deg_h': f'{drift[1]:.4f}',
+            'drift_sigma_deg_h': f'{max(drift_sigma):.4f}',
+        }
+        return DiagnosticStatus(level=level, name=STATUS_NAME, message=message,
+                                hardware_id=self.get_fully_qualified_name(),
+                                values=[KeyValue(key=k, value=v) for k, v in values.items()])
+
+    def _publish_diagnostics(self) -> None:
+        msg = DiagnosticArray(status=[self.diagnostic_status()])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+        self.published['/diagnostics'] += 1
+        self._last_diag_wall = self._wall_s()
+
+    def _on_diag_timer(self) -> None:
+        self._check_stale()
+        self._publish_diagnostics()
+
+    def _on_wall_timer(self) -> None:
+        """While the clock stands still the node-clock timer does not fire: report anyway."""
+        changed = self._check_stale()
+        if changed or self._wall_s() - self._last_diag_wall >= WALL_TICK_S:
+            self._publish_diagnostics()
+
+    # ------------------------------------------------------------------ restart
+    def restart(self, reason: str) -> None:
+        """Start the alignment again: reset (or rebuild, if parameters changed) the
+        estimator, clear the buffers and the schedule; one log line."""
+        params = read_schema(self, AlignmentParams)
+        if params != self.params:
+            self.params = params
+            self.estimator = make_estimator(params)
+        else:
+            self.estimator.reset()
+        self.restarts += 1
+        self._clear()
+        self._alive_wall = dict.fromkeys(SENSOR_TOPICS, self._wall_s())
+        self.get_logger().warning(f'alignment restarted ({reason}); waiting for samples')
+        self._check_stale()
+        self._publish_diagnostics()
+
+    def _on_clock_jump(self, jump) -> None:
+        if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+            return
+        self.restart(f'/clock jumped back {-jump.delta.nanoseconds * 1e-9:.1f} s to '
+                     f'{self._clock_s():.1f} s')
+
+    def _on_restart(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.restart('alignment/restart called')
+        response.success = True
+        response.message = f'alignment by {self.estimator.name} restarted; waiting for samples'
+        return response
+
+    def _on_parameters_set(self, parameters) -> None:
+        """Node options apply at once; estimator parameters at the next restart."""
+        if any(p.name in AlignmentNodeParams.field_map() for p in parameters):
+            period = self.options.diagnostics_period_s
+            self.options = read_schema(self, AlignmentNodeParams)
+            if self.options.diagnostics_period_s != period:
+                self.destroy_timer(self._diag_timer)
+                self._diag_timer = self.create_timer(self.options.diagnostics_period_s,
+                                                     self._on_diag_timer)
+        changed = [p for p in parameters if p.name in AlignmentParams.field_map()]
+        if changed:
+            self.get_logger().info(', '.join(f'{p.name} = {p.value}' for p in changed)
+                                   + ' take effect at the next restart')
+
+
+def main(args=None) -> int:
+    """Run the node; a refused start-up parameter is one error line and exit status 1."""
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:        # rcl refused the arguments, e.g. an unreadable params file
+        print(f'{NODE_NAME}: {exc}', file=sys.stderr)
+        return 1
+    node = None
+    try:
+        node = AlignmentNode()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
