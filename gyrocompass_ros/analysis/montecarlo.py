@@ -138,9 +138,11 @@ def plot(results: list[MethodResult], out: Path) -> list[Path]:
     for ax, r in zip(axes[:, 0], results):
         e = stats.error_percentiles(r.error)
         sig = np.sqrt(np.mean(r.sigma ** 2, axis=1))
-        ax.semilogy(r.t, e['rms'] / DEG, label='Monte Carlo RMS error')
-        ax.semilogy(r.t, e['p95'] / DEG, label='95th percentile |error|')
-        ax.semilogy(r.t, sig / DEG, '--', label='filter sigma (RMS over runs)')
+        style = 'o-' if np.isfinite(e['rms']).sum() < 5 else '-'      # double: one answer at the end
+        ax.semilogy(r.t, e['rms'] / DEG, style, label='Monte Carlo RMS error')
+        ax.semilogy(r.t, e['p95'] / DEG, style, label='95th percentile |error|')
+        ax.semilogy(r.t, np.where(np.isfinite(e['rms']), sig, np.nan) / DEG, '--' if style == '-' else 's--',
+                    label='estimator sigma (RMS over runs)')
         ax.axhline(0.1, color='k', lw=0.8, ls=':', label='0.1 deg')
         ax.set_ylabel('heading error [deg]')
         ax.set_title(f'{r.method}: {r.error.shape[1]} runs, random headings')
