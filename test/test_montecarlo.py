@@ -59,3 +59,15 @@ def test_cli_writes_plots_and_refuses_bad_methods(tmp_path, capsys):
     assert 'kalman_two_position' in capsys.readouterr().out
     assert montecarlo.main(['--methods', 'magic']) == 2
     assert 'magic' in capsys.readouterr().err
+
+
+def test_biases_drawn_from_the_priors():
+    from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
+    priors = AlignmentParams()
+    runs = montecarlo.scenario(PlatformParams(), 2000, 3, priors)
+    dx = np.array([r.drift_x_deg_h for r in runs])
+    ba = np.array([r.accel_bias_g for r in runs])
+    assert np.std(dx) == pytest.approx(priors.drift_prior_deg_h, rel=0.05)
+    assert np.std(ba) == pytest.approx(priors.accel_bias_prior_g, rel=0.05)
+    fixed = montecarlo.scenario(PlatformParams(), 5, 3)
+    assert {r.drift_x_deg_h for r in fixed} == {3.0}

@@ -42,12 +42,24 @@ class MethodResult:
     wall_s: float
 
 
-def scenario(base: PlatformParams, n: int, seed: int) -> list[PlatformParams]:
-    """``n`` runs of ``base`` with uniform random headings and their own seeds."""
+def scenario(base: PlatformParams, n: int, seed: int, priors: AlignmentParams | None = None) -> list[PlatformParams]:
+    """``n`` runs of ``base`` with uniform random headings and their own seeds.
+
+    With ``priors``, each run's systematic errors (x/y drifts, azimuth drift,
+    accelerometer bias) are drawn from the estimators' own priors instead of the
+    scenario's fixed values, the population a filter's sigma speaks about.
+    """
     rng = np.random.default_rng(seed)
     headings = rng.uniform(0.0, 360.0, n)
     seeds = rng.integers(0, 2 ** 31 - 1, n)
-    return [base.replace(vehicle_heading_deg=float(h), seed=int(s)) for h, s in zip(headings, seeds)]
+    runs = [base.replace(vehicle_heading_deg=float(h), seed=int(s)) for h, s in zip(headings, seeds)]
+    if priors is None:
+        return runs
+    draw = rng.standard_normal((n, 4))
+    return [r.replace(drift_x_deg_h=float(d[0] * priors.drift_prior_deg_h),
+                      drift_y_deg_h=float(d[1] * priors.drift_prior_deg_h),
+                      drift_z_deg_h=float(d[2] * priors.azimuth_drift_deg_h),
+                      accel_bias_g=float(d[3] * priors.accel_bias_prior_g)) for r, d in zip(runs, draw)]
 
 
 def run_methods(methods, runs: list[PlatformParams], ap: AlignmentParams, duration_s: float,
@@ -199,15 +211,15 @@ def format_summary(summary: dict) -> str:
 
 
 def run(n: int, methods, duration_s: float, seed: int, block: int, every: int, params: dict,
-        out: Path | None, plots: bool = True, progress=progress_bar) -> dict:
+        out: Path | None, plots: bool = True, progress=progress_bar, draw_biases: bool = False) -> dict:
     """The whole study; returns the summary (also written to ``out`` if given)."""
     base = subset(PlatformParams, params)
     ap = subset(AlignmentParams, params)
-    runs = scenario(base, n, seed)
+    runs = scenario(base, n, seed, ap if draw_biases else None)
     by_name = {r.method: r for group in schedule_groups(methods)
                for r in run_methods(group, runs, ap, duration_s, block, every, progress)}
     results = [by_name[m] for m in methods]
-    summary = {'runs': n, 'seed': seed, 'duration_s': duration_s,
+    summary = {'runs': n, 'seed': seed, 'duration_s': duration_s, 'biases_drawn_from_priors': draw_biases,
                'methods': {r.method: summarise(r) for r in results}}
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -230,6 +242,8 @@ def main(argv=None) -> int:
     ap.add_argument('--params-file', help='ROS params YAML (default: the paper case)')
     ap.add_argument('--out', default='out/montecarlo', help='output directory')
     ap.add_argument('--no-plots', action='store_true')
+    ap.add_argument('--draw-biases', action='store_true',
+                    help="draw each run's systematic drifts and accelerometer bias from the estimators' priors")
     args = ap.parse_args(argv)
     methods = [m.strip() for m in args.methods.split(',') if m.strip()]
     bad = [m for m in methods if m not in METHODS]
@@ -239,7 +253,7 @@ def main(argv=None) -> int:
     try:
         params = load_yaml(args.params_file) if args.params_file else {}
         summary = run(args.runs, methods, args.duration, args.seed, args.block, args.every, params,
-                      Path(args.out), plots=not args.no_plots)
+                      Path(args.out), plots=not args.no_plots, draw_biases=args.draw_biases)
     except (OSError, ParameterError) as err:
         print(f'montecarlo: {err}', file=sys.stderr)
         return 2
