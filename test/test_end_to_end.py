@@ -24,11 +24,12 @@ from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
+from gyrocompass_ros.demo import PaceGovernor  # noqa: E402
 from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_qos  # noqa: E402
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator, sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
-RATE = 200.0       # real-time factor: the alignment keeps up with it on a loaded machine
+RATE = 200.0       # real-time factor (the governor holds the simulator back on a busy machine)
 
 
 def seconds(stamp):
@@ -81,12 +82,16 @@ def run(ros_context, executor, private_ns, method, sim_duration_s):
     for node in (collector, alignment, sim):
         executor.add_node(node)
     n = int(round(sim_duration_s / sim.model.h)) + 1
+    governor = PaceGovernor(sim, alignment, RATE)
 
     def done():
+        governor()                  # turn commands on time even when concurrent runs load the CPU
         return (sim.finished and alignment.samples >= n and len(collector.truth) >= n
                 and sim_duration_s in collector.estimate)
-    assert spin_until(executor, done, 20.0 + 3.0 * sim_duration_s / RATE), (
-        f'incomplete: t = {sim.t}, fed {alignment.samples} of {n}, rejected {dict(alignment.rejected)}')
+    assert spin_until(executor, done, 30.0 + 3.0 * sim_duration_s / RATE), (
+        f'incomplete: t = {sim.t}, fed {alignment.samples} of {n}, rejected {dict(alignment.rejected)}, '
+        f'{alignment.diagnostic_status().message}, index {alignment._index["status"]}')
+    print(f'{method}: index {alignment._index["status"]}, held back {governor.holds} times')
     assert alignment.rejected_samples == 0 and alignment.unmatched == 0
     return alignment, collector
 
