@@ -415,7 +415,8 @@ class AlignmentNode(Node):
             msg = Vector3Stamped()
             msg.header.stamp = stamp
             msg.header.frame_id = PLATFORM_FRAME
-            # the estimators do not estimate the azimuth drift: z is NaN, "not provided"
+            # z is NaN, "not provided": the estimator interface gives the horizontal drifts
+            # only (the azimuth drift is held by the azimuth loop); 0 would claim it is zero
             msg.vector.x, msg.vector.y, msg.vector.z = float(drift[0]), float(drift[1]), math.nan
             self._drift_pub.publish(msg)
             self.published['alignment/gyro_drift'] += 1
