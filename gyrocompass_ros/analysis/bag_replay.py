@@ -1,0 +1,460 @@
+"""Estimators over a recorded bag: read the sensor streams, replay them, keep a Trace.
+
+The offline counterpart of the alignment node (no rclpy): :func:`read_streams` takes
+``platform/tilt``, ``platform/integrator_velocity`` and ``platform/gimbal`` from a bag
+and matches them by header stamp, exactly as the node does, with ``sim/truth/heading``
+and ``sim/truth/gyro_drift`` at the same stamps when the bag has them;
+:func:`run_over_samples` feeds the samples to an estimator of
+:mod:`gyrocompass_ros.core.estimators` and returns the same
+:class:`~gyrocompass_ros.core.procedure.Trace` that
+:func:`~gyrocompass_ros.core.procedure.run_alignment` returns over the model, so the
+tables and plots serve both.
+
+A bag cannot be told to turn: the estimators follow the recorded gimbal.
+:func:`bag_schedule` says how each method is run over a given bag's turn.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..bag import BagError, BagReader
+from ..core.estimators import _TURN_RATE_FRACTION, Estimator, wrap_pi
+from ..core.params import DEG, AlignmentParams, ParameterError
+from ..core.procedure import Trace
+from ..core.rep103 import quaternion_to_heading
+
+GIMBAL_JOINT = 'azimuth'
+# role -> (topic name suffix, message type); topics match with or without a namespace
+SENSORS = {
+    'tilt': ('platform/tilt', 'geometry_msgs/msg/Vector3Stamped'),
+    'velocity': ('platform/integrator_velocity', 'geometry_msgs/msg/Vector3Stamped'),
+    'gimbal': ('platform/gimbal', 'sensor_msgs/msg/JointState'),
+}
+# optional: the simulator's truth, and the alignment node's output of the live run
+OPTIONAL = {
+    'truth_heading': ('sim/truth/heading', 'sensor_msgs/msg/Imu'),
+    'truth_drift': ('sim/truth/gyro_drift', 'geometry_msgs/msg/Vector3Stamped'),
+    'live_heading': ('alignment/heading', 'sensor_msgs/msg/Imu'),
+    'live_drift': ('alignment/gyro_drift', 'geometry_msgs/msg/Vector3Stamped'),
+}
+STEP_TOLERANCE = 0.01       # relative mismatch allowed between the bag's spacing and step_s
+
+
+@dataclass
+class BagStreams:
+    """The alignment inputs of a bag: one row per sample whose three readings all exist.
+
+    Attributes
+    ----------
+    path : Path
+        The bag.
+    topics : dict of str to str
+        The topic used for each role: ``tilt``, ``velocity``, ``gimbal`` and, if
+        present, ``truth_heading``, ``truth_drift``, ``live_heading``, ``live_drift``.
+    stamp_ns : ndarray (N,) of int
+        Header stamps of the samples, increasing.
+    tilt, velocity : ndarray (N, 2)
+        Accelerometer angles [rad] and integrator outputs [m/s].
+    gimbal_angle, gimbal_rate : ndarray (N,)
+        Angle-sensor reading [rad] and its rate [rad/s].
+    truth_heading : ndarray (N,) or None
+        True vehicle heading [rad, clockwise from north] (nan at a stamp it lacks).
+    truth_drift : ndarray (N, 3) or None
+        True gyro drifts, platform axes [rad/s].
+    live_heading : ndarray (N, 2) or None
+        What the alignment node published live at the sample's stamp: heading [rad]
+        and its sigma (square root of the yaw variance) [rad]; nan where it published
+        nothing.
+    live_drift : ndarray (N, 2) or None
+        The node's horizontal drift estimates [rad/s].
+    unmatched : int
+        Sensor messages whose stamp lacks one of the other two readings.
+    ignored : int
+        Messages after the first stamp that went backwards on their topic (a
+        ``sim/reset`` or a looped recording: only the first run is analysed).
+    rejected : int
+        Sensor messages with a non-finite value and gimbal messages without the
+        ``azimuth`` joint's angle and rate (left out, as the alignment node leaves them
+        out).
+    """
+
+    path: Path
+    topics: dict
+    stamp_ns: np.ndarray
+    tilt: np.ndarray
+    velocity: np.ndarray
+    gimbal_angle: np.ndarray
+    gimbal_rate: np.ndarray
+    truth_heading: np.ndarray | None
+    truth_drift: np.ndarray | None
+    live_heading: np.ndarray | None = None
+    live_drift: np.ndarray | None = None
+    unmatched: int = 0
+    ignored: int = 0
+    rejected: int = 0
+
+    def __len__(self) -> int:
+        return len(self.stamp_ns)
+
+    @property
+    def t(self) -> np.ndarray:
+        """Stamps in seconds, as the alignment node gives them to the estimator."""
+        return self.stamp_ns * 1e-9
+
+    @property
+    def elapsed(self) -> np.ndarray:
+        """Seconds since the first sample."""
+        return self.t - self.t[0]
+
+    def step_s(self) -> float:
+        """The median spacing of the samples [s]."""
+        return float(np.median(np.diff(self.t))) if len(self) > 1 else math.nan
+
+    def head(self, n: int) -> BagStreams:
+        """The first ``n`` samples."""
+        cut = {f.name: getattr(self, f.name)[:n] for f in dataclasses.fields(self)
+               if isinstance(getattr(self, f.name), np.ndarray)}
+        return dataclasses.replace(self, **cut)
+
+
+def find_topics(available: dict, namespace: str | None = None) -> dict:
+    """The bag topic for each role, matched by name suffix (any namespace).
+
+    Parameters
+    ----------
+    available : dict of str to str
+        Topic name -> message type, as in the bag.
+    namespace : str, optional
+        Only topics in this namespace (``/robot1``).
+
+    Returns
+    -------
+    dict of str to str
+        Role -> topic; every sensor role, and the truth roles that are present.
+
+    Raises
+    ------
+    BagError
+        If a sensor topic is missing, a role matches several topics, or a topic has
+        another message type.
+    """
+    prefix = '/' + namespace.strip('/') + '/' if namespace and namespace.strip('/') else '/'
+    found, missing = {}, []
+    for role, (suffix, msgtype) in {**SENSORS, **OPTIONAL}.items():
+        names = [t for t in available if t.endswith('/' + suffix)
+                 and (namespace is None or t == prefix + suffix)]
+        if len(names) > 1:
+            raise BagError(f"several topics end in '{suffix}' ({', '.join(sorted(names))}); "
+                           'choose one namespace with --namespace')
+        if not names:
+            if role in SENSORS:
+                missing.append(suffix)
+            continue
+        if available[names[0]] != msgtype:
+            raise BagError(f"topic {names[0]} is {available[names[0]]}, expected {msgtype}")
+        found[role] = names[0]
+    if missing:
+        where = f' in namespace {prefix.rstrip("/")}' if namespace else ''
+        raise BagError(f"no {', '.join(missing)} topic{where}: the bag has "
+                       f"{', '.join(sorted(available)) or 'no topics'}")
+    return found
+
+
+def _stamp(msg) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+def _values(role: str, msg):
+    """The numbers a role keeps of one decoded message (None if it has none).
+
+    A gimbal message must carry the angle and rate of joint ``azimuth`` (or of its only,
+    unnamed joint), as the alignment node requires.
+    """
+    if role in ('tilt', 'velocity'):
+        return msg.vector.x, msg.vector.y
+    if role == 'truth_drift':
+        return msg.vector.x, msg.vector.y, msg.vector.z
+    if role == 'live_drift':
+        return msg.vector.x, msg.vector.y
+    if role in ('truth_heading', 'live_heading'):
+        q = msg.orientation
+        heading = float(quaternion_to_heading((q.x, q.y, q.z, q.w)))
+        return (heading,) if role == 'truth_heading' else (heading, math.sqrt(msg.orientation_covariance[8]))
+    names = list(msg.name)
+    if names and GIMBAL_JOINT not in names:
+        return None
+    i = names.index(GIMBAL_JOINT) if names else 0
+    if i >= len(msg.position) or i >= len(msg.velocity):
+        return None
+    return float(msg.position[i]), float(msg.velocity[i])
+
+
+def _guarded(path, call, *args):
+    """``call(*args)``, with any failure of the bag reader reported as a BagError.
+
+    The bag layer turns the reader's usual complaints into BagError, but a damaged file
+    can also make rosbags or a decompressor raise something else (a zstd error in a
+    chunk, a MemoryError for a corrupt record length, a ReaderError for a path that is
+    not a bag); those are what is caught here.
+    """
+    try:
+        return call(*args)
+    except BagError:
+        raise
+    except Exception as exc:    # noqa: BLE001 -- anything the third-party reader raises
+        detail = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
+        raise BagError(f'{path}: unreadable bag ({detail})') from None
+
+
+def _guarded_iter(path, iterator):
+    """Iterate ``iterator`` with its failures reported as in :func:`_guarded`."""
+    while (item := _guarded(path, next, iterator, None)) is not None:
+        yield item
+
+
+def read_streams(path, namespace: str | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> BagStreams:
+    """Read the alignment inputs (and the truth, if recorded) from a bag.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory or ``.mcap`` file.
+    namespace : str, optional
+        Use the topics of this namespace (needed when the bag holds several).
+    progress : callable, optional
+        ``progress(messages_read, messages_total)``, called after every message.
+
+    Returns
+    -------
+    BagStreams
+
+    Raises
+    ------
+    BagError
+        If the bag cannot be read, lacks a sensor topic or has no complete sample.
+    """
+    with _guarded(path, BagReader, path) as reader:
+        try:
+            topics = find_topics({t: m.msgtype for t, m in reader.topics.items()}, namespace)
+        except BagError as exc:
+            raise BagError(f'{path}: {exc}') from None
+        role_of = {topic: role for role, topic in topics.items()}
+        total = sum(reader.topics[t].message_count for t in role_of)
+        rows = {role: {} for role in topics}
+        last = dict.fromkeys(topics, -1)       # -2: the topic's stamps went backwards
+        ignored = rejected = 0
+        messages = _guarded_iter(path, reader.decoded_messages(role_of))
+        for n, (topic, _, _, msg) in enumerate(messages, 1):
+            role = role_of[topic]
+            stamp = _stamp(msg)
+            if stamp <= last[role] or last[role] == -2:
+                last[role] = -2                # the first run of this topic is over
+                ignored += 1
+            elif (values := _values(role, msg)) is None or not np.all(np.isfinite(values)):
+                rejected += role in SENSORS    # the alignment node rejects these too
+            else:
+                rows[role][stamp] = values
+                last[role] = stamp
+            if progress is not None:
+                progress(n, total)
+    stamps = sorted(set(rows['tilt']) & set(rows['velocity']) & set(rows['gimbal']))
+    if not stamps:
+        raise BagError(f'{path}: no sample with tilt, velocity and gimbal at the same header stamp')
+    unmatched = sum(len(rows[r]) for r in SENSORS) - 3 * len(stamps)
+
+    def column(role, width, fill=math.nan):
+        table = rows[role]
+        return np.array([table.get(s, (fill,) * width) for s in stamps], dtype=float)
+
+    gimbal = column('gimbal', 2)
+    return BagStreams(
+        path=Path(path), topics=topics, stamp_ns=np.array(stamps, dtype=np.int64),
+        tilt=column('tilt', 2), velocity=column('velocity', 2),
+        gimbal_angle=gimbal[:, 0], gimbal_rate=gimbal[:, 1],
+        truth_heading=column('truth_heading', 1)[:, 0] if 'truth_heading' in rows else None,
+        truth_drift=column('truth_drift', 3) if 'truth_drift' in rows else None,
+        live_heading=column('live_heading', 2) if 'live_heading' in rows else None,
+        live_drift=column('live_drift', 2) if 'live_drift' in rows else None,
+        unmatched=unmatched, ignored=ignored, rejected=rejected)
+
+
+# ---------------------------------------------------------------- the bag's turn
+def turns(streams: BagStreams, p: AlignmentParams) -> list[tuple[int, int]]:
+    """Index ranges ``(first, stop)`` of the samples taken while the platform turned.
+
+    The estimators' own test: a sample's gimbal rate above half the slew rate means the
+    platform turned during the step ending at it.  ``stop`` is the first sample at rest
+    again (``len(streams)`` if the bag ends in the turn).
+    """
+    moving = np.abs(streams.gimbal_rate) > _TURN_RATE_FRACTION * p.slew_rate_deg_s * DEG
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[0::2], edges[1::2])]
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """How a method runs over a bag.
+
+    Attributes
+    ----------
+    params : AlignmentParams
+        The parameters to build the estimator with.
+    samples : int
+        How many samples (from the start) to feed.
+    note : str
+        One line for the report ('' if the method runs as it would live).
+    problem : str
+        Why the method gives no estimate over this bag ('' if it does).
+    """
+
+    params: AlignmentParams
+    samples: int
+    note: str = ''
+    problem: str = ''
+
+
+def bag_schedule(p: AlignmentParams, method: str, streams: BagStreams) -> Schedule:
+    """Fit ``method``'s schedule to the turn that the bag holds.
+
+    * ``kalman_two_position`` follows the gimbal through a turn whenever it comes: it
+      runs as it would live.
+    * ``double`` averages the last ``window_s`` of position 1 before the turn and of
+      position 2 before it solves.  When the bag turns before ``position1_time_s`` (it
+      was recorded for another schedule), position 1 ends at the recorded turn; when the
+      bag ends earlier than ``position2_time_s`` after the turn, position 2 ends with the
+      bag.  A turn at or after ``position1_time_s`` keeps the schedule: live, the
+      estimator stops averaging when it asks for the turn, and the service takes a
+      moment to start it.
+    * ``single`` and ``kalman`` are one-position methods (the single-position filter does
+      not model a turn): they are fed position 1 only, up to the recorded turn.
+
+    Parameters
+    ----------
+    p : AlignmentParams
+    method : str
+        One of :data:`gyrocompass_ros.core.params.METHODS`.
+    streams : BagStreams
+
+    Returns
+    -------
+    Schedule
+    """
+    recorded = turns(streams, p)
+    n = len(streams)
+    e = streams.elapsed
+    if not recorded:
+        if method == 'double':
+            return Schedule(p, n, problem='no turn in the bag')
+        if method == 'kalman_two_position':
+            return Schedule(p, n, note='no turn in the bag: one position, heading and east '
+                            'drift are not separable')
+        return Schedule(p, n)
+    first, stop = recorded[0]
+    if first == 0:
+        return Schedule(p, n, problem='the bag starts in a turn')
+    turn = f'the turn at {e[first - 1]:.1f} s'
+    if method in ('single', 'kalman'):
+        return Schedule(p, first, note=f'one position: fed up to {turn}')
+    if method == 'kalman_two_position':
+        return Schedule(p, n)
+    if stop >= n:
+        return Schedule(p, n, problem=f'the bag ends in {turn}')
+    end1, after = float(e[first - 1]), float(e[-1] - e[stop])
+    changes, notes = {}, []
+    if end1 < p.position1_time_s:
+        changes['position1_time_s'] = end1
+        notes.append(f'position 1 ends at {turn} (not at position1_time_s = {p.position1_time_s:g} s)')
+    if after < p.position2_time_s:
+        changes['position2_time_s'] = after
+        notes.append(f'position 2 ends with the bag, {after:.1f} s after the turn (not '
+                     f'position2_time_s = {p.position2_time_s:g} s)')
+    if not changes:
+        return Schedule(p, n)
+    try:
+        fitted = p.replace(**changes)
+    except ParameterError:
+        return Schedule(p, n, problem=(
+            f'{turn} leaves {end1:.1f} s before and {after:.1f} s after it; each position '
+            f'needs at least window_s = {p.window_s:g} s'))
+    return Schedule(fitted, n, note='; '.join(notes))
+
+
+# ---------------------------------------------------------------- replay
+def run_over_samples(estimator: Estimator, streams: BagStreams, samples: int | None = None,
+                     progress: Callable[[int, int], None] | None = None) -> Trace:
+    """Feed recorded samples to an estimator, as the alignment node does; return its Trace.
+
+    Each sample goes to ``estimator.update`` (time = header stamp in seconds), then
+    ``wants_index()`` is asked as the node asks it (so the schedule's state is the
+    node's), but nothing can turn: the estimator follows the recorded gimbal.
+
+    Parameters
+    ----------
+    estimator : Estimator
+        A fresh estimator (``batch = 1``).
+    streams : BagStreams
+    samples : int, optional
+        Feed only the first ``samples`` (all by default).
+    progress : callable, optional
+        ``progress(samples_fed, samples_total)``.
+
+    Returns
+    -------
+    Trace
+        ``t`` is the time since the first sample; arrays have one run (``(T, 1)``);
+        ``error`` is nan without truth.  ``extra['phase']`` holds the phase per sample
+        and ``extra['time_index_wanted']`` when the schedule asked for the turn.
+    """
+    s = streams if samples is None else streams.head(samples)
+    n = len(s)
+    t = s.t
+    heading, sigma = np.full((n, 1), np.nan), np.full((n, 1), np.nan)
+    drift, drift_sigma = np.full((n, 1, 2), np.nan), np.full((n, 1, 2), np.nan)
+    phase, wanted = [], None
+    for i in range(n):
+        gimbal = s.gimbal_angle[i:i + 1]
+        estimator.update(t[i], s.tilt[i:i + 1], s.velocity[i:i + 1], gimbal, s.gimbal_rate[i:i + 1])
+        if estimator.wants_index() and wanted is None:
+            wanted = estimator.elapsed
+        heading[i] = estimator.heading(gimbal)
+        sigma[i] = estimator.azimuth_sigma
+        drift[i] = estimator.drift
+        drift_sigma[i] = estimator.drift_sigma
+        phase.append(estimator.phase)
+        if progress is not None:
+            progress(i + 1, n)
+    truth = s.truth_heading if s.truth_heading is not None else np.full(n, np.nan)
+    return Trace(name=estimator.name, t=s.elapsed, heading=heading, sigma=sigma,
+                 error=wrap_pi(heading - truth[:, None]), drift=drift, drift_sigma=drift_sigma,
+                 time_aligned=estimator.time_aligned,
+                 extra={'phase': phase, 'time_index_wanted': wanted})
+
+
+def live_trace(streams: BagStreams, p: AlignmentParams) -> Trace | None:
+    """The alignment node's live output recorded in the bag, as a Trace (None if absent).
+
+    ``sigma`` is the published one (the node reports ``unaligned_sigma_deg`` until it is
+    aligned), the drift sigmas are unknown (nan), and ``time_aligned`` is the first time
+    the published sigma is below ``aligned_sigma_deg``.
+    """
+    if streams.live_heading is None:
+        return None
+    n = len(streams)
+    heading = streams.live_heading[:, :1]
+    sigma = streams.live_heading[:, 1:]
+    truth = streams.truth_heading if streams.truth_heading is not None else np.full(n, np.nan)
+    drift = (streams.live_drift if streams.live_drift is not None else np.full((n, 2), np.nan))
+    aligned = np.flatnonzero(sigma[:, 0] < p.aligned_sigma_deg * DEG)
+    e = streams.elapsed
+    return Trace(name='alignment_node', t=e, heading=heading, sigma=sigma,
+                 error=wrap_pi(heading - truth[:, None]), drift=drift[:, None, :],
+                 drift_sigma=np.full((n, 1, 2), np.nan),
+                 time_aligned=float(e[aligned[0]]) if aligned.size else None,
+                 extra={'phase': [''] * n, 'time_index_wanted': None})
