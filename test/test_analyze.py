@@ -6,6 +6,7 @@ deterministic, so the numbers below (also in ``bags/README.md``) must come back 
 rounding.  If the core estimators change on purpose, these numbers and the bags'
 live alignment output change with them: regenerate the bags and update both.
 """
+import dataclasses
 import math
 import struct
 import subprocess
@@ -256,8 +257,8 @@ def write_bag(path, streams: BagStreams, namespaces=('',), truth=True, tilt_type
             if tilt_type:
                 msgs['platform/tilt'] = imu(t, 0.0)
             for ns in namespaces:
-                for topic, msgtype in kinds.items():
-                    writer.write(f'{ns}/{topic}', round(t * 1e9),
+                for topic, msgtype in kinds.items():            # bag time: in recording order
+                    writer.write(f'{ns}/{topic}', 10**9 + i * 10**6,
                                  STORE.serialize_cdr(msgs[topic], msgtype))
 
 
@@ -278,6 +279,18 @@ def test_topics_match_by_suffix_in_any_namespace(tmp_path, short_streams):
     with pytest.raises(BagError, match="several topics end in 'platform/tilt'.*--namespace"):
         read_streams(tmp_path / 'two')
     assert read_streams(tmp_path / 'two', namespace='b').topics['gimbal'] == '/b/platform/gimbal'
+
+
+def test_only_the_first_run_of_a_restarted_recording_is_read(tmp_path, short_streams):
+    """A sim/reset mid-recording: the stamps start again at 0; the rest is left out."""
+    twice = BagStreams(**{f.name: np.concatenate([getattr(short_streams, f.name)] * 2)
+                          if isinstance(getattr(short_streams, f.name), np.ndarray)
+                          else getattr(short_streams, f.name)
+                          for f in dataclasses.fields(BagStreams)})
+    write_bag(tmp_path / 'bag', twice)
+    streams = read_streams(tmp_path / 'bag')
+    assert len(streams) == len(short_streams) and streams.ignored == 4 * len(short_streams)
+    np.testing.assert_array_equal(streams.stamp_ns, short_streams.stamp_ns)
 
 
 def test_a_bag_without_truth_has_no_error_column(tmp_path, short_streams, capsys):

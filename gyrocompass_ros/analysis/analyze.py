@@ -169,16 +169,24 @@ def run_methods(streams: BagStreams, p: AlignmentParams, methods, progress: bool
 
 
 # ---------------------------------------------------------------- report
+LARGE = 1e4        # numbers this large are printed with 3 significant digits
+
+
 def _fmt(value: float, spec: str, width: int) -> str:
-    """``value`` formatted with ``spec`` right-aligned in ``width``; '-' if not finite."""
-    return f'{format(value, spec):>{width}}' if math.isfinite(value) else f'{"-":>{width}}'
+    """``value`` formatted with ``spec`` (``.3g`` if huge) right-aligned in ``width``;
+    '-' if not finite."""
+    if not math.isfinite(value):
+        return f'{"-":>{width}}'
+    return f'{format(value, ".3g" if abs(value) >= LARGE else spec):>{width}}'
 
 
 def _pm(value: float, sigma: float) -> str:
     """``value ± sigma`` in 16 characters ('-' without a value, no sigma if unknown)."""
     if not math.isfinite(value):
         return f'{"-":>16}'
-    return f'{value:7.3f} ± {sigma:<6.3f}' if math.isfinite(sigma) else f'{value:7.3f}{"":9}'
+    if not math.isfinite(sigma):
+        return f'{_fmt(value, ".3f", 7)}{"":9}'
+    return f'{_fmt(value, ".3f", 7)} ± {_fmt(sigma, ".3f", 6).strip():<6}'
 
 
 def describe_bag(streams: BagStreams, p: AlignmentParams) -> list[str]:

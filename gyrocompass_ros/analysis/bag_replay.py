@@ -248,14 +248,15 @@ def read_streams(path, namespace: str | None = None,
         role_of = {topic: role for role, topic in topics.items()}
         total = sum(reader.topics[t].message_count for t in role_of)
         rows = {role: {} for role in topics}
-        last = dict.fromkeys(topics, -1)       # -2: the topic's stamps went backwards
+        last = dict.fromkeys(topics, -1)
+        ended = set()                          # roles whose stamps went backwards once
         ignored = rejected = 0
         messages = _guarded_iter(path, reader.decoded_messages(role_of))
         for n, (topic, _, _, msg) in enumerate(messages, 1):
             role = role_of[topic]
             stamp = _stamp(msg)
-            if stamp <= last[role] or last[role] == -2:
-                last[role] = -2                # the first run of this topic is over
+            if role in ended or stamp <= last[role]:
+                ended.add(role)                # the first run of this topic is over
                 ignored += 1
             elif (values := _values(role, msg)) is None or not np.all(np.isfinite(values)):
                 rejected += role in SENSORS    # the alignment node rejects these too
