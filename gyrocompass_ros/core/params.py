@@ -255,7 +255,7 @@ class AlignmentParams(Schema):
     # Kalman schedule and tuning
     index_time_s: float = param(40.0, 's', 'kalman_two_position: time of the 180 deg turn after start',
                                 min=0.0)
-    duration_s: float = param(900.0, 's', 'alignment ends (result frozen) after this time', min=0.0,
+    duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure (the estimate goes on)', min=0.0,
                               min_open=True)
     tilt_sigma_rad: float = param(1e-6, 'rad', 'Kalman: std of the tilt measurement', min=0.0,
                                   min_open=True)

@@ -41,12 +41,10 @@ from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -55,11 +53,11 @@ from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
 from gyrocompass_ros.core.estimators import UNALIGNED_SIGMA, make_estimator
-from gyrocompass_ros.core.params import DEG_PER_H, AlignmentParams, ParameterError, Schema, param
+from gyrocompass_ros.core.params import DEG_PER_H, AlignmentParams, Schema, param
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.nodes.platform_simulator import (GIMBAL_JOINT, PLATFORM_FRAME, QOS_DEPTH,
                                                       sensor_qos)
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
+from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 
 NODE_NAME = 'alignment'
 STATUS_NAME = 'alignment'
@@ -582,25 +580,7 @@ class AlignmentNode(Node):
 
 def main(args=None) -> int:
     """Run the node; a refused start-up parameter is one error line and exit status 1."""
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as exc:        # rcl refused the arguments, e.g. an unreadable params file
-        print(f'{NODE_NAME}: {exc}', file=sys.stderr)
-        return 1
-    node = None
-    try:
-        node = AlignmentNode()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(AlignmentNode, NODE_NAME, args)
 
 
 if __name__ == '__main__':

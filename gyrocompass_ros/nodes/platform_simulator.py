@@ -18,10 +18,8 @@ import sys
 from collections import Counter
 from dataclasses import dataclass
 
-import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -29,10 +27,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from gyrocompass_ros.core.params import ParameterError, PlatformParams, Schema, param
+from gyrocompass_ros.core.params import PlatformParams, Schema, param
 from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
+from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 
 NODE_NAME = 'platform_simulator'
 PLATFORM_FRAME = 'platform'
@@ -273,25 +271,7 @@ class PlatformSimulator(Node):
 
 def main(args=None) -> int:
     """Run the node; a refused start-up parameter is one error line and exit status 1."""
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as exc:        # rcl refused the arguments, e.g. an unreadable params file
-        print(f'{NODE_NAME}: {exc}', file=sys.stderr)
-        return 1
-    node = None
-    try:
-        node = PlatformSimulator()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        rclpy.logging.get_logger(NODE_NAME).fatal(str(exc))
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(PlatformSimulator, NODE_NAME, args)
 
 
 if __name__ == '__main__':

@@ -152,3 +152,36 @@ def declare_schema(node: Node, schema: type[S]) -> S:
     values = read_schema(node, schema)
     node.add_on_set_parameters_callback(validator(node, schema))
     return values
+
+
+def run_node(node_class, name: str, args=None) -> int:
+    """``main()`` of a node built from schema parameters (ros2/demos style).
+
+    Spins ``node_class()`` until shutdown; a refused start-up parameter is one error
+    line and exit status 1, and so is an argument rcl refuses (e.g. an unreadable
+    params file).
+    """
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+
+    try:
+        rclpy.init(args=args)
+    except RuntimeError as exc:
+        print(f'{name}: {exc}', file=sys.stderr)
+        return 1
+    node = None
+    try:
+        node = node_class()
+        rclpy.spin(node)
+    except ParameterError as exc:
+        rclpy.logging.get_logger(name).fatal(str(exc))
+        return 1
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
