@@ -37,19 +37,19 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 #                   drift x, drift y [deg/h]); nan: never / no estimate
 STORED = {
     'paper_double': {
-        'double': (-0.071112, 0.089733, 918.5, 899.0, 2.994525, 2.989747),
+        'double': (-0.068328, 0.088844, 918.5, 899.0, 2.994801, 2.990000),
         'kalman_two_position': (0.002429, 0.034906, 555.5, 553.5, 2.994486, 3.005774),
         'kalman_consistent': (32.559564, 24.343454, math.nan, math.nan, 0.926255, -0.479054),
         'single': (32.385103, 21.747446, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
         'kalman_two_position': (0.049808, 0.032589, 60.0, 60.0, 3.011374, 3.011293),
-        'double': (93.546018, 75.923175, math.nan, math.nan, 28.926764, 29.084101),
+        'double': (93.609355, 74.988257, math.nan, math.nan, 29.113385, 29.240248),
         'kalman_consistent': (32.571608, 24.165596, math.nan, math.nan, 0.931352, -0.483568),
     },
     'heading250_two_position': {
-        'kalman_two_position': (0.060759, 0.040335, 61.5, 60.5, 3.015707, 3.003096),
-        'kalman_consistent': (-34.023342, 27.021816, math.nan, math.nan, -0.553553, 0.762740),
+        'kalman_two_position': (0.065704, 0.040362, 61.5, 60.0, 3.015987, 3.002486),
+        'kalman_consistent': (-33.986013, 26.965630, math.nan, math.nan, -0.554819, 0.763891),
     },
 }
 ANGLE_TOL = 2e-6        # deg and deg/h: the stored numbers have 6 decimals

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from gyrocompass_ros.core import kalman_model as km
-from gyrocompass_ros.core.estimators import make_estimator
+from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
 from gyrocompass_ros.core.params import DEG, EARTH_RATE, AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import run_alignment
@@ -84,3 +84,24 @@ def test_batch_equals_single_runs(method):
         one, _ = run_alignment(PlatformModel(r), make_estimator(p, 1, method), 200.0)
         np.testing.assert_allclose(batch.heading[:, i], one.heading[:, 0], rtol=0, atol=1e-9)
         np.testing.assert_allclose(batch.sigma[:, i], one.sigma[:, 0], rtol=1e-9)
+
+
+@pytest.mark.parametrize('turn_at', [5.0, 200.0])
+def test_double_refuses_a_turn_before_its_window_is_full_and_uses_the_last_window(turn_at):
+    """A turn at 5 s leaves no window: no heading. At 200 s the window is the last 30 s."""
+    p = AlignmentParams(position2_time_s=340.0)
+    model = PlatformModel(PlatformParams())
+    est = make_estimator(p, 1, 'double')
+    for k in range(int((turn_at + 18 + 340 + 5) / 0.5)):
+        s = model.sample()
+        est.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+        if abs(s.t - turn_at) < 1e-9:
+            model.command_index()
+        model.step()
+    if turn_at < p.window_s:
+        assert est.phase == 'failed' and np.all(np.isnan(est.platform_azimuth))
+        assert np.all(est.azimuth_sigma >= np.pi)
+    else:
+        assert est.phase == 'done' and est.w1.n == int(p.window_s / p.step_s)
+        err = np.abs(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading)) / DEG
+        assert np.all(err <= 3 * est.azimuth_sigma / DEG)   # an early turn: worse, and it says so

@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from ..bag import BagError, BagReader
-from ..core.estimators import _TURN_RATE_FRACTION, Estimator, wrap_pi
+from ..core.estimators import Estimator, is_turning, wrap_pi
 from ..core.params import DEG, AlignmentParams, ParameterError
 from ..core.procedure import Trace
 from ..core.rep103 import quaternion_to_heading
@@ -294,7 +294,7 @@ def turns(streams: BagStreams, p: AlignmentParams) -> list[tuple[int, int]]:
     platform turned during the step ending at it.  ``stop`` is the first sample at rest
     again (``len(streams)`` if the bag ends in the turn).
     """
-    moving = np.abs(streams.gimbal_rate) > _TURN_RATE_FRACTION * p.slew_rate_deg_s * DEG
+    moving = is_turning(streams.gimbal_rate, p.slew_rate_deg_s)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], moving.astype(np.int8), [0]])))
     return [(int(a), int(b)) for a, b in zip(edges[0::2], edges[1::2])]
 

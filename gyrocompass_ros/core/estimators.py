@@ -41,6 +41,15 @@ def wrap_pi(angle):
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
+def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:
+    """Whether the platform turned since the previous sample, from the gimbal rate.
+
+    The 180 deg turn runs at the slew rate; the vehicle's swing moves the reading far
+    slower, so half the slew rate separates the two.
+    """
+    return np.abs(np.asarray(gimbal_rate, float)) > _TURN_RATE_FRACTION * slew_rate_deg_s * DEG
+
+
 class Estimator:
     """Common interface: feed samples with :meth:`update`, read the estimate.
 
@@ -54,7 +63,10 @@ class Estimator:
     drift, drift_sigma : ndarray (B, 2)
         Horizontal systematic drift estimates and sigmas, platform axes [rad/s].
     phase : str
-        ``levelling``, ``position1``, ``turning``, ``position2``, ``aligned`` or ``done``.
+        ``levelling``, ``position1``, ``turning``, ``position2``, ``aligned``, ``done``
+        or ``failed``.
+    turn_started, turn_ended : float or None
+        Elapsed time [s] at which the 180 deg turn was first and last seen.
     """
 
     name = 'estimator'
@@ -105,7 +117,7 @@ class Estimator:
         turn, so the majority decides.
         """
         rate = np.asarray(gimbal_rate, float)
-        turning = np.mean(np.abs(rate) > _TURN_RATE_FRACTION * self.slew) > 0.5
+        turning = np.mean(is_turning(rate, self.p.slew_rate_deg_s)) > 0.5
         if turning:
             if self.turn_started is None:
                 self.turn_started = self.elapsed
@@ -198,14 +210,20 @@ class SingleGyrocompass(Estimator):
 
 
 class DoubleGyrocompass(Estimator):
-    """Two-position (double) analytic gyrocompassing of the paper, batched."""
+    """Two-position (double) analytic gyrocompassing of the paper, batched.
+
+    Position 1's window is the last ``window_s`` before the turn starts, whenever it
+    starts; position 2's ends ``position2_time_s`` after the turn ends.  A turn too
+    early to fill the first window gives no heading (phase ``failed``), not a wrong one.
+    """
 
     name = 'double'
     needs_index = True
 
     def reset(self):
         super().reset()
-        self.w1 = _WindowMean(self.B)
+        self._recent = []              # (elapsed, V) of position 1, the last window's worth
+        self.w1 = None
         self.w2 = _WindowMean(self.B)
 
     def wants_index(self) -> bool:
@@ -219,14 +237,21 @@ class DoubleGyrocompass(Estimator):
         self.t = t
         velocity = np.asarray(velocity, float)
         self._track_turn(gimbal_rate)
-        P1, P, W = self.p.position1_time_s, self.p.position2_time_s, self.p.window_s
+        P, W = self.p.position2_time_s, self.p.window_s
+        n_window = max(1, int(round(W / self.p.step_s)))
         e = self.elapsed
         if self.turn_started is None:
-            if e >= P1 - W and not self.index_requested:
-                self.phase = 'position1'
-                self.w1.add(e, velocity)
+            self._recent.append((e, velocity))
+            del self._recent[:-n_window]
+            self.phase = 'position1'
             return
-        if self.turn_ended is None:
+        if self.w1 is None:                         # the turn began: freeze position 1
+            self.w1 = _WindowMean(self.B)
+            for te, v in self._recent:
+                self.w1.add(te, v)
+            if self.w1.n < n_window:
+                self.phase = 'failed'
+        if self.phase == 'failed' or self.turn_ended is None:
             return
         e2 = e - self.turn_ended
         if self.phase == 'turning':
@@ -254,7 +279,6 @@ class DoubleGyrocompass(Estimator):
         self.azimuth_sigma = np.sqrt(self.index_sigma ** 2 + self.jitter ** 2 + noise ** 2 + transient ** 2)
         gm = self.p.random_drift_sigma_deg_h * DEG / 3600.0
         self.drift_sigma = np.sqrt((sem / (2 * R)) ** 2 + (resid / (2 * R)) ** 2 + gm ** 2)[:, ::-1]
-        self.phase = 'done'
         self._mark_aligned()
         self.phase = 'done'
 
