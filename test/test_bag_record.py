@@ -282,6 +282,18 @@ def test_recorder_stamps_with_sim_time(ros_context, executor, private_ns, tmp_pa
         assert [m.timestamp_ns for m in bag.messages()] == [stamp_ns(100 * i) for i in range(5)]
 
 
+def test_recorder_on_sim_time_finds_topics_before_any_clock(ros_context, executor, private_ns, tmp_path):
+    """Discovery runs on wall time: a simulator waiting for subscribers sends no /clock."""
+    source = ContractPublisher(ros_context, private_ns, ['platform/tilt'])
+    recorder = Recorder(context=ros_context, parameter_overrides=[
+        Parameter('output_dir', value=str(tmp_path / 'bag')),
+        Parameter('use_sim_time', value=True)], **private_ns)
+    for node in (source, recorder):
+        executor.add_node(node)
+    assert spin_until(executor, source.all_matched, 15), 'recorder never subscribed without /clock'
+    recorder.close()
+
+
 def test_default_output_dir_is_fresh_and_timestamped(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     now = datetime.datetime(2024, 5, 17, 13, 4, 5)

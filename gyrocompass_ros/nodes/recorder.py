@@ -37,6 +37,7 @@ from pathlib import Path
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -143,8 +144,11 @@ class Recorder(Node):
         self._wanted = {self.resolve_topic_name(t) for t in (topics or CONTRACT_TOPICS)}
         self._recorded = {}
         self.context.on_shutdown(self.close)
-        self.create_timer(flush_period_s, self._flush)
-        self._discovery = self.create_timer(discovery_period_s, self._discover)
+        # housekeeping runs on wall time: with use_sim_time the node clock stands still
+        # until the first /clock, and a simulator waiting for subscribers sends none
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(flush_period_s, self._flush, clock=steady)
+        self._discovery = self.create_timer(discovery_period_s, self._discover, clock=steady)
         self.get_logger().info(f'recording into {self.bag_path}')
         self._discover()
 
