@@ -284,12 +284,13 @@ def test_recorder_stamps_with_sim_time(ros_context, executor, private_ns, tmp_pa
 
 def test_recorder_on_sim_time_finds_topics_before_any_clock(ros_context, executor, private_ns, tmp_path):
     """Discovery runs on wall time: a simulator waiting for subscribers sends no /clock."""
-    source = ContractPublisher(ros_context, private_ns, ['platform/tilt'])
     recorder = Recorder(context=ros_context, parameter_overrides=[
         Parameter('output_dir', value=str(tmp_path / 'bag')),
         Parameter('use_sim_time', value=True)], **private_ns)
-    for node in (source, recorder):
-        executor.add_node(node)
+    executor.add_node(recorder)
+    executor.spin_once(timeout_sec=0.05)
+    source = ContractPublisher(ros_context, private_ns, ['platform/tilt'])   # appears later
+    executor.add_node(source)
     assert spin_until(executor, source.all_matched, 15), 'recorder never subscribed without /clock'
     recorder.close()
 
