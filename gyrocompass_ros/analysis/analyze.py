@@ -35,7 +35,7 @@ import numpy as np
 
 from ..bag import BagError
 from ..core.estimators import make_estimator
-from ..core.params import DEG, KALMAN_VARIANTS, METHODS, AlignmentParams, ParameterError, load_yaml, subset
+from ..core.params import DEG, KALMAN_VARIANTS, METHODS, AlignmentParams, load_yaml, subset
 from ..core.procedure import Trace
 from .bag_replay import STEP_TOLERANCE, BagStreams, Schedule, bag_schedule, live_trace, \
     read_streams, run_over_samples, turns

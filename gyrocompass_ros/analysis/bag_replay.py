@@ -195,29 +195,6 @@ def _values(role: str, msg):
     return float(msg.position[i]), float(msg.velocity[i])
 
 
-def _guarded(path, call, *args):
-    """``call(*args)``, with any failure of the bag reader reported as a BagError.
-
-    The bag layer turns the reader's usual complaints into BagError, but a damaged file
-    can also make rosbags or a decompressor raise something else (a zstd error in a
-    chunk, a MemoryError for a corrupt record length, a ReaderError for a path that is
-    not a bag); those are what is caught here.
-    """
-    try:
-        return call(*args)
-    except BagError:
-        raise
-    except Exception as exc:    # noqa: BLE001 -- anything the third-party reader raises
-        detail = f'{type(exc).__name__}: {exc}' if str(exc) else type(exc).__name__
-        raise BagError(f'{path}: unreadable bag ({detail})') from None
-
-
-def _guarded_iter(path, iterator):
-    """Iterate ``iterator`` with its failures reported as in :func:`_guarded`."""
-    while (item := _guarded(path, next, iterator, None)) is not None:
-        yield item
-
-
 def read_streams(path, namespace: str | None = None,
                  progress: Callable[[int, int], None] | None = None) -> BagStreams:
     """Read the alignment inputs (and the truth, if recorded) from a bag.
@@ -240,7 +217,7 @@ def read_streams(path, namespace: str | None = None,
     BagError
         If the bag cannot be read, lacks a sensor topic or has no complete sample.
     """
-    with _guarded(path, BagReader, path) as reader:
+    with BagReader(path) as reader:
         try:
             topics = find_topics({t: m.msgtype for t, m in reader.topics.items()}, namespace)
         except BagError as exc:
@@ -251,7 +228,7 @@ def read_streams(path, namespace: str | None = None,
         last = dict.fromkeys(topics, -1)
         ended = set()                          # roles whose stamps went backwards once
         ignored = rejected = 0
-        messages = _guarded_iter(path, reader.decoded_messages(role_of))
+        messages = reader.decoded_messages(role_of)
         for n, (topic, _, _, msg) in enumerate(messages, 1):
             role = role_of[topic]
             stamp = _stamp(msg)

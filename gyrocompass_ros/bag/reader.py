@@ -26,7 +26,7 @@ from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import breakup_chunk
-from rosbags.rosbag2 import Reader, ReaderError
+from rosbags.rosbag2 import Reader
 from rosbags.rosbag2.metadata import dump_qos_v9
 
 from .errors import BagError
@@ -105,11 +105,11 @@ class BagReader:
                 raise BagError(f'{self.path}: no metadata.yaml, the recording was not '
                                'finalised (writer killed?); recover it with recover_bag')
             raise BagError(f'{self.path}: not a rosbag2 bag (no metadata.yaml)')
-        self._reader = Reader(self.path)
         try:
+            self._reader = Reader(self.path)
             self._reader.open()
-        except (ReaderError, OSError, ValueError, KeyError) as exc:
-            raise BagError(f'{self.path}: unreadable bag ({exc}); if its writer was '
+        except Exception as exc:    # noqa: BLE001 -- a damaged file can make rosbags raise anything
+            raise BagError(f'{self.path}: unreadable bag ({_one_line(exc)}); if its writer was '
                            'killed, recover it with recover_bag') from None
         self._connections = {c.topic: c for c in self._reader.connections}
         count = self._reader.message_count
@@ -156,8 +156,10 @@ class BagReader:
         try:
             for conn, timestamp, raw in self._reader.messages(connections, start_ns, stop_ns):
                 yield BagMessage(conn.topic, conn.msgtype, timestamp, raw)
-        except (ReaderError, OSError, ValueError, struct.error) as exc:
-            raise BagError(f'{self.path}: corrupt bag ({exc})') from None
+        except BagError:
+            raise
+        except Exception as exc:    # noqa: BLE001 -- e.g. a decompressor's error in a bad chunk
+            raise BagError(f'{self.path}: corrupt bag ({_one_line(exc)})') from None
 
     def decoded_messages(self, topics: Iterable[str] | None = None,
                          start_ns: int | None = None, stop_ns: int | None = None):
@@ -210,6 +212,12 @@ class RecoveryReport:
     message_count: int
     topic_counts: dict
     damaged_files: list
+
+
+def _one_line(exc: Exception) -> str:
+    """An exception as one line: its type when it says nothing, whitespace collapsed."""
+    text = ' '.join(str(exc).split())
+    return f'{type(exc).__name__}: {text}' if text else type(exc).__name__
 
 
 def recover_bag(path, output=None, *, compression: str = 'none') -> RecoveryReport:
