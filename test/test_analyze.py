@@ -38,18 +38,18 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 STORED = {
     'paper_double': {
         'double': (-0.068328, 0.088844, 918.5, 899.0, 2.994801, 2.990000),
-        'kalman_two_position': (0.002429, 0.034906, 555.5, 553.5, 2.994486, 3.005774),
+        'kalman_two_position': (0.013571, 0.028039, 555.5, 553.5, 2.994857, 3.005841),
         'kalman_consistent': (32.559564, 24.343454, math.nan, math.nan, 0.926255, -0.479054),
         'single': (32.385103, 21.747446, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
-        'kalman_two_position': (0.049808, 0.032589, 60.0, 60.0, 3.011374, 3.011293),
+        'kalman_two_position': (0.013084, 0.026410, 60.0, 60.0, 3.009280, 3.009490),
         'double': (93.609355, 74.988257, math.nan, math.nan, 29.113385, 29.240248),
         'kalman_consistent': (32.571608, 24.165596, math.nan, math.nan, 0.931352, -0.483568),
     },
     'heading250_two_position': {
-        'kalman_two_position': (0.065704, 0.040362, 61.5, 60.0, 3.015987, 3.002486),
-        'kalman_consistent': (-33.986013, 26.965630, math.nan, math.nan, -0.554819, 0.763891),
+        'kalman_two_position': (0.016981, 0.031852, 61.5, 60.5, 3.016184, 3.006648),
+        'kalman_consistent': (-34.023342, 27.021816, math.nan, math.nan, -0.553553, 0.762740),
     },
 }
 ANGLE_TOL = 2e-6        # deg and deg/h: the stored numbers have 6 decimals
@@ -181,13 +181,14 @@ def test_command_line_prints_the_table_and_writes_csv_and_plots(tmp_path, capsys
     captured = capsys.readouterr()
     lines = captured.out.splitlines()
     row = next(line for line in lines if line.startswith('kalman_two_position '))
-    assert row.split()[1:4] == ['30.050', '30.000', '+0.050']
+    error = STORED['paper_two_position']['kalman_two_position'][0]
+    assert row.split()[1:4] == [f'{30.0 + error:.3f}', '30.000', f'{error:+.3f}']
     assert any(line.startswith('truth (bag mean)') for line in lines)
     assert 'double: position 1 ends at the turn at 40.5 s' in captured.out
     assert captured.err.count('analyze: reading') == 10 and 'Traceback' not in captured.err
     series = np.genfromtxt(out / 'kalman_two_position.csv', delimiter=',', names=True, dtype=None,
                            encoding=None)
-    assert len(series) == 601 and series['error_deg'][-1] == pytest.approx(0.049808, abs=1e-6)
+    assert len(series) == 601 and series['error_deg'][-1] == pytest.approx(error, abs=1e-6)
     inputs = np.genfromtxt(out / 'inputs.csv', delimiter=',', names=True)
     assert len(inputs) == 601 and inputs['truth_heading_deg'][0] == pytest.approx(30.0)
     summary = (out / 'summary.csv').read_text().splitlines()

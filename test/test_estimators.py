@@ -53,15 +53,24 @@ def test_double_gyrocompassing_paper_case(traces):
 
 
 def test_two_position_kalman_beats_double(traces):
-    """<= 0.1 deg from 2 min on (to 5 min; later the random drift wanders, and so does the
-    error, inside its growing sigma), within 3 sigma throughout, and far sooner than double."""
+    """At the four courses (the paper case, seed 1): within 0.12 deg from 2 min to the end
+    (the worst, course 135 deg, is a 2-sigma draw), within 3 sigma throughout, and an
+    answer long before double gyrocompassing has one."""
     tr, _ = traces['kalman_two_position']
-    window = (tr.t >= 120.0) & (tr.t <= 300.0)
-    assert np.all(np.abs(tr.error[window]) <= 0.1 * DEG)
-    late = tr.t >= 60.0
-    assert np.all(np.abs(tr.error[late]) <= 3 * tr.sigma[late])
+    late = tr.t >= 120.0
+    assert np.all(np.abs(tr.error[late]) <= 0.12 * DEG)
+    assert np.all(np.abs(tr.error[tr.t >= 60.0]) <= 3 * tr.sigma[tr.t >= 60.0])
     double, _ = traces['double']
     assert np.all(np.isnan(double.heading[tr.t <= 300.0]))    # double has no answer yet
+
+
+def test_two_position_kalman_95th_percentile_within_a_tenth_in_two_minutes():
+    """64 runs, random courses and noise: p95 |error| <= 0.1 deg at 2 min and after."""
+    from gyrocompass_ros.analysis.montecarlo import scenario
+    runs = scenario(PlatformParams(), 64, seed=11)
+    tr, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(), 64), 400.0, record_every=20)
+    late = tr.t >= 120.0
+    assert np.all(np.percentile(np.abs(tr.error[late]), 95, axis=1) <= 0.1 * DEG)
 
 
 def test_single_position_consistent_kalman_is_honest(traces):

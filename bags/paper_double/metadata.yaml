@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 18412020535
+    nanoseconds: 20306085525
   starting_time:
-    nanoseconds_since_epoch: 1797199381911566287
-  message_count: 12099
+    nanoseconds_since_epoch: 1797200032616462684
+  message_count: 12098
   topics_with_message_count:
   - topic_metadata:
       name: /clock
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 924
+    message_count: 923
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -234,9 +234,9 @@ rosbag2_bagfile_information:
   files:
   - path: paper_double_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797199381911566287
+      nanoseconds_since_epoch: 1797200032616462684
     duration:
-      nanoseconds: 18412020535
-    message_count: 12099
+      nanoseconds: 20306085525
+    message_count: 12098
   custom_data: null
   ros_distro: jazzy

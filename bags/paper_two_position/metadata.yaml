@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 8082017040
+    nanoseconds: 7680651081
   starting_time:
-    nanoseconds_since_epoch: 1797199402934246318
-  message_count: 5713
+    nanoseconds_since_epoch: 1797200056375370730
+  message_count: 5712
   topics_with_message_count:
   - topic_metadata:
       name: /clock
@@ -226,7 +226,7 @@ rosbag2_bagfile_information:
           nsec: 854775807
         avoid_ros_namespace_conventions: false
       type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-    message_count: 306
+    message_count: 305
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -234,9 +234,9 @@ rosbag2_bagfile_information:
   files:
   - path: paper_two_position_0.mcap
     starting_time:
-      nanoseconds_since_epoch: 1797199402934246318
+      nanoseconds_since_epoch: 1797200056375370730
     duration:
-      nanoseconds: 8082017040
-    message_count: 5713
+      nanoseconds: 7680651081
+    message_count: 5712
   custom_data: null
   ros_distro: jazzy

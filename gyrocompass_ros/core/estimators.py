@@ -33,7 +33,8 @@ from .platform import turn_steps
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
-_TREND_FACTOR = 0.35      # double: residual levelling transient per unit of window trend / omega_n
+_TREND_FACTOR = 0.35
+_LOOP_MEAN_S = 100.0      # two-position: the azimuth loop's mean rate is taken over this      # double: residual levelling transient per unit of window trend / omega_n
 
 
 def wrap_pi(angle):
@@ -306,9 +307,12 @@ class KalmanEstimator(Estimator):
       it enters as an uncertain extra rotation at the end of the turn, and the heading
       subtracts it from the reading;
     * the azimuth drift ``e_z``: the platform follows the azimuth loop, which turns it at
-      ``-(reading - command) / tau - e_z`` (the residual of the vehicle swing, seen in
-      the gimbal reading, less the drift the loop balances).  With the paper's 2 deg
-      tilt that small motion rotates the tilt enough to matter.
+      ``-(reading - command) / tau - e_z - coupling`` (the residual of the vehicle
+      swing, seen in the gimbal reading, less the drift the loop balances and the
+      tilt's coupling into the azimuth channel).  With the paper's 2 deg tilt that
+      small motion rotates the tilt enough to matter.  For the Earth-rate states the
+      motion is high-passed over ``_LOOP_MEAN_S``: the loop holds the platform's mean
+      azimuth, and an error in the drift estimate would otherwise walk the heading.
 
     The state-dependent terms (the rotation's effect on the state) are linearised at
     the estimate, as in an extended filter.
@@ -330,8 +334,13 @@ class KalmanEstimator(Estimator):
             rate = np.pi / (turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s)
             self.F_turn = {s: km.transition(p, 'consistent', s * rate, n=self.n) for s in (-1, 1)}
             D = km.rotation_derivative(p.k_n_m_s, self.n)
-            self.DF = D @ self.F
             self.DF_turn = {s: D @ F for s, (F, _) in self.F_turn.items()}
+            Du = np.zeros_like(D)                   # the Earth-rate part of a rotation ...
+            Du[4:6, 4:6] = D[4:6, 4:6]
+            Dt = D - Du                             # ... and the tilt part (with V)
+            self.DT, self.DU = Dt @ self.F, Du @ self.F
+            self.DT_turn = {s: Dt @ F for s, (F, _) in self.F_turn.items()}
+            self.DU_turn = {s: Du @ F for s, (F, _) in self.F_turn.items()}
             self.follow_loop = p.azimuth_stabilisation_tau_s > 0
         self.Rm = km.measurement_noise(p)
         super().__init__(p, batch)
@@ -341,6 +350,7 @@ class KalmanEstimator(Estimator):
         self._command = 0.0
         self._gimbal = None
         self._w_prev = None
+        self._w_slow = np.zeros(self.B)
         self.x = None      # (B, n) states
         self.P = None      # (B, n, n) covariances
 
@@ -390,29 +400,39 @@ class KalmanEstimator(Estimator):
         F, Q = self.F_turn[int(np.sign(rate))] if rate else (self.F, self.Q)
         command = self.turn_sign * self.turn_angle            # nominal gimbal angle now
         x = self.x
-        DF = self.DF_turn[int(np.sign(rate))] if rate else self.DF
-        DFx = x @ DF.T                                               # d x' / d angle
-        a = np.zeros(self.B)                                         # extra rotation [rad]
-        cols = {}
+        sign = int(np.sign(rate))
+        terms, cols = [], {}
         if rate:
             # the servo's error: the turn is 180 deg + delta at a constant rate
-            a += x[:, km.I_DELTA] / self.n_turn
+            DF = self.DF_turn[sign]
+            DFx = x @ DF.T                                           # d x' / d angle
+            terms.append((DF, x[:, km.I_DELTA] / self.n_turn))
             cols[km.I_DELTA] = DFx / self.n_turn
         if self.follow_loop:
-            # rotation over the step: trapezoid of the loop rate at the two readings, less
-            # the azimuth drift (a state) and the tilt's coupling into the azimuth channel
+            # the azimuth loop's motion over the step: trapezoid of its rate at the two
+            # readings, less the azimuth drift it balances (a state) and the tilt's
+            # coupling into the azimuth channel.  It turns the tilt (and steps V through
+            # k_n) and the Earth rate in platform axes.  For the Earth rate it is
+            # high-passed: the loop holds the platform's mean azimuth, so an error in the
+            # drift estimate must not walk the heading.
+            DT, DU = (self.DT_turn[sign], self.DU_turn[sign]) if rate else (self.DT, self.DU)
+            DTx = x @ DT.T
             w0 = self._loop_rate(self._gimbal, self._command)
             w1 = self._loop_rate(gimbal_angle, command)
             wm = w0 if self._w_prev is None else self._w_prev
             self._w_prev = w0
             h = self.p.step_s
             coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
-            a += ((w0 + w1) / 2 - x[:, km.I_EZ] - coupling) * h
-            cols[km.I_EZ] = -h * DFx
+            w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
+            self._w_slow = self._w_slow + (w - self._w_slow) * h / _LOOP_MEAN_S
+            terms.append((DT, w * h))
+            terms.append((DU, (w - self._w_slow) * h))
+            cols[km.I_EZ] = -h * DTx
             # the trapezoid's error, h^3 w'' / 12, from the rate's second difference
             doubt = (np.abs(w1 - 2 * w0 + wm) * h / 12)[:, None, None]
+            DFx = x @ (DT + DU).T
             Q = Q + doubt ** 2 * DFx[:, :, None] * DFx[:, None, :]
-        self.x, self.P = kb.predict_perturbed(x, self.P, F, DF, a, cols, Q)
+        self.x, self.P = kb.predict_perturbed(x, self.P, F, terms, cols, Q)
         self._command = command
         if self.phase == 'turning' and self.turn_ended is not None:
             self.phase = 'position2'

@@ -19,20 +19,24 @@ def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
     return x @ F.T, F @ PF + Q
 
 
-def predict_perturbed(x, P, F, DF, a, cols, Q):
-    """Predict with a per-run transition ``F_b = F + a_b DF + sum_j c_bj e_j^T``.
+def predict_perturbed(x, P, F, terms, cols, Q):
+    """Predict with a per-run transition ``F_b = F + sum_k a_bk DF_k + sum_j c_bj e_j^T``.
 
-    ``F``, ``DF`` are shared ``(n, n)``; ``a`` is ``(B,)``; ``cols`` maps a state index
-    ``j`` to a per-run column ``c_j`` ``(B, n)`` added to ``F_b`` (a linearised
-    dependence of the next state on state ``j``); ``Q`` is ``(n, n)`` or ``(B, n, n)``.
-    The state moves with the mean: ``x = F x + a DF x`` (the columns' states are
-    already inside ``a``).
+    ``F`` is shared ``(n, n)``; ``terms`` is a list of ``(DF_k, a_k)`` with ``DF_k``
+    shared ``(n, n)`` and ``a_k`` per run ``(B,)``; ``cols`` maps a state index ``j`` to a
+    per-run column ``c_j`` ``(B, n)`` added to ``F_b`` (a linearised dependence of the
+    next state on state ``j``); ``Q`` is ``(n, n)`` or ``(B, n, n)``.  The state moves
+    with the mean: ``x = F x + sum_k a_k DF_k x`` (the columns' states are already
+    inside the ``a_k``).
     """
-    Fb = F + a[:, None, None] * DF
+    Fb = np.broadcast_to(F, P.shape).copy()
+    x_next = x @ F.T
+    for DF, a in terms:
+        Fb += a[:, None, None] * DF
+        x_next += a[:, None] * (x @ DF.T)
     for j, c in cols.items():
         Fb[:, :, j] += c
-    x = x @ F.T + a[:, None] * (x @ DF.T)
-    return x, Fb @ P @ np.swapaxes(Fb, 1, 2) + Q
+    return x_next, Fb @ P @ np.swapaxes(Fb, 1, 2) + Q
 
 
 def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
