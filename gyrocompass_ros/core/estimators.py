@@ -28,18 +28,13 @@ import numpy as np
 from . import kalman_batch as kb
 from . import kalman_model as km
 from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, AlignmentParams
-from .platform import turn_steps
+from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
 
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
 _TREND_FACTOR = 0.35
 _LOOP_MEAN_S = 100.0      # two-position: the azimuth loop's mean rate is taken over this      # double: residual levelling transient per unit of window trend / omega_n
-
-
-def wrap_pi(angle):
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
 
 
 def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:

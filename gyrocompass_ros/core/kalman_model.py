@@ -150,21 +150,19 @@ def measurement_noise(p: AlignmentParams) -> np.ndarray:
     return np.diag([p.tilt_sigma_rad ** 2] * 2 + [p.velocity_sigma_m_s ** 2] * 2)
 
 
-def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE, tilt_only: bool = False) -> np.ndarray:
+def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE) -> np.ndarray:
     """State map of an instantaneous platform turn by ``angle`` (clockwise azimuth).
 
     Rotates the tilt and ``(u_xi, u_eta)`` in platform axes; the drifts (and biases)
     stay.  The positional path of the levelling loop (``Vx' = ... - k_n ay'``,
     ``Vy' = ... + k_n ax'``) turns the tilt's rotation into a step of ``V``, included
     with ``k_n``.  With ``n = 12`` the tilt states are measured angles ``alpha + b``:
-    only ``alpha`` rotates.  ``tilt_only`` leaves ``u`` alone (used for the azimuth
-    loop's small motions, whose mean the estimator cannot know).
+    only ``alpha`` rotates.
     """
     c, s = np.cos(angle), np.sin(angle)
     Rot = np.array([[c, -s], [s, c]])
     T = np.eye(n)
-    if not tilt_only:
-        T[4:6, 4:6] = Rot
+    T[4:6, 4:6] = Rot
     D = np.zeros((2, n))                     # change of the true tilt, in terms of x
     D[:, 0:2] = Rot - np.eye(2)
     if n >= N_BIAS_STATE:
@@ -188,17 +186,6 @@ def rotation_derivative(k_n: float, n: int) -> np.ndarray:
     T[2] = -k_n * T[1]
     T[3] = k_n * T[0]
     return T
-
-
-def rotation_uncertainty(x: np.ndarray, angle: float, sigma: float, k_n: float) -> np.ndarray:
-    """Covariance added by an uncertain turn angle: ``g g^T sigma^2``, ``g = dT/dangle x``.
-
-    ``x`` is ``(n, B)``; the outer products are averaged over the runs.
-    """
-    eps = 1e-6
-    n = x.shape[0]
-    g = (rotation(angle + eps, k_n, n) - rotation(angle - eps, k_n, n)) @ x / (2 * eps)
-    return (g @ g.T) / x.shape[1] * sigma ** 2
 
 
 def state_scale(p: AlignmentParams) -> np.ndarray:

@@ -323,11 +323,6 @@ def correction_rate(velocity: np.ndarray, radius: float = EARTH_RADIUS) -> np.nd
     return np.stack([v[..., 0] / radius, -v[..., 1] / radius], axis=-1)
 
 
-def wrap_2pi(angle):
-    """Wrap angles to [0, 2 pi)."""
-    return np.mod(angle, 2.0 * np.pi)
-
-
 def wrap_pi(angle):
     """Wrap angles to [-pi, pi)."""
     return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
