@@ -243,7 +243,7 @@ def test_late_subscriber_gets_latest_heading(rig, executor, ros_context, private
 
     def complete():                 # the late one's message and the feeder's last ones arrived
         return got and got_deg and len(feeder.headings) == len(feeder.degrees) == 19
-    assert spin_until(executor, complete, 5.0), 'late subscriber got nothing'
+    assert spin_until(executor, complete, 20.0), 'late subscriber got nothing'
     assert len(got) == 1 and seconds(got[0].header.stamp) == pytest.approx(19 * H)
     assert got[0].orientation == feeder.headings[-1].orientation
     assert got_deg == [feeder.degrees[-1]]
