@@ -20,7 +20,7 @@ def test_predict_update_match_filterpy():
     P = L @ np.swapaxes(L, 1, 2) + np.eye(n) * 1e-6
     z = rng.standard_normal((B, km.N_MEAS)) * 1e-3
     xb, Pb = kb.predict(x, P, F, Q)
-    xb, Pb, _, _ = kb.update_direct(xb, Pb, z, R)
+    xb, Pb = kb.update_direct(xb, Pb, z, R)
     for i in range(B):
         xi, Pi = fp_predict(x[i], P[i], F, Q)
         xi, Pi = fp_update(xi, Pi, z[i], R, H)

@@ -383,7 +383,7 @@ class KalmanEstimator(Estimator):
             self._predict(gimbal_angle, gimbal_rate)
         self._gimbal = gimbal_angle
         z = np.concatenate([tilt, velocity], axis=1)
-        self.x, self.P, _, _ = kb.update_direct(self.x, self.P, z, self.Rm)
+        self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
         self._publish_estimate()
 
     def _predict(self, gimbal_angle, gimbal_rate):

@@ -41,18 +41,16 @@ def predict_perturbed(x, P, F, terms, cols, Q):
 
 
 def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
-    """Update with measurements of the first ``m`` states (``H = [I 0]``).
+    """Update with measurements of the first ``m`` states (``H = [I 0]``), ``R`` diagonal.
 
-    ``P = P - K S K^T`` (symmetrised), which equals filterpy's Joseph form for the
-    optimal gain.  Returns ``x, P, y, S`` with the innovation ``y`` (B, m) and its
-    covariance ``S`` (B, m, m), e.g. for consistency checks.
+    The measurements are independent, so they are taken one at a time (scalar updates,
+    no matrix inverse); the result equals filterpy's joint update.  Returns ``x, P``.
     """
-    m = z.shape[-1]
-    y = z - x[:, :m]
-    PH = P[:, :, :m]                                          # P H^T, (B, n, m)
-    S = PH[:, :m, :] + R
-    K = PH @ np.linalg.inv(S)                                 # (B, n, m)
-    x = x + (K @ y[:, :, None])[:, :, 0]
-    P = P - K @ np.ascontiguousarray(np.swapaxes(PH, 1, 2))
-    P = 0.5 * (P + np.swapaxes(P, 1, 2))
-    return x, P, y, S
+    x = x.copy()
+    P = P.copy()
+    for i, r in enumerate(np.diag(R)):
+        Pi = P[:, :, i]                                       # P H_i^T, (B, n)
+        k = Pi / (Pi[:, i] + r)[:, None]                       # gain, (B, n)
+        x += k * (z[:, i] - x[:, i])[:, None]
+        P -= k[:, :, None] * Pi[:, None, :]
+    return x, 0.5 * (P + np.swapaxes(P, 1, 2))
