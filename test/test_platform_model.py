@@ -162,3 +162,12 @@ def test_bad_parameters_are_refused_by_name(changes, name):
     with pytest.raises(ParameterError) as err:
         PlatformParams(**changes)
     assert err.value.name == name and name in str(err.value)
+
+
+def test_parameter_types_are_checked_and_yaml_numbers_read():
+    assert PlatformParams(k_n_m_s='2e5').k_n_m_s == 2e5          # YAML 1.1 reads 2e5 as a string
+    assert isinstance(PlatformParams(latitude_deg=45).latitude_deg, float)
+    for bad in (dict(latitude_deg='north'), dict(seed=1.5), dict(step_s=True), dict(k_u=None)):
+        with pytest.raises(ParameterError) as err:
+            PlatformParams(**bad)
+        assert err.value.name in bad

@@ -67,14 +67,37 @@ def check_value(f: dataclasses.Field, value) -> None:
         raise ParameterError(f.name, value, f"must be {'<' if m.get('max_open') else '<='} {hi}")
 
 
+def _coerce(f: dataclasses.Field, value):
+    """``value`` as the field's type, or ParameterError.
+
+    An int is a float; a string that spells a number is one too, because YAML 1.1
+    reads ``2e5`` (no decimal point) as a string.  Nothing else is converted.
+    """
+    kind = {'float': float, 'int': int, 'str': str}.get(f.type, f.type)
+    if kind is float:
+        if isinstance(value, bool):
+            raise ParameterError(f.name, value, 'must be a number')
+        if isinstance(value, (int, float)):
+            return float(value)
+        if isinstance(value, str):
+            try:
+                return float(value)
+            except ValueError:
+                pass
+        raise ParameterError(f.name, value, 'must be a number')
+    if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
+        raise ParameterError(f.name, value, 'must be an integer')
+    if kind is str and not isinstance(value, str):
+        raise ParameterError(f.name, value, 'must be a string')
+    return value
+
+
 class Schema:
     """Mixin for schema dataclasses: validation on construction, YAML and dict helpers."""
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if f.type in ('float', float) and isinstance(value, int) and not isinstance(value, bool):
-                object.__setattr__(self, f.name, float(value))
+            object.__setattr__(self, f.name, _coerce(f, getattr(self, f.name)))
             check_value(f, getattr(self, f.name))
         self.check()
 
