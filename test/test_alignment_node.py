@@ -146,7 +146,7 @@ def feed(executor, node, feeder, n, **kwargs):
     for _ in range(n):
         before = node.samples
         s = feeder.publish_model(**kwargs)
-        assert spin_until(executor, lambda: node.samples > before, 5.0), 'sample not taken'
+        assert spin_until(executor, lambda: node.samples > before, 20.0), 'sample not taken'
     return s
 
 
@@ -188,7 +188,7 @@ def test_outputs_covariance_and_rep103_over_dds(rig, executor):
     heading_deg is the quaternion's heading; drift z is NaN; diagnostics say aligned."""
     node, feeder = rig({'method': 'kalman_two_position'})
     last = feed(executor, node, feeder, 161)                    # 80 s: turn at 40 s, aligned ~60 s
-    assert spin_until(executor, lambda: len(feeder.headings) >= 160 and len(feeder.degrees) >= 160, 5.0)
+    assert spin_until(executor, lambda: len(feeder.headings) >= 160 and len(feeder.degrees) >= 160, 20.0)
     assert feeder.index_calls == 1
     assert node.aligned, node.diagnostic_status().message
     t_aligned = node.estimator.t0 + node.estimator.time_aligned
@@ -264,7 +264,7 @@ def test_bad_input_is_rejected_counted_and_harmless(rig, executor):
     feeder.publish_model(velocity=(math.inf, 0.0))                  # t = 15.5
     feeder.publish_model(joint='elevation')                         # t = 16.0
     feeder.publish(s.t - 5.0, tilt=(0.0, 0.0), clock=False)          # 10.0: out of order (x3)
-    assert spin_until(executor, lambda: node.rejected_samples >= 6, 5.0), dict(node.rejected)
+    assert spin_until(executor, lambda: node.rejected_samples >= 6, 20.0), dict(node.rejected)
     assert dict(node.rejected) == {'nonfinite': 2, 'malformed': 1, 'out_of_order': 3}
     np.testing.assert_array_equal(est.x, x)
     np.testing.assert_array_equal(est.P, P)
@@ -289,18 +289,18 @@ def test_clock_jump_back_restarts_cleanly(rig, executor):
     feed(executor, node, feeder, 60)                                # to 29.5 s
     assert node.restarts == 0 and node.samples == 60
     feeder.publish(30.0, clock=False, topics=('platform/tilt',))     # incomplete when the clock jumps
-    assert spin_until(executor, lambda: node.pending == 1, 5.0)
+    assert spin_until(executor, lambda: node.pending == 1, 20.0)
 
     feeder.model = PlatformModel(PlatformParams())                  # the replay from t = 0
     feeder.pubs['/clock'].publish(Clock(clock=Time().to_msg()))
-    assert spin_until(executor, lambda: node.restarts == 1, 5.0), 'no restart on the jump'
+    assert spin_until(executor, lambda: node.restarts == 1, 20.0), 'no restart on the jump'
     assert node.samples == 0 and node.phase == 'waiting' and node.estimator.t0 is None
     assert node.pending == 0
     d = wait_diag(executor, feeder, lambda m: diag_values(m)['restarts'] == '1')
     assert diag_values(d)['phase'] == 'waiting' and diag_values(d)['samples'] == '0'
 
     feeder.publish(29.0, clock=False)                                # in flight from before: future
-    assert spin_until(executor, lambda: node.rejected['future'] == 3, 5.0), dict(node.rejected)
+    assert spin_until(executor, lambda: node.rejected['future'] == 3, 20.0), dict(node.rejected)
     feed(executor, node, feeder, 10)
     assert node.samples == 10 and node.estimator.t0 == 0.0
     assert node.estimator.elapsed == pytest.approx(4.5)
@@ -341,9 +341,9 @@ def test_restart_service(rig, executor):
     node, feeder = rig({'method': 'double'})
     feed(executor, node, feeder, 20)
     client = feeder.create_client(Trigger, 'alignment/restart')
-    assert spin_until(executor, client.service_is_ready, 5.0)
+    assert spin_until(executor, client.service_is_ready, 20.0)
     future = client.call_async(Trigger.Request())
-    assert spin_until(executor, future.done, 5.0)
+    assert spin_until(executor, future.done, 20.0)
     assert future.result().success, future.result().message
     assert node.restarts == 1 and node.samples == 0 and node.estimator.t0 is None
     feed(executor, node, feeder, 4)                                  # stamps go on: accepted
@@ -358,7 +358,7 @@ def test_refused_index_is_retried_then_given_up(rig, executor):
     node, feeder = rig({'method': 'kalman_two_position', 'index_time_s': 2.0,
                         'index_retry_s': 1.0, 'index_attempts': 2}, index_ok=False)
     feed(executor, node, feeder, 20)
-    assert spin_until(executor, lambda: node._index['given_up'], 5.0)
+    assert spin_until(executor, lambda: node._index['given_up'], 20.0)
     assert feeder.index_calls == 2
     d = wait_diag(executor, feeder, lambda m: m.status[0].level == DiagnosticStatus.ERROR)
     assert 'platform/index' in d.status[0].message

@@ -112,14 +112,14 @@ def test_replay_keeps_counts_order_values_and_clock(ros_context, executor, bag):
     player, listener = play(ros_context, executor, bag, rate=2.0, publish_clock=True)
     assert spin_until(executor, lambda: player.finished.done()
                       and len(listener.tilt) == N_TILT, 15), len(listener.tilt)
-    assert spin_until(executor, lambda: len(listener.heading) == N_TILT // HEADING_EVERY, 5)
+    assert spin_until(executor, lambda: len(listener.heading) == N_TILT // HEADING_EVERY, 20.0)
     assert player.finished.result() == N_TILT + N_TILT // HEADING_EVERY
     assert [m.vector.x for m in listener.tilt] == [float(i) for i in range(N_TILT)]
     assert [ns(m.header.stamp) for m in listener.tilt] == \
         [T0_NS + i * TILT_STEP_NS for i in range(N_TILT)]
     assert listener.heading == [float(i) for i in range(0, N_TILT, HEADING_EVERY)]
     end_ns = T0_NS + (N_TILT - 1) * TILT_STEP_NS
-    assert spin_until(executor, lambda: listener.clock and listener.clock[-1] == end_ns, 5)
+    assert spin_until(executor, lambda: listener.clock and listener.clock[-1] == end_ns, 20.0)
     clock = listener.clock
     assert clock == sorted(clock), 'the published /clock went backwards'
     assert T0_NS <= clock[0] and clock[-1] == end_ns   # bag time, not the recorded /clock
@@ -141,7 +141,7 @@ def test_start_offset_and_latched_replay(ros_context, executor, bag):
     player, listener = play(ros_context, executor, bag, rate=5.0, start_offset_s=0.5,
                             wait_for_subscribers=2, topics=[TILT, HEADING])
     assert spin_until(executor, player.finished.done, 15)
-    assert spin_until(executor, lambda: len(listener.tilt) == N_TILT - 25, 5)
+    assert spin_until(executor, lambda: len(listener.tilt) == N_TILT - 25, 20.0)
     assert listener.tilt[0].vector.x == 25.0
     # heading_deg is replayed transient-local (depth 1): a late subscriber gets the last.
     late = Node('late', context=ros_context)

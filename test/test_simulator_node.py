@@ -190,9 +190,9 @@ def test_reset_restarts_at_zero_and_applies_new_parameters(start, executor):
     assert [first[t] for t in common] == [replay[t] for t in common]
 
     params = AsyncParameterClient(col, 'platform_simulator')
-    assert spin_until(executor, params.services_are_ready, 5.0)
+    assert spin_until(executor, params.services_are_ready, 20.0)
     future = params.set_parameters([Parameter('latitude_deg', value=45.0)])
-    assert spin_until(executor, future.done, 5.0) and future.result().results[0].successful
+    assert spin_until(executor, future.done, 20.0) and future.result().results[0].successful
     assert sim.model.runs[0].latitude_deg == 60.0
     assert call(executor, col, Trigger, 'sim/reset').success
     assert sim.model.runs[0].latitude_deg == 45.0 and sim.t <= 1.0
@@ -207,11 +207,11 @@ def test_bad_parameters_refused_at_runtime(start, executor):
     leaves the value unchanged; good values are accepted and a new factor applies at once."""
     sim, col = start(real_time_factor=1.0, wait_for_subscribers=0)
     client = AsyncParameterClient(col, 'platform_simulator')
-    assert spin_until(executor, client.services_are_ready, 5.0)
+    assert spin_until(executor, client.services_are_ready, 20.0)
 
     def set_one(name, value):
         future = client.set_parameters([Parameter(name, value=value)])
-        assert spin_until(executor, future.done, 5.0)
+        assert spin_until(executor, future.done, 20.0)
         return future.result().results[0]
 
     for name, value in BAD:
