@@ -24,7 +24,12 @@ over a run axis); run ``i`` of a batch is the single run with the same readings.
 """
 from __future__ import annotations
 
+from collections import Counter
+from typing import NamedTuple
+
 import numpy as np
+from scipy.stats import chi2
+
 from . import kalman_batch as kb
 from . import kalman_model as km
 from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, AlignmentParams
@@ -33,8 +38,8 @@ from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
-_TREND_FACTOR = 0.35
-_LOOP_MEAN_S = 100.0      # two-position: the azimuth loop's mean rate is taken over this      # double: residual levelling transient per unit of window trend / omega_n
+LOOP_MEAN_S = 100.0       # two-position: the azimuth loop's mean motion is taken over this
+_TREND_FACTOR = 0.35      # double: residual levelling transient per unit of window trend / omega_n
 
 
 def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:
@@ -46,8 +51,33 @@ def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:
     return np.abs(np.asarray(gimbal_rate, float)) > _TURN_RATE_FRACTION * slew_rate_deg_s * DEG
 
 
+class TurnStep(NamedTuple):
+    """What the platform's indexing did over the interval since the previous sample.
+
+    Attributes
+    ----------
+    rotation : float
+        Nominal platform rotation over the interval [rad] (signed, clockwise > 0).
+    fraction : float
+        Share of a whole 180 deg turn in the interval (0 at rest).
+    started, ended : bool
+        A turn began (ended) in the interval.
+    start_unknown : bool
+        The turn began inside a gap of the input, so when it began is not known to
+        better than the vehicle swing allows.
+    """
+    rotation: float = 0.0
+    fraction: float = 0.0
+    started: bool = False
+    ended: bool = False
+    start_unknown: bool = False
+
+
 class Estimator:
     """Common interface: feed samples with :meth:`update`, read the estimate.
+
+    Samples carry their own time: estimators propagate over the actual interval
+    between the samples they are fed, whatever it is, never an assumed step.
 
     Attributes
     ----------
@@ -62,7 +92,14 @@ class Estimator:
         ``levelling``, ``position1``, ``turning``, ``position2``, ``aligned``, ``done``
         or ``failed``.
     turn_started, turn_ended : float or None
-        Elapsed time [s] at which the 180 deg turn was first and last seen.
+        Elapsed time [s] of the first sample of the first 180 deg turn, and of the
+        first sample at rest after it.
+    position : float
+        Nominal gimbal angle of the position the platform rests in [rad] (a multiple
+        of pi, unwrapped: taken from the first reading, then moved by every turn).
+    events : list of str
+        What the estimator did on its own (restarts and why), oldest first; the
+        caller logs and clears them.
     """
 
     name = 'estimator'
@@ -74,8 +111,11 @@ class Estimator:
         self.u_N = EARTH_RATE * np.cos(p.latitude_deg * DEG)
         self.slew = p.slew_rate_deg_s * DEG
         self.n_turn = turn_steps(p.slew_rate_deg_s, p.step_s)
+        self.turn_duration = self.n_turn * p.step_s
         self.index_sigma = p.indexing_error_arcmin * ARCMIN / 2.0 / np.sqrt(3.0)
         self.jitter = p.azimuth_jitter_deg * DEG
+        self.events: list[str] = []
+        self.restarts = 0
         self.reset()
 
     def reset(self) -> None:
@@ -85,8 +125,13 @@ class Estimator:
         self.index_requested = False
         self.turn_started = None   # elapsed time of the turn start
         self.turn_ended = None
-        self.turn_angle = 0.0      # nominal rotation applied so far [rad]
-        self.turn_sign = 0.0
+        self.turns = 0             # turns completed
+        self.position = None       # nominal gimbal angle at rest [rad]
+        self._turn_t0 = None       # time the turn in progress began [s]
+        self._turn_sign = 0.0
+        self._turn_t_last = None   # time of the previous _track_turn call
+        self.command = np.nan      # nominal gimbal angle now [rad]
+        self.command_prev = np.nan  # ... at the previous sample
         self.platform_azimuth = np.full(self.B, np.nan)
         self.azimuth_sigma = np.full(self.B, UNALIGNED_SIGMA)
         self.drift = np.full((self.B, 2), np.nan)
@@ -98,33 +143,71 @@ class Estimator:
     def elapsed(self) -> float:
         return 0.0 if self.t0 is None else self.t - self.t0
 
+    @property
+    def turning(self) -> bool:
+        """A turn is in progress."""
+        return self._turn_t0 is not None
+
     def wants_index(self) -> bool:
         """True once, when the schedule wants the 180 deg turn; the caller commands it."""
         return False
 
-    def _track_turn(self, gimbal_rate) -> float:
-        """Follow the 180 deg turn from the gimbal rate; return the platform rate [rad/s].
+    def _command_at(self, t: float) -> float:
+        """Nominal gimbal angle at time ``t`` (the turn in progress at its constant rate)."""
+        if self._turn_t0 is None:
+            return self.position
+        progress = min(max((t - self._turn_t0) / self.turn_duration, 0.0), 1.0)
+        return self.position + self._turn_sign * np.pi * progress
+
+    def _track_turn(self, gimbal_rate, gimbal_angle=None) -> TurnStep:
+        """Follow the platform's 180 deg turns from the gimbal; what happened since the last call.
 
         A sample's gimbal rate is that of the step ending at it, so a rate above half
         the slew rate says the platform turned since the previous sample.  The turn is
-        modelled as the nominal 180 deg over ``turn_steps`` steps (the servo's own
-        error, up to the indexing error, is unknown to the estimator).  Runs of a batch
-        share the schedule; they may differ by the servo error at the very end of a
-        turn, so the majority decides.
+        modelled as the nominal 180 deg at a constant rate over ``turn_steps`` steps,
+        beginning at the previous sample (the platform turns on a step boundary); the
+        servo's own error, up to the indexing error, is the Kalman filter's business.
+        If the previous sample is a gap away, when the turn began is estimated from the
+        gimbal angle, and ``start_unknown`` says so.  Runs of a batch share the
+        schedule; they may differ by the servo error at the very end of a turn, so the
+        majority decides.  The position at rest is the multiple of 180 deg nearest the
+        first gimbal reading, so an alignment may start in either position.
         """
+        t, t_prev = self.t, self._turn_t_last
+        self._turn_t_last = t
         rate = np.asarray(gimbal_rate, float)
+        if self.position is None:
+            angle = 0.0 if gimbal_angle is None else float(np.median(gimbal_angle))
+            self.position = float(np.round(angle / np.pi) * np.pi)
+            self.command = self.command_prev = self.position
+        if t_prev is None:
+            return TurnStep()
+        if self.turns and self.turn_ended is None:
+            self.turn_ended = self.elapsed          # the first sample at rest after the turn
         turning = np.mean(is_turning(rate, self.p.slew_rate_deg_s)) > 0.5
-        if turning:
+        started = unknown = False
+        if turning and self._turn_t0 is None:
+            started = True
+            t_start = t_prev
+            if t - t_prev > 1.5 * self.p.step_s:
+                unknown = True
+                if gimbal_angle is not None:
+                    done = abs(float(np.median(wrap_pi(np.asarray(gimbal_angle) - self.position))))
+                    t_start = min(max(t - done / (np.pi / self.turn_duration), t_prev), t)
+            self._turn_t0 = t_start
+            self._turn_sign = float(np.sign(np.mean(rate)))
             if self.turn_started is None:
                 self.turn_started = self.elapsed
-                self.turn_sign = float(np.sign(np.mean(rate)))
-                self.phase = 'turning'
-            if self.turn_ended is None:
-                self.turn_angle += np.pi / self.n_turn
-                return self.turn_sign * np.pi / (self.n_turn * self.p.step_s)
-        elif self.turn_started is not None and self.turn_ended is None:
-            self.turn_ended = self.elapsed
-        return 0.0
+            self.phase = 'turning'
+        c0, c1 = self._command_at(t_prev), self._command_at(t)
+        ended = False
+        if self._turn_t0 is not None and t >= self._turn_t0 + self.turn_duration - 1e-9:
+            self.position += self._turn_sign * np.pi
+            self._turn_t0 = None
+            self.turns += 1
+            ended = True
+        self.command_prev, self.command = c0, c1
+        return TurnStep(c1 - c0, abs(c1 - c0) / np.pi, started, ended, unknown)
 
     def _mark_aligned(self) -> None:
         if self.time_aligned is None and np.all(self.azimuth_sigma < self.p.aligned_sigma_deg * DEG):
@@ -297,23 +380,41 @@ class KalmanEstimator(Estimator):
 
     * the accelerometer biases ``b``: a turn rotates the tilt but not the body-fixed
       bias, so without them the ``2 b`` step at a 180 deg turn is unexplained (~1 deg);
-    * the servo error ``delta`` of the turn (prior: uniform within the indexing error):
-      the platform stops at ``180 deg + delta`` while the angle sensor reads 180 deg;
-      it enters as an uncertain extra rotation at the end of the turn, and the heading
-      subtracts it from the reading;
+    * the angle sensor's error ``delta`` in the current position (true minus reading,
+      prior: uniform within the indexing error): the platform stops a turn at the
+      nominal angle + ``delta`` while the sensor reads the nominal angle, and the
+      heading subtracts it from the reading.  When a turn begins the old position's
+      error is undone (the platform is modelled as at the nominal angle) and the state
+      gets a fresh prior for the new position's; the new error is spread over the
+      turn at its constant rate;
     * the azimuth drift ``e_z``: the platform follows the azimuth loop, which turns it at
       ``-(reading - command) / tau - e_z - coupling`` (the residual of the vehicle
       swing, seen in the gimbal reading, less the drift the loop balances and the
-      tilt's coupling into the azimuth channel).  With the paper's 2 deg tilt that
-      small motion rotates the tilt enough to matter.  For the Earth-rate states the
-      motion is high-passed over ``_LOOP_MEAN_S``: the loop holds the platform's mean
-      azimuth, and an error in the drift estimate would otherwise walk the heading.
+      tilt's coupling into the azimuth channel); a free platform (``azimuth_free``)
+      turns at ``-e_z - coupling``.  That motion rotates the tilt (stepping ``V``
+      through ``k_n``) and the Earth rate in platform axes; its uncertainty over an
+      interval (the trapezoid's error, the reading noise, the unseen motion over a
+      gap) is process noise.
 
     The state-dependent terms (the rotation's effect on the state) are linearised at
-    the estimate, as in an extended filter.
+    the estimate, as in an extended filter.  Every interval is propagated with
+    ``F = expm(A dt)`` of its own length ``dt`` (cached per distinct interval).
+
+    Integrity: every scalar measurement is gated by its normalised innovation
+    (``innovation_gate``); the normalised innovation squared over ``monitor_window_s``
+    is checked against its chi-square bound, and while it fails (``inconsistent``) the
+    heading sigma is inflated by the square root of the ratio and the filter does not
+    declare itself aligned; a failure that lasts ``monitor_restart_s``, a non-finite
+    state or covariance, a gap longer than ``max_gap_s`` or a turn that began inside a
+    gap restarts the alignment, with the reason in :attr:`events`.  The attributes
+    ``x_prior``, ``y`` (innovations), ``S`` (their variances) and ``nis`` are those of
+    the last sample, as filterpy exposes them.
     """
 
     name = 'kalman'
+    _CACHE = 64                       # transitions kept (distinct intervals and rates)
+    _MONITOR_CONFIDENCE = 0.999
+    _MAX_REJECTED_IN_ROW = 3          # then the measurement is used whatever its innovation
 
     def __init__(self, p: AlignmentParams, batch: int = 1, variant: str | None = None,
                  two_position: bool = False):
@@ -324,45 +425,84 @@ class KalmanEstimator(Estimator):
         self.needs_index = two_position
         self.name = 'kalman_two_position' if two_position else f'kalman_{self.variant}'
         self.n = km.N_TWO_POSITION if two_position else km.N_STATE
-        self.F, self.Q = km.transition(p, self.variant, n=self.n)
+        self.follow_loop = not p.azimuth_free
+        self._transitions: dict = {}
         if two_position:
-            rate = np.pi / (turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s)
-            self.F_turn = {s: km.transition(p, 'consistent', s * rate, n=self.n) for s in (-1, 1)}
-            D = km.rotation_derivative(p.k_n_m_s, self.n)
-            self.DF_turn = {s: D @ F for s, (F, _) in self.F_turn.items()}
-            Du = np.zeros_like(D)                   # the Earth-rate part of a rotation ...
-            Du[4:6, 4:6] = D[4:6, 4:6]
-            Dt = D - Du                             # ... and the tilt part (with V)
-            self.DT, self.DU = Dt @ self.F, Du @ self.F
-            self.DT_turn = {s: Dt @ F for s, (F, _) in self.F_turn.items()}
-            self.DU_turn = {s: Du @ F for s, (F, _) in self.F_turn.items()}
-            self.follow_loop = p.azimuth_stabilisation_tau_s > 0
+            self.D = km.rotation_derivative(p.k_n_m_s, self.n)
+            self.Du = np.zeros_like(self.D)                 # the Earth-rate part of a rotation ...
+            self.Du[4:6, 4:6] = self.D[4:6, 4:6]
+            self.Dt = self.D - self.Du                      # ... and the tilt part (with V)
         self.Rm = km.measurement_noise(p)
+        self.window = max(2, int(round(p.monitor_window_s / p.step_s)))
+        self.rejected = Counter()          # measurements rejected, by reason
         super().__init__(p, batch)
+
+    # ------------------------------------------------------------------ model
+    def _transition(self, dt: float, rate: float = 0.0):
+        """``(F, Q, DF)`` over ``dt`` at platform rate ``rate``; ``DF = D F`` is the
+        state change per radian of extra rotation at the end of the interval."""
+        key = (round(dt * 1e6), round(rate * 1e9))
+        if key not in self._transitions:
+            if len(self._transitions) >= self._CACHE:
+                self._transitions.pop(next(iter(self._transitions)))
+            # from the rounded interval: stamps in whole ns and model times in float
+            # seconds give the same transition
+            F, Q = km.transition(self.p, self.variant, key[1] * 1e-9, n=self.n, dt=key[0] * 1e-6)
+            DF = (self.Dt @ F, self.Du @ F) if self.two_position else None
+            self._transitions[key] = (F, Q, DF)
+        return self._transitions[key]
 
     def reset(self):
         super().reset()
-        self._command = 0.0
         self._gimbal = None
         self._w_prev = None
+        self._w_bound = np.zeros(self.B)      # recent bound of the loop rate [rad/s]
         self._w_slow = np.zeros(self.B)
         self.x = None      # (B, n) states
         self.P = None      # (B, n, n) covariances
+        self.x_prior = None
+        self.y = np.full((self.B, km.N_MEAS), np.nan)
+        self.S = np.full((self.B, km.N_MEAS), np.nan)
+        self.nis = np.full(self.B, np.nan)
+        self._rejected_in_row = np.zeros((self.B, km.N_MEAS), int)
+        self._nis_window = np.zeros((self.window, self.B))
+        self._rej_window = np.zeros((self.window, self.B))
+        self._monitor_n = 0
+        self.inconsistent = np.zeros(self.B, bool)
+        self.inflation = np.ones(self.B)
+        self._bad_since = np.full(self.B, np.nan)
 
-    def _init(self, tilt, velocity):
+    def _prior_sd(self) -> list[float]:
         p = self.p
         drift = p.drift_prior_deg_h * DEG / 3600.0
         gm = p.random_drift_sigma_deg_h * DEG / 3600.0
-        sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [self.u_N] * 2 + [drift] * 2 + [gm] * 2
+        sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [self.u_N] * 2 + [drift] * 2 + [gm] * 2
         if self.two_position:
-            sd += [p.accel_bias_prior_g] * 2 + [2 * self.index_sigma, max(p.azimuth_drift_deg_h, 1e-6) * DEG / 3600]
-        self.x = np.zeros((self.B, self.n))
-        self.x[:, 0:2] = tilt
-        self.x[:, 2:4] = velocity
-        # the two-position filter's covariance depends on each run's state (linearised
-        # rotations); the linear single-position filters share one for all runs
-        runs = self.B if self.two_position else 1
-        self.P = np.broadcast_to(np.diag(np.square(sd)), (runs, self.n, self.n)).copy()
+            sd += [p.accel_bias_prior_g] * 2 + [self.index_sigma, max(p.azimuth_drift_deg_h, 1e-6) * DEG / 3600]
+        return sd
+
+    def _init(self, tilt, velocity, runs=None):
+        """Initial state from the readings (all runs, or the runs of mask ``runs``)."""
+        x = np.zeros((self.B, self.n))
+        x[:, 0:2] = tilt
+        x[:, 2:4] = velocity
+        P0 = np.diag(np.square(self._prior_sd()))
+        if runs is None:
+            self.x = x
+            # the two-position filter's covariance depends on each run's state (linearised
+            # rotations); the linear single-position filters share one for all runs
+            shared = 1 if not self.two_position else self.B
+            self.P = np.broadcast_to(P0, (shared, self.n, self.n)).copy()
+            return
+        if self.P.shape[0] != self.B:
+            self.P = np.broadcast_to(self.P, (self.B, self.n, self.n)).copy()
+        self.x[runs] = x[runs]
+        self.P[runs] = P0
+        self._nis_window[:, runs] = 0.0
+        self._rej_window[:, runs] = 0.0
+        self.inconsistent[runs] = False
+        self.inflation[runs] = 1.0
+        self._bad_since[runs] = np.nan
 
     def wants_index(self) -> bool:
         if self.two_position and not self.index_requested and self.elapsed >= self.p.index_time_s:
@@ -370,67 +510,171 @@ class KalmanEstimator(Estimator):
             return True
         return False
 
+    # ------------------------------------------------------------------ the filter
+    def _restart(self, reason: str, runs=None, sample=None) -> None:
+        """Start again: every run (a full reset, the schedule too) or the runs of mask ``runs``."""
+        self.restarts += 1
+        which = '' if runs is None or self.B == 1 else f' ({int(np.sum(runs))} of {self.B} runs)'
+        self.events.append(f'restarted at t = {self.t:.1f} s{which}: {reason}')
+        if runs is None or self.B == 1 or np.all(runs):
+            self.reset()
+            if sample is not None:
+                self.update(*sample)
+            return
+        tilt, velocity = sample[1], sample[2]
+        self._init(np.asarray(tilt, float), np.asarray(velocity, float), runs)
+
     def update(self, t, tilt, velocity, gimbal_angle, gimbal_rate):
+        sample = (t, tilt, velocity, gimbal_angle, gimbal_rate)
         tilt = np.asarray(tilt, float)
         velocity = np.asarray(velocity, float)
         gimbal_angle = np.asarray(gimbal_angle, float)
         if self.t0 is None:
+            # the first sample at rest defines the initial state, in whichever position
+            if np.mean(is_turning(gimbal_rate, self.p.slew_rate_deg_s)) > 0.5:
+                self.phase = 'waiting'
+                return
             self.t0 = self.t = t
+            self._track_turn(gimbal_rate, gimbal_angle)
             self._init(tilt, velocity)
             self.phase = 'position1'
         else:
+            dt = t - self.t
+            if not dt > 0.0:
+                raise ValueError(f'sample at {t} s is not after the previous one at {self.t} s')
+            if dt > self.p.max_gap_s:
+                self._restart(f'a gap of {dt:.1f} s in the input (max_gap_s = {self.p.max_gap_s:g} s)',
+                              sample=sample)
+                return
             self.t = t
-            self._predict(gimbal_angle, gimbal_rate)
+            step = self._track_turn(gimbal_rate, gimbal_angle)
+            if step.start_unknown and self.two_position:
+                self._restart('the turn began inside a gap of the input', sample=sample)
+                return
+            self._predict(dt, step, gimbal_angle)
         self._gimbal = gimbal_angle
+        self.x_prior = self.x.copy()
         z = np.concatenate([tilt, velocity], axis=1)
-        self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
+        # an outlier is a sample or two; a run of rejections is the model losing its way,
+        # which the monitor must see (and the gate must not make worse)
+        force = self._rejected_in_row >= self._MAX_REJECTED_IN_ROW
+        self.x, self.P, self.y, self.S, accepted = kb.update_gated(self.x, self.P, z, self.Rm,
+                                                                   self.p.innovation_gate, force)
+        rejected = ~accepted
+        self._rejected_in_row = np.where(rejected, self._rejected_in_row + 1, 0)
+        self.rejected['innovation'] += int(rejected.sum())
+        self.nis = np.sum(np.minimum(self.y ** 2 / self.S, self.p.innovation_gate ** 2), axis=1)
+        self._monitor(rejected.sum(axis=1))
+        lost = ~(np.all(np.isfinite(self.x), axis=1)
+                 & np.all(np.isfinite(np.broadcast_to(self.P, (self.B, self.n, self.n))), axis=(1, 2)))
+        if lost.any():
+            self._restart('the estimate is not finite', lost, sample)
+            if self.t0 is None or self.x is None:
+                return
+        stuck = self.inconsistent & (self.t - self._bad_since >= self.p.monitor_restart_s)
+        if stuck.any():
+            self._restart(f'innovations inconsistent for {self.p.monitor_restart_s:g} s', stuck, sample)
+            if self.t0 is None or self.x is None:
+                return
         self._publish_estimate()
 
-    def _predict(self, gimbal_angle, gimbal_rate):
-        """Propagate from the previous sample with the model the platform followed."""
-        if not self.two_position:
-            self.x, self.P = kb.predict(self.x, self.P, self.F, self.Q)
+    def _monitor(self, rejected_count) -> None:
+        """Normalised innovations over the sliding window against their chi-square bound."""
+        k = self._monitor_n % self.window
+        self._nis_window[k] = self.nis
+        self._rej_window[k] = rejected_count
+        self._monitor_n += 1
+        n = min(self._monitor_n, self.window)
+        if n < self.window // 2:
             return
-        rate = self._track_turn(gimbal_rate)
-        F, Q = self.F_turn[int(np.sign(rate))] if rate else (self.F, self.Q)
-        command = self.turn_sign * self.turn_angle            # nominal gimbal angle now
+        dof = km.N_MEAS * n
+        bound = chi2.ppf(self._MONITOR_CONFIDENCE, dof) / dof
+        ratio = self._nis_window.sum(axis=0) / dof
+        rejected_share = self._rej_window.sum(axis=0) / dof
+        bad = (ratio > bound) | (rejected_share > 0.05)
+        self._bad_since = np.where(bad & ~self.inconsistent, self.t, self._bad_since)
+        self._bad_since = np.where(bad, self._bad_since, np.nan)
+        self.inconsistent = bad
+        self.inflation = np.where(bad, np.sqrt(np.maximum(ratio, 1.0) / (1.0 - np.minimum(rejected_share, 0.9))),
+                                  1.0)
+
+    def _predict(self, dt: float, step: TurnStep, gimbal_angle):
+        """Propagate over ``dt`` from the previous sample with the model the platform followed."""
+        rate = step.rotation / dt
+        F, Q, DTU = self._transition(dt, rate)
+        if not self.two_position:
+            self.x, self.P = kb.predict(self.x, self.P, F, Q)
+            return
+        if step.started:
+            self._begin_turn()
         x = self.x
-        sign = int(np.sign(rate))
+        DT, DU = DTU
+        DF = DT + DU
         terms, cols = [], {}
-        if rate:
-            # the servo's error: the turn is 180 deg + delta at a constant rate
-            DF = self.DF_turn[sign]
-            DFx = x @ DF.T                                           # d x' / d angle
-            terms.append((DF, x[:, km.I_DELTA] / self.n_turn))
-            cols[km.I_DELTA] = DFx / self.n_turn
+        if step.fraction:
+            # the new position's sensor error, spread over the turn at its constant rate
+            terms.append((DF, x[:, km.I_DELTA] * step.fraction))
+            cols[km.I_DELTA] = (x @ DF.T) * step.fraction
+        # the azimuth motion over the interval besides the turn: the loop's (trapezoid of
+        # its rate at the two readings, from the gimbal), less the azimuth drift (a
+        # state) and the tilt's coupling into the azimuth channel
+        DFx = x @ DF.T
         if self.follow_loop:
-            # the azimuth loop's motion over the step: trapezoid of its rate at the two
-            # readings, less the azimuth drift it balances (a state) and the tilt's
-            # coupling into the azimuth channel.  It turns the tilt (and steps V through
-            # k_n) and the Earth rate in platform axes.  For the Earth rate it is
-            # high-passed: the loop holds the platform's mean azimuth, so an error in the
-            # drift estimate must not walk the heading.
-            DT, DU = (self.DT_turn[sign], self.DU_turn[sign]) if rate else (self.DT, self.DU)
-            DTx = x @ DT.T
-            w0 = self._loop_rate(self._gimbal, self._command)
-            w1 = self._loop_rate(gimbal_angle, command)
+            w0 = self._loop_rate(self._gimbal, self.command_prev)
+            w1 = self._loop_rate(gimbal_angle, self.command)
             wm = w0 if self._w_prev is None else self._w_prev
             self._w_prev = w0
-            h = self.p.step_s
-            coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
-            w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
-            self._w_slow = self._w_slow + (w - self._w_slow) * h / _LOOP_MEAN_S
-            terms.append((DT, w * h))
-            terms.append((DU, (w - self._w_slow) * h))
-            cols[km.I_EZ] = -h * DTx
-            # the trapezoid's error, h^3 w'' / 12, from the rate's second difference
-            doubt = (np.abs(w1 - 2 * w0 + wm) * h / 12)[:, None, None]
-            DFx = x @ (DT + DU).T
-            Q = Q + doubt ** 2 * DFx[:, :, None] * DFx[:, None, :]
+            self._w_bound = np.maximum(np.maximum(np.abs(w0), np.abs(w1)), self._w_bound * np.exp(-dt / 60.0))
+        else:
+            w0 = w1 = wm = np.zeros(self.B)
+        coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
+        w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
+        if LOOP_MEAN_S and self.follow_loop:
+            # the vehicle is parked: the loop holds the platform's mean azimuth, so for the
+            # Earth rate the motion is high-passed; what a constant error of the drift
+            # estimate still turns the Earth rate by (a decaying share) stays in P
+            a = min(dt / LOOP_MEAN_S, 1.0)
+            self._w_slow = self._w_slow + (w - self._w_slow) * a
+            terms.append((DT, w * dt))
+            terms.append((DU, (w - self._w_slow) * dt))
+            share = np.exp(-(self.t - self.t0) / LOOP_MEAN_S)
+            cols[km.I_EZ] = cols.get(km.I_EZ, 0.0) - dt * (x @ DT.T) - share * dt * (x @ DU.T)
+        else:
+            terms.append((DF, w * dt))
+            cols[km.I_EZ] = cols.get(km.I_EZ, 0.0) - dt * DFx
+        # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
+        # second difference), the reading noise through 1/tau, and over a gap the motion
+        # between the readings (up to the recent bound of the rate)
+        h = self.p.step_s
+        doubt2 = (np.abs(w1 - 2 * w0 + wm) * dt ** 3 / (12 * h ** 2)) ** 2
+        if self.follow_loop:
+            tau = self.p.azimuth_stabilisation_tau_s
+            doubt2 = doubt2 + (self.p.gimbal_noise_arcmin * ARCMIN / tau * dt) ** 2 / 2
+            gap = max(dt - 1.5 * h, 0.0)
+            doubt2 = doubt2 + (self._w_bound * gap) ** 2 / 3
+        Q = Q + doubt2[:, None, None] * DFx[:, :, None] * DFx[:, None, :]
         self.x, self.P = kb.predict_perturbed(x, self.P, F, terms, cols, Q)
-        self._command = command
-        if self.phase == 'turning' and self.turn_ended is not None:
+        if self.phase == 'turning' and not self.turning:
             self.phase = 'position2'
+
+    def _begin_turn(self) -> None:
+        """A turn begins: undo the old position's sensor error, give the new one its prior.
+
+        The platform rests at the nominal angle + ``delta``; modelling it at the nominal
+        angle is a rotation by ``-delta`` (linearised, ``x' = x - delta D x``); the
+        state then stands for the sensor error of the position the turn goes to.
+        """
+        x, P, i = self.x, self.P, km.I_DELTA
+        delta = x[:, i]
+        Dx = x @ self.D.T                                           # (B, n)
+        J = np.broadcast_to(np.eye(self.n), P.shape).copy()
+        J -= delta[:, None, None] * self.D
+        J[:, :, i] -= Dx
+        J[:, i, :] = 0.0
+        self.x = x - delta[:, None] * Dx
+        self.x[:, i] = 0.0
+        self.P = J @ P @ np.swapaxes(J, 1, 2)
+        self.P[:, i, i] += self.index_sigma ** 2
 
     def _loop_rate(self, gimbal_angle, command: float) -> np.ndarray:
         """Platform azimuth rate the azimuth loop commands: -(gimbal - command) / tau."""
@@ -439,7 +683,7 @@ class KalmanEstimator(Estimator):
     def _publish_estimate(self):
         x = self.x
         u_xi, u_eta = x[:, 4], x[:, 5]
-        # the angle sensor reads the nominal turn: heading = azimuth - reading - delta
+        # the angle sensor reads the nominal angle: heading = azimuth - reading - delta
         delta = x[:, km.I_DELTA] if self.two_position else 0.0
         self.platform_azimuth = np.arctan2(-u_xi, u_eta) - delta
         r2 = np.maximum(u_xi ** 2 + u_eta ** 2, (1e-3 * self.u_N) ** 2)   # no estimate yet: sigma huge
@@ -452,11 +696,11 @@ class KalmanEstimator(Estimator):
         # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
         # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
         var = np.where(u_xi ** 2 + u_eta ** 2 < (1e-3 * self.u_N) ** 2, UNALIGNED_SIGMA ** 2, var)
-        jitter = 0.0 if self.two_position and self.follow_loop else self.jitter
-        self.azimuth_sigma = np.sqrt(var + jitter ** 2)
+        jitter = 0.0 if self.two_position else self.jitter
+        self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
         self.drift = x[:, 6:8].copy()
         self.drift_sigma = np.broadcast_to(np.sqrt(np.diagonal(self.P, axis1=1, axis2=2)[:, 6:8]), (self.B, 2)).copy()
-        if self.elapsed <= self.p.duration_s:
+        if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
 
 

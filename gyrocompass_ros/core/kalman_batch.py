@@ -54,3 +54,50 @@ def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
         x += k * (z[:, i] - x[:, i])[:, None]
         P -= k[:, :, None] * Pi[:, None, :]
     return x, 0.5 * (P + np.swapaxes(P, 1, 2))
+
+
+def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gate: float,
+                 force=None):
+    """:func:`update_direct` with an innovation gate on every scalar measurement.
+
+    Measurement ``i`` of run ``b`` is used only if its normalised innovation
+    ``|y_i| / sqrt(S_i)`` is within ``gate`` (a Mahalanobis distance, as
+    robot_localization's ``*_rejection_threshold``); the scalar updates are
+    sequential, so ``sum_i y_i^2 / S_i`` is the joint normalised innovation squared.
+    A shared covariance ``(1, n, n)`` becomes one per run when runs disagree on what to
+    reject.  ``force`` ``(B, m)`` marks measurements to use whatever their innovation
+    (so a filter that has lost its way is not locked out by its own gate).
+
+    Returns
+    -------
+    x, P : ndarray
+        Updated state and covariance.
+    y, S : ndarray (B, m)
+        Innovations and their variances (sequential, before each scalar update).
+    accepted : ndarray (B, m) of bool
+    """
+    B, m = z.shape
+    n = P.shape[1]
+    x = x.copy()
+    P = P.copy()
+    y = np.empty((B, m))
+    S = np.empty((B, m))
+    accepted = np.empty((B, m), bool)
+    for i, r in enumerate(np.diag(R)):
+        s = P[:, i, i] + r                                     # (runs,)
+        yi = z[:, i] - x[:, i]
+        ok = yi ** 2 <= gate ** 2 * s
+        if force is not None:
+            ok = ok | force[:, i]
+        if P.shape[0] != B and ok.any() and not ok.all():      # runs disagree: split P
+            P = np.broadcast_to(P, (B, n, n)).copy()
+        y[:, i], S[:, i], accepted[:, i] = yi, s, ok
+        if not ok.any():
+            continue
+        Pi = P[:, :, i]                                        # P H_i^T, (runs, n)
+        k = Pi / s[:, None] if P.shape[0] == s.shape[0] else Pi / s[0]
+        if not ok.all():
+            k = k * ok[:, None]
+        x += k * yi[:, None]
+        P -= k[:, :, None] * Pi[:, None, :]
+    return x, 0.5 * (P + np.swapaxes(P, 1, 2)), y, S, accepted

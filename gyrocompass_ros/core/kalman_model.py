@@ -133,21 +133,24 @@ def discretise(A: np.ndarray, Qc: np.ndarray, h: float) -> tuple[np.ndarray, np.
 
 
 def transition(p: AlignmentParams, variant: str, chi_rate: float = 0.0,
-               n: int = N_STATE) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete ``(F, Q)`` for one step ``h`` of the given variant and state size.
+               n: int = N_STATE, dt: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Discrete ``(F, Q)`` over an interval ``dt`` (default one step ``h``).
 
-    ``consistent``: ``F = expm(A h)``, ``Q`` from the process-noise intensity.
-    ``paper``: ``F = I + A h`` and ``Q = I``, as printed.  ``n = 12`` or ``14`` adds
-    the accelerometer biases (and the turn error and azimuth drift, constant states).
+    ``consistent``: ``F = expm(A dt)``, ``Q`` from the process-noise intensity.
+    ``paper``: ``F = I + A dt`` and ``Q = I`` per step (``dt / h`` of it), as printed.
+    ``n = 12`` or ``14`` adds the accelerometer biases (and the turn error and azimuth
+    drift, constant states).
     """
+    dt = p.step_s if dt is None else dt
     A = state_matrix(p, variant, chi_rate, accel_bias=n >= N_BIAS_STATE, n=n)
     if variant == 'paper':
-        return np.eye(N_STATE) + A * p.step_s, np.eye(N_STATE)
-    return discretise(A, process_noise_density(p, A.shape[0]), p.step_s)
+        return np.eye(N_STATE) + A * dt, np.eye(N_STATE) * (dt / p.step_s)
+    return discretise(A, process_noise_density(p, A.shape[0]), dt)
 
 
 def measurement_noise(p: AlignmentParams) -> np.ndarray:
-    return np.diag([p.tilt_sigma_rad ** 2] * 2 + [p.velocity_sigma_m_s ** 2] * 2)
+    """``R``: the tilt and velocity reading noise the filter assumes (diagonal)."""
+    return np.diag([p.tilt_sigma ** 2] * 2 + [p.velocity_sigma ** 2] * 2)
 
 
 def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE) -> np.ndarray:

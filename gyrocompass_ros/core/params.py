@@ -73,7 +73,11 @@ def _coerce(f: dataclasses.Field, value):
     An int is a float; a string that spells a number is one too, because YAML 1.1
     reads ``2e5`` (no decimal point) as a string.  Nothing else is converted.
     """
-    kind = {'float': float, 'int': int, 'str': str}.get(f.type, f.type)
+    kind = {'float': float, 'int': int, 'str': str, 'bool': bool}.get(f.type, f.type)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ParameterError(f.name, value, 'must be true or false')
+        return value
     if kind is float:
         if isinstance(value, bool):
             raise ParameterError(f.name, value, 'must be a number')
@@ -179,8 +183,25 @@ def _indexing_error():
 
 def _azimuth_tau():
     return param(30.0, 's', 'time constant of the azimuth loop holding the platform to the vehicle by the '
-                 'angle sensor; vehicle swing reaches the platform through it (30 s smooths 1 deg/8 s ~24x; '
-                 '0 = free azimuth)', min=0.0)
+                 'angle sensor; vehicle swing reaches the platform through it (30 s smooths 1 deg/8 s ~24x); '
+                 'unused with azimuth_free', min=1.0, max=3600.0)
+
+
+def _azimuth_free():
+    return param(False, '', 'free azimuth: no loop holds the platform to the vehicle, so it sees none of '
+                 'the vehicle swing and its azimuth drifts at drift_z_deg_h')
+
+
+def _tilt_noise():
+    return param(1e-6, 'rad', 'white noise std of the accelerometer angle readings', min=0.0, max=1e-2)
+
+
+def _velocity_noise():
+    return param(0.1, 'm/s', 'white noise std of the integrator outputs', min=0.0, max=100.0)
+
+
+def _gimbal_noise():
+    return param(0.1, 'arcmin', 'white noise std of the gimbal angle reading', min=0.0, max=60.0)
 
 
 def _slew_rate():
@@ -216,18 +237,16 @@ class PlatformParams(Schema):
     accel_bias_g: float = param(1e-5, 'g', 'accelerometer bias epsilon_a', min=-1e-2, max=1e-2)
     k_u: float = _k_u()
     k_n_m_s: float = _k_n()
-    tilt_noise_rad: float = param(1e-6, 'rad', 'white noise std of the accelerometer angle readings',
-                                  min=0.0)
-    velocity_noise_m_s: float = param(0.1, 'm/s', 'white noise std of the integrator outputs',
-                                      min=0.0)
+    tilt_noise_rad: float = _tilt_noise()
+    velocity_noise_m_s: float = _velocity_noise()
     swing_amplitude_deg: float = param(1.0, 'deg', 'amplitude of the vehicle azimuth swing', min=0.0,
                                        max=45.0)
     swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
                                   min_open=True)
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
+    azimuth_free: bool = _azimuth_free()
     indexing_error_arcmin: float = _indexing_error()
-    gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
-                                       min=0.0)
+    gimbal_noise_arcmin: float = _gimbal_noise()
     slew_rate_deg_s: float = _slew_rate()
     step_s: float = _step()
     seed: int = param(1, '1', 'seed of the random error sources', min=0, read_only=True)
@@ -267,7 +286,12 @@ class AlignmentParams(Schema):
     indexing_error_arcmin: float = _indexing_error()
     slew_rate_deg_s: float = _slew_rate()
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
+    azimuth_free: bool = _azimuth_free()
     step_s: float = _step()
+    # the sensors, under the platform's names: one params file describes them once
+    tilt_noise_rad: float = _tilt_noise()
+    velocity_noise_m_s: float = _velocity_noise()
+    gimbal_noise_arcmin: float = _gimbal_noise()
     # double gyrocompassing schedule
     position1_time_s: float = param(540.0, 's', 'double: time in position 1 (settling + window)',
                                     min=0.0, min_open=True)
@@ -280,10 +304,10 @@ class AlignmentParams(Schema):
                                 min=0.0)
     duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure (the estimate goes on)', min=0.0,
                               min_open=True)
-    tilt_sigma_rad: float = param(1e-6, 'rad', 'Kalman: std of the tilt measurement', min=0.0,
-                                  min_open=True)
-    velocity_sigma_m_s: float = param(0.1, 'm/s', 'Kalman: std of the velocity measurement', min=0.0,
-                                      min_open=True)
+    tilt_sigma_rad: float = param(0.0, 'rad', 'Kalman: std of the tilt measurement it assumes; '
+                                  '0 = tilt_noise_rad (the sensor\'s)', min=0.0, max=1e-2)
+    velocity_sigma_m_s: float = param(0.0, 'm/s', 'Kalman: std of the velocity measurement it assumes; '
+                                      '0 = velocity_noise_m_s (the sensor\'s)', min=0.0, max=100.0)
     drift_prior_deg_h: float = param(3.0, 'deg/h', 'Kalman: prior std of the systematic x/y drifts',
                                      min=0.0, min_open=True)
     accel_bias_prior_g: float = param(1e-4, 'g', 'two-position Kalman: prior std of the accelerometer '
@@ -295,6 +319,26 @@ class AlignmentParams(Schema):
                                       min=0.0)
     aligned_sigma_deg: float = param(0.1, 'deg', 'phase becomes aligned once the heading sigma is below',
                                      min=0.0, min_open=True)
+    # integrity: gating, consistency monitor, gaps
+    innovation_gate: float = param(5.0, '1', 'Kalman: a measurement whose innovation exceeds this many '
+                                   'of its sigmas (Mahalanobis distance) is rejected', min=2.0, max=100.0)
+    monitor_window_s: float = param(30.0, 's', 'Kalman: sliding window of the normalised-innovation '
+                                    'consistency monitor', min=2.0, max=3600.0)
+    monitor_restart_s: float = param(60.0, 's', 'Kalman: an inconsistency that lasts this long restarts '
+                                     'the alignment', min=1.0, max=3600.0)
+    max_gap_s: float = param(10.0, 's', 'a gap between samples longer than this restarts the alignment '
+                             '(shorter ones are bridged by the model, with the unseen motion as noise)',
+                             min=0.0, min_open=True, max=3600.0)
+
+    @property
+    def tilt_sigma(self) -> float:
+        """The tilt reading std the filter assumes [rad] (its own, or the sensor's)."""
+        return self.tilt_sigma_rad or self.tilt_noise_rad or 1e-9
+
+    @property
+    def velocity_sigma(self) -> float:
+        """The velocity reading std the filter assumes [m/s] (its own, or the sensor's)."""
+        return self.velocity_sigma_m_s or self.velocity_noise_m_s or 1e-6
 
     def check(self) -> None:
         if self.window_s > min(self.position1_time_s, self.position2_time_s):

@@ -34,8 +34,9 @@ Error sources and their models (all documented in README):
 * accelerometer bias ``eps_a`` (same on both axes, as in the paper) and white
   measurement noise on the tilt and integrator readings;
 * azimuth channel: the platform is held to the vehicle by the angle sensor through a
-  first-order loop with time constant ``tau`` (the ``- az / tau`` term; ``tau = 0``
-  leaves the azimuth free).  The same loop is how the vehicle swing
+  first-order loop with time constant ``tau`` (the ``- az / tau`` term).  With
+  ``azimuth_free`` no loop holds it: the platform keeps its azimuth in space, sees
+  none of the vehicle swing, and drifts at ``ez`` (``az`` grows without bound).  The same loop is how the vehicle swing
   ``psi = psi0 + A sin(2 pi t / T)`` reaches the platform: it follows the loop's
   steady-state response, of amplitude ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s,
   tau = 30 s: 0.042 deg, 24x smaller), and the azimuth drift ``ez`` leaves a bounded
@@ -129,9 +130,10 @@ class PlatformModel:
         self.swing_A = _stack(r, 'swing_amplitude_deg') * DEG
         self.swing_w = 2.0 * np.pi / _stack(r, 'swing_period_s')
         wtau = self.swing_w * _stack(r, 'azimuth_stabilisation_tau_s')
-        self.swing_gain = 1.0 / np.sqrt(1.0 + wtau ** 2)
-        tau = _stack(r, 'azimuth_stabilisation_tau_s')
-        self.az_hold = np.divide(1.0, tau, out=np.zeros_like(tau), where=tau > 0)
+        free = np.array([p.azimuth_free for p in r], bool)
+        # a free platform is not held to the vehicle: it sees none of the swing
+        self.swing_gain = np.where(free, 0.0, 1.0 / np.sqrt(1.0 + wtau ** 2))
+        self.az_hold = np.where(free, 0.0, 1.0 / _stack(r, 'azimuth_stabilisation_tau_s'))
         self.swing_lag = np.arctan(wtau)
         self.turn_duration = np.array([turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s for p in r])
         self.index_err = _stack(r, 'indexing_error_arcmin') * ARCMIN

@@ -54,6 +54,10 @@ from std_srvs.srv import Trigger
 
 from gyrocompass_ros.core.estimators import UNALIGNED_SIGMA, make_estimator
 from gyrocompass_ros.core.params import DEG_PER_H, AlignmentParams, Schema, param
+from gyrocompass_ros.core.readings import GIMBAL as GIMBAL_ROLE
+from gyrocompass_ros.core.readings import TILT as TILT_ROLE
+from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
+from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings, gimbal_values
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.nodes.platform_simulator import (GIMBAL_JOINT, PLATFORM_FRAME, QOS_DEPTH,
                                                       sensor_qos)
@@ -65,7 +69,8 @@ TILT, VELOCITY, GIMBAL = 'platform/tilt', 'platform/integrator_velocity', 'platf
 SENSOR_TOPICS = (TILT, VELOCITY, GIMBAL)
 OUTPUT_TOPICS = ('alignment/heading', 'alignment/heading_deg', 'alignment/gyro_drift',
                  '/diagnostics')
-MAX_PENDING = 256          # incomplete samples kept while waiting for their partners
+ROLE = {TILT: TILT_ROLE, VELOCITY: VELOCITY_ROLE, GIMBAL: GIMBAL_ROLE}
+DEGRADED_HOLD_S = 30.0     # stamp time a gap or rejection keeps the status at WARN
 WALL_TICK_S = 1.0          # wall period of the stale check while the clock stands still
 MIN_VARIANCE = 1e-12       # rad^2; a covariance entry is never zero
 
@@ -96,6 +101,8 @@ class AlignmentNodeParams(Schema):
                                  'after this much time', min=0.0, min_open=True)
     index_attempts: int = param(3, '1', 'platform/index calls before the turn is given up',
                                 min=1, max=100)
+    sensor_frame_id: str = param(PLATFORM_FRAME, '', 'frame_id the tilt and velocity messages must '
+                                 'carry (others are rejected)', read_only=True)
 
 
 def heading_qos() -> QoSProfile:
@@ -135,10 +142,6 @@ def heading_msg(stamp, frame_id: str, heading_rad: float, yaw_variance: float,
     return msg
 
 
-def _finite(*values) -> bool:
-    return all(math.isfinite(v) for v in values)
-
-
 class AlignmentNode(Node):
     """The azimuth alignment as a ROS 2 node; keyword arguments go to ``Node``.
 
@@ -171,9 +174,11 @@ class AlignmentNode(Node):
 
         self.received: Counter[str] = Counter()
         self.published: Counter[str] = Counter()
-        self.rejected: Counter[str] = Counter()
-        self.unmatched = 0
+        self.gate = InputGate(self.params, frame_id=self.options.sensor_frame_id,
+                              max_future_s=self.options.max_future_s if self.use_sim_time else None)
         self.restarts = 0
+        self._degraded_at = -math.inf          # stamp of the last gap or rejection [s]
+        self._counts_seen = 0
         self._alive_wall = dict.fromkeys(SENSOR_TOPICS, self._wall_s())
         self._stale: set[str] = set()
         self._last_diag_wall = -math.inf
@@ -212,10 +217,7 @@ class AlignmentNode(Node):
     # ------------------------------------------------------------------ state
     def _clear(self) -> None:
         """Forget everything of the current alignment (not the counters)."""
-        self._pending: dict[int, dict[str, tuple]] = {}
-        self._last_stamp = dict.fromkeys(SENSOR_TOPICS)     # per topic, last accepted [ns]
-        self._last_fed: int | None = None                   # stamp of the last fed sample [ns]
-        self._epoch_stamp: int | None = None                # first accepted stamp since restart
+        self.gate.reset()
         self.samples = 0
         self.heading = math.nan                             # last published heading [rad]
         self.last_stamp_s = math.nan
@@ -259,87 +261,102 @@ class AlignmentNode(Node):
         return self.params.duration_s + max(late, 0.0)
 
     @property
+    def rejected(self) -> Counter:
+        """Messages and measurements not used since the node started, by reason: the input
+        gate's (``core.readings``) and the filter's innovation gate (``innovation``)."""
+        out = Counter(self.gate.rejected)
+        out.update(getattr(self.estimator, 'rejected', Counter()))
+        return +out                         # only the reasons that happened
+
+    @property
     def rejected_samples(self) -> int:
         """Sensor messages rejected since the node started (all reasons)."""
-        return sum(self.rejected.values())
+        return sum(self.gate.rejected.values())
+
+    @property
+    def unmatched(self) -> int:
+        return self.gate.unmatched
 
     @property
     def pending(self) -> int:
         """Incomplete samples waiting for their partner messages."""
-        return len(self._pending)
+        return self.gate.pending
+
+    @property
+    def inconsistent(self) -> bool:
+        """The filter's innovations fail their chi-square test (sigma inflated meanwhile)."""
+        return bool(np.any(getattr(self.estimator, 'inconsistent', False)))
+
+    @property
+    def degraded(self) -> bool:
+        """A gap or a rejected input within the last DEGRADED_HOLD_S of stamps."""
+        return self.last_stamp_s - self._degraded_at <= DEGRADED_HOLD_S
 
     # ------------------------------------------------------------------ input
     def _on_tilt(self, msg: Vector3Stamped) -> None:
-        self._receive(TILT, msg.header.stamp, (msg.vector.x, msg.vector.y))
+        self._receive(TILT, msg.header, (msg.vector.x, msg.vector.y))
 
     def _on_velocity(self, msg: Vector3Stamped) -> None:
-        self._receive(VELOCITY, msg.header.stamp, (msg.vector.x, msg.vector.y))
+        self._receive(VELOCITY, msg.header, (msg.vector.x, msg.vector.y))
 
     def _on_gimbal(self, msg: JointState) -> None:
-        try:
-            i = list(msg.name).index(GIMBAL_JOINT) if msg.name else 0
-            values = (msg.position[i], msg.velocity[i])
-        except (ValueError, IndexError):
-            self._reject(GIMBAL, 'malformed', f"no angle and rate of joint '{GIMBAL_JOINT}'")
+        values = gimbal_values(msg.name, msg.position, msg.velocity, GIMBAL_JOINT)
+        if values is None:
+            self.received[GIMBAL] += 1
+            self.gate.rejected['malformed'] += 1
+            self.gate.last_detail = f"malformed: no angle and rate of joint '{GIMBAL_JOINT}'"
+            self._log_rejection(GIMBAL, 'malformed')
             return
-        self._receive(GIMBAL, msg.header.stamp, values)
+        self._receive(GIMBAL, msg.header, values)
 
-    def _reject(self, topic: str, reason: str, detail: str) -> None:
-        self.rejected[reason] += 1
-        if self.rejected[reason] == 1 or self.rejected[reason] % 100 == 0:
-            self.get_logger().warning(f'{topic}: message rejected ({reason}: {detail}); '
-                                      f'{self.rejected[reason]} {reason} so far')
+    def _log_rejection(self, topic: str, reason: str) -> None:
+        n = self.gate.rejected[reason]
+        self._degraded_at = self.last_stamp_s if math.isfinite(self.last_stamp_s) else self._degraded_at
+        if n == 1 or n % 100 == 0:
+            self.get_logger().warning(f'{topic}: message rejected ({self.gate.last_detail}); '
+                                      f'{n} {reason} so far')
 
-    def _receive(self, topic: str, stamp, values: tuple) -> None:
-        """Check one sensor message, keep it until its sample is complete, then feed."""
+    def _receive(self, topic: str, header, values: tuple) -> None:
+        """Give one sensor message to the input gate; feed the sample it completes."""
         self.received[topic] += 1
-        t = stamp_ns(stamp)
-        if not _finite(*values):
-            self._reject(topic, 'nonfinite', f'values {values} at {t * 1e-9:.3f} s')
+        before = sum(self.gate.rejected.values())
+        now = self.get_clock().now().nanoseconds if self.use_sim_time else None
+        readings = self.gate.offer(ROLE[topic], stamp_ns(header.stamp), header.frame_id, values, now)
+        if sum(self.gate.rejected.values()) != before:
+            reason = self.gate.last_detail.split(':', 1)[0]
+            self._log_rejection(topic, reason)
             return
-        last = max((s for s in (self._last_stamp[topic], self._last_fed) if s is not None), default=None)
-        if last is not None and t <= last:
-            self._reject(topic, 'out_of_order', f'stamp {t * 1e-9:.3f} s, not after {last * 1e-9:.3f} s')
-            return
-        if self.use_sim_time:
-            now = self.get_clock().now().nanoseconds
-            if t > now + self.options.max_future_s * 1e9:
-                self._reject(topic, 'future', f'stamp {t * 1e-9:.3f} s ahead of /clock {now * 1e-9:.3f} s'
-                             + (' (no /clock received?)' if now == 0 else ''))
-                return
-        self._last_stamp[topic] = t
         self._alive_wall[topic] = self._wall_s()
-        if self._epoch_stamp is None:
-            self._epoch_stamp = t
-        entry = self._pending.setdefault(t, {})
-        entry[topic] = values
-        if len(entry) == len(SENSOR_TOPICS):
-            self._feed_complete(t)
-        elif len(self._pending) > MAX_PENDING:
-            del self._pending[min(self._pending)]
-            self.unmatched += 1
+        if readings is not None:
+            self._feed(readings)
 
-    def _feed_complete(self, t: int) -> None:
-        """Feed the complete sample ``t``; older incomplete ones can no longer complete
-        (each topic arrives in stamp order), so they are dropped."""
-        for older in [s for s in self._pending if s < t]:
-            del self._pending[older]
-            self.unmatched += 1
-        entry = self._pending.pop(t)
-        (ax, ay), (vx, vy), (angle, rate) = entry[TILT], entry[VELOCITY], entry[GIMBAL]
+    def _feed(self, r: Readings) -> None:
+        """Feed one complete sample to the estimator and publish what it gives."""
         before = (self.phase, self.result)
-        gimbal = np.array([angle])
-        self.estimator.update(t * 1e-9, np.array([[ax, ay]]), np.array([[vx, vy]]), gimbal,
-                              np.array([rate]))
-        self._last_fed = t
+        gaps = self.gate.gaps
+        restarts = self.estimator.restarts
+        r.feed(self.estimator)
         self.samples += 1
-        self.last_stamp_s = t * 1e-9
+        self.last_stamp_s = r.t
+        if self.gate.gaps != gaps:
+            self._degraded_at = r.t
+            self.get_logger().warning(f'{self.gate.missing} samples missing so far ({self.gate.gaps} gaps); '
+                                      f'the estimator propagates over the gap')
+        for event in self.estimator.events:
+            self.get_logger().warning(f'alignment {event}')
+        self.estimator.events.clear()
+        if self.estimator.restarts != restarts:
+            self.restarts += 1
+            self.samples = 1 if self.estimator.t0 is not None else 0
+            self._index.update(wanted=False, attempts=0, future=None, retry_at=None,
+                               wanted_at=None, given_up=False, status='not requested')
+            self._generation += 1
         if self.estimator.wants_index():
             self._index.update(wanted=True, attempts=0, retry_at=None, status='wanted',
                                wanted_at=self.estimator.elapsed)
         if self._index['wanted']:
             self._command_index()
-        self._publish_estimate(Time(nanoseconds=t).to_msg(), gimbal)
+        self._publish_estimate(Time(nanoseconds=r.stamp_ns).to_msg(), r.gimbal_angle)
         if (self.phase, self.result) != before:
             self._on_phase_change(*before)
 
@@ -441,12 +458,12 @@ class AlignmentNode(Node):
         wall = self._wall_s()
         # the newest stamp of any sensor topic, not /clock: /clock is always current
         # while the sensor queues may lag behind it when the node is busy
-        ref = max((s for s in self._last_stamp.values() if s is not None), default=None)
+        ref = max((s for s in self.gate.last_stamp.values() if s is not None), default=None)
         stale = []
         for topic in SENSOR_TOPICS:
-            last = self._last_stamp[topic]
+            last = self.gate.last_stamp[ROLE[topic]]
             if last is None:
-                last = self._epoch_stamp
+                last = self.gate.first_stamp
             if wall - self._alive_wall[topic] > o.stale_wall_timeout_s or (
                     last is not None and ref is not None and ref - last > o.stale_timeout_s * 1e9):
                 stale.append(topic)
@@ -458,9 +475,12 @@ class AlignmentNode(Node):
         if stale == self._stale:
             return False
         for topic in sorted(stale - self._stale):
-            self.get_logger().error(f'{topic} is stale: no usable message for '
-                                    f'{self.options.stale_timeout_s:g} s (sim) or '
-                                    f'{self.options.stale_wall_timeout_s:g} s (wall)')
+            # a stream that stops after the result (a finite simulation, a bag's end) is
+            # not an error: the result stands
+            log = self.get_logger().warning if self.aligned else self.get_logger().error
+            log(f'{topic} is {"stopped" if self.aligned else "stale"}: no usable message for '
+                f'{self.options.stale_timeout_s:g} s (sim) or '
+                f'{self.options.stale_wall_timeout_s:g} s (wall)')
         for topic in sorted(self._stale - stale):
             self.get_logger().info(f'{topic} is back')
         self._stale = stale
@@ -472,12 +492,27 @@ class AlignmentNode(Node):
         stale = sorted(self._stale)
         sigma_deg = min(math.degrees(float(est.azimuth_sigma[0])), 180.0)
         result = self.result
-        if stale:
+        lost = self.samples and not np.isfinite(est.azimuth_sigma[0])
+        if lost:
+            level, message = DiagnosticStatus.ERROR, 'estimate lost (not finite)'
+        elif stale and result != 'aligned':
             level, message = DiagnosticStatus.ERROR, f'stale: {", ".join(stale)}'
+        elif stale:
+            level, message = DiagnosticStatus.WARN, (
+                f'inputs stopped ({", ".join(stale)}); last heading {heading_deg(self.heading):.3f} deg, '
+                f'sigma {sigma_deg:.3f} deg')
         elif result == 'failed':
             level, message = DiagnosticStatus.ERROR, (
                 f'not aligned within {self.deadline_s:g} s '
                 f'(sigma {sigma_deg:.3g} deg)')
+        elif self.inconsistent:
+            level, message = DiagnosticStatus.WARN, (
+                f'inconsistent: innovations fail their chi-square test, sigma inflated to '
+                f'{sigma_deg:.3g} deg')
+        elif result == 'aligned' and self.degraded:
+            level, message = DiagnosticStatus.WARN, (
+                f'aligned, inputs degraded ({self.gate.gaps} gaps, {self.rejected_samples} rejected): '
+                f'heading {heading_deg(self.heading):.3f} deg, sigma {sigma_deg:.3f} deg')
         elif result == 'aligned':
             level, message = DiagnosticStatus.OK, (
                 f'aligned: heading {heading_deg(self.heading):.3f} deg, sigma {sigma_deg:.3f} deg')
@@ -505,6 +540,14 @@ class AlignmentNode(Node):
             'rejected_malformed': str(self.rejected['malformed']),
             'rejected_out_of_order': str(self.rejected['out_of_order']),
             'rejected_future': str(self.rejected['future']),
+            'rejected_implausible': str(self.rejected['implausible']),
+            'rejected_frame': str(self.rejected['frame']),
+            'rejected_duplicate': str(self.rejected['duplicate']),
+            'rejected_innovation': str(self.rejected['innovation']),
+            'gaps': str(self.gate.gaps),
+            'missing_samples': str(self.gate.missing),
+            'consistent': 'no' if self.inconsistent else 'yes',
+            'estimator_restarts': str(self.estimator.restarts),
             'unmatched_samples': str(self.unmatched),
             'stale_topics': ', '.join(stale),
             'index': self._index['status'],
@@ -542,6 +585,8 @@ class AlignmentNode(Node):
         if params != self.params:
             self.params = params
             self.estimator = make_estimator(params)
+            self.gate.limits = Plausibility.from_params(params)
+            self.gate.step_s = params.step_s
         else:
             self.estimator.reset()
         self.restarts += 1

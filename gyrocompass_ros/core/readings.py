@@ -1,0 +1,243 @@
+"""What an estimator sees, and the one component that turns sensor messages into it.
+
+:class:`Readings` is one instant's estimator input (no truth).  :class:`InputGate`
+takes the three sensor streams message by message -- accelerometer angles, integrator
+outputs, gimbal angle and rate, each with its header stamp and frame -- checks each
+message and matches them by stamp into complete :class:`Readings`, in stamp order.  It
+knows nothing of ROS: the alignment node feeds it from its subscriptions, offline
+tools from a bag or a model, so a faulty input gives the same answer everywhere.
+
+Every message that is not used is counted by reason (:attr:`InputGate.rejected`):
+
+``nonfinite``
+    a NaN or Inf value;
+``implausible``
+    a finite value no platform of the schema's range can produce
+    (:class:`Plausibility`, derived from the parameters);
+``frame``
+    a tilt or velocity message in another frame than the platform's;
+``malformed``
+    a gimbal message without the angle and rate of the azimuth joint;
+``duplicate``
+    a stamp the topic already delivered;
+``out_of_order``
+    a stamp before the topic's previous one, or before the last sample fed;
+``future``
+    a stamp too far ahead of the clock (in flight from before a clock jump).
+
+Samples whose partner messages never arrive are counted as :attr:`unmatched`; gaps in
+the matched samples (an interval over 1.5 steps) as :attr:`gaps`, with the steps
+missing in :attr:`missing`.  Gaps are not errors here: the estimators propagate over the
+real interval, and restart beyond ``max_gap_s``.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .params import DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams, PlatformParams
+
+TILT, VELOCITY, GIMBAL = 'tilt', 'velocity', 'gimbal'
+ROLES = (TILT, VELOCITY, GIMBAL)
+GIMBAL_JOINT = 'azimuth'
+PLATFORM_FRAME = 'platform'
+MAX_PENDING = 256          # incomplete samples kept while waiting for their partners
+REASONS = ('nonfinite', 'implausible', 'frame', 'malformed', 'duplicate', 'out_of_order', 'future')
+
+
+@dataclass(frozen=True)
+class Readings:
+    """One instant's estimator input, with a leading run axis (``B = 1`` for a node).
+
+    Attributes
+    ----------
+    t : float
+        Stamp [s].
+    tilt, velocity : ndarray (B, 2)
+        Accelerometer angles [rad] and integrator outputs [m/s], platform axes.
+    gimbal_angle, gimbal_rate : ndarray (B,)
+        Angle-sensor reading of the platform against the vehicle [rad] and its rate [rad/s].
+    stamp_ns : int
+        The stamp in integer nanoseconds, exactly as received (0 if there was none).
+    """
+    t: float
+    tilt: np.ndarray
+    velocity: np.ndarray
+    gimbal_angle: np.ndarray
+    gimbal_rate: np.ndarray
+    stamp_ns: int = 0
+
+    def feed(self, estimator) -> None:
+        """Give these readings to an estimator."""
+        estimator.update(self.t, self.tilt, self.velocity, self.gimbal_angle, self.gimbal_rate)
+
+
+def gimbal_values(names: Sequence[str], position: Sequence[float], velocity: Sequence[float],
+                  joint: str = GIMBAL_JOINT):
+    """``(angle, rate)`` of ``joint`` in a JointState's arrays, or None if it has none.
+
+    A message without names carries its only joint.
+    """
+    names = list(names)
+    if names and joint not in names:
+        return None
+    i = names.index(joint) if names else 0
+    if i >= len(position) or i >= len(velocity):
+        return None
+    return float(position[i]), float(velocity[i])
+
+
+@dataclass(frozen=True)
+class Plausibility:
+    """Bounds no reading of a platform in the schema's range can exceed.
+
+    ``tilt_rad``: twice the largest initial tilt the schema admits (the loop only
+    levels).  ``velocity_m_s``: the positional path at that tilt (``k_n alpha``) and the
+    integral path's steady state at the largest drift, both doubled.  ``gimbal_rate``:
+    twice the slew rate plus a 45 deg swing at a 1 s period.
+    """
+    tilt_rad: float
+    velocity_m_s: float
+    gimbal_rate_rad_s: float
+
+    @classmethod
+    def from_params(cls, p: AlignmentParams) -> Plausibility:
+        fields = PlatformParams.field_map()
+        tilt = 2.0 * fields['initial_tilt_x_deg'].metadata['max'] * DEG
+        drift = fields['drift_x_deg_h'].metadata['max'] * DEG / 3600.0
+        velocity = 2.0 * (p.k_n_m_s * tilt + EARTH_RADIUS * (EARTH_RATE + drift))
+        rate = 2.0 * p.slew_rate_deg_s * DEG + 45.0 * DEG * 2 * np.pi
+        return cls(tilt, velocity, rate)
+
+    def problem(self, role: str, values) -> str:
+        """Why ``values`` of ``role`` cannot be a reading ('' if they can)."""
+        v = np.abs(np.asarray(values, float))
+        if role == TILT and np.any(v > self.tilt_rad):
+            return f'tilt {np.max(v):.3g} rad beyond {self.tilt_rad:.3g} rad'
+        if role == VELOCITY and np.any(v > self.velocity_m_s):
+            return f'velocity {np.max(v):.3g} m/s beyond {self.velocity_m_s:.3g} m/s'
+        if role == GIMBAL and np.any(v[..., 1] > self.gimbal_rate_rad_s):
+            return f'gimbal rate {np.max(v[..., 1]):.3g} rad/s beyond {self.gimbal_rate_rad_s:.3g} rad/s'
+        return ''
+
+
+class InputGate:
+    """Check sensor messages and match them by stamp into :class:`Readings`.
+
+    Parameters
+    ----------
+    p : AlignmentParams
+        For the plausibility bounds and the step (gap counting).
+    frame_id : str
+        The frame tilt and velocity must be in; a gimbal message may leave it empty.
+    max_future_s : float or None
+        With a clock (``offer(..., now_ns=...)``), stamps more than this ahead of it
+        are rejected.
+
+    Attributes
+    ----------
+    rejected : collections.Counter
+        Messages not used, by reason (see the module docstring).
+    unmatched, gaps, missing, fed : int
+    last_detail : str
+        The reason of the last rejection, in words.
+    """
+
+    def __init__(self, p: AlignmentParams, frame_id: str = PLATFORM_FRAME,
+                 max_future_s: float | None = None):
+        self.step_s = p.step_s
+        self.frame_id = frame_id
+        self.max_future_s = max_future_s
+        self.limits = Plausibility.from_params(p)
+        self.rejected: Counter[str] = Counter()
+        self.unmatched = self.gaps = self.missing = self.fed = 0
+        self.last_detail = ''
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the pending messages and stamps (not the counters): a restart."""
+        self._pending: dict[int, dict[str, tuple]] = {}
+        self.last_stamp: dict[str, int | None] = dict.fromkeys(ROLES)
+        self.last_fed: int | None = None
+        self.first_stamp: int | None = None
+
+    def _reject(self, reason: str, detail: str) -> None:
+        self.rejected[reason] += 1
+        self.last_detail = f'{reason}: {detail}'
+        return None
+
+    def check(self, role: str, stamp_ns: int, frame_id: str, values, now_ns: int | None = None) -> str:
+        """The rejection reason of a message ('' if it is usable); counts it if rejected."""
+        arr = np.asarray(values, float)
+        if not np.all(np.isfinite(arr)):
+            self._reject('nonfinite', f'{role} {values}')
+            return 'nonfinite'
+        why = self.limits.problem(role, arr)
+        if why:
+            self._reject('implausible', why)
+            return 'implausible'
+        if frame_id != self.frame_id and not (role == GIMBAL and frame_id in ('', self.frame_id)):
+            self._reject('frame', f"{role} in frame '{frame_id}', expected '{self.frame_id}'")
+            return 'frame'
+        last = self.last_stamp[role]
+        if last is not None and stamp_ns == last:
+            self._reject('duplicate', f'{role} stamp {stamp_ns * 1e-9:.3f} s again')
+            return 'duplicate'
+        newest = max((s for s in (last, self.last_fed) if s is not None), default=None)
+        if newest is not None and stamp_ns <= newest:
+            self._reject('out_of_order', f'{role} stamp {stamp_ns * 1e-9:.3f} s, not after '
+                         f'{newest * 1e-9:.3f} s')
+            return 'out_of_order'
+        if now_ns is not None and self.max_future_s is not None and \
+                stamp_ns > now_ns + self.max_future_s * 1e9:
+            self._reject('future', f'{role} stamp {stamp_ns * 1e-9:.3f} s ahead of the clock '
+                         f'{now_ns * 1e-9:.3f} s' + (' (no clock yet?)' if now_ns == 0 else ''))
+            return 'future'
+        return ''
+
+    def offer(self, role: str, stamp_ns: int, frame_id: str, values,
+              now_ns: int | None = None) -> Readings | None:
+        """One message; returns the sample it completes, if it completes one.
+
+        ``values`` is ``(x, y)`` for tilt and velocity, ``(angle, rate)`` for the gimbal
+        (or arrays with a leading run axis).
+        """
+        if self.check(role, stamp_ns, frame_id, values, now_ns):
+            return None
+        self.last_stamp[role] = stamp_ns
+        if self.first_stamp is None:
+            self.first_stamp = stamp_ns
+        entry = self._pending.setdefault(stamp_ns, {})
+        entry[role] = values
+        if len(entry) == len(ROLES):
+            return self._complete(stamp_ns)
+        if len(self._pending) > MAX_PENDING:
+            del self._pending[min(self._pending)]
+            self.unmatched += 1
+        return None
+
+    def _complete(self, stamp_ns: int) -> Readings:
+        """The sample at ``stamp_ns``; older incomplete ones can no longer complete (each
+        topic arrives in stamp order), so they are dropped."""
+        for older in [s for s in self._pending if s < stamp_ns]:
+            del self._pending[older]
+            self.unmatched += 1
+        entry = self._pending.pop(stamp_ns)
+        if self.last_fed is not None:
+            dt = (stamp_ns - self.last_fed) * 1e-9
+            if dt > 1.5 * self.step_s:
+                self.gaps += 1
+                self.missing += int(round(dt / self.step_s)) - 1
+        self.last_fed = stamp_ns
+        self.fed += 1
+        tilt = np.asarray(entry[TILT], float).reshape(-1, 2)
+        velocity = np.asarray(entry[VELOCITY], float).reshape(-1, 2)
+        gimbal = np.asarray(entry[GIMBAL], float).reshape(-1, 2)
+        return Readings(stamp_ns * 1e-9, tilt, velocity, gimbal[:, 0].copy(), gimbal[:, 1].copy(), stamp_ns)
+
+    @property
+    def pending(self) -> int:
+        return len(self._pending)
