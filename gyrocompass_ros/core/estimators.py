@@ -38,7 +38,6 @@ from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
-LOOP_MEAN_S = 100.0       # two-position: the azimuth loop's mean motion is taken over this
 _TREND_FACTOR = 0.35      # double: residual levelling transient per unit of window trend / omega_n
 
 
@@ -65,12 +64,16 @@ class TurnStep(NamedTuple):
     start_unknown : bool
         The turn began inside a gap of the input, so when it began is not known to
         better than the vehicle swing allows.
+    lost : bool
+        At rest, the gimbal reads more than 90 deg from the position the estimator
+        follows: the platform turned unseen (a turn inside a gap).
     """
     rotation: float = 0.0
     fraction: float = 0.0
     started: bool = False
     ended: bool = False
     start_unknown: bool = False
+    lost: bool = False
 
 
 class Estimator:
@@ -207,7 +210,9 @@ class Estimator:
             self.turns += 1
             ended = True
         self.command_prev, self.command = c0, c1
-        return TurnStep(c1 - c0, abs(c1 - c0) / np.pi, started, ended, unknown)
+        lost = (not self.turning and gimbal_angle is not None
+                and abs(float(np.median(wrap_pi(np.asarray(gimbal_angle) - c1)))) > np.pi / 2)
+        return TurnStep(c1 - c0, abs(c1 - c0) / np.pi, started, ended, unknown, lost)
 
     def _mark_aligned(self) -> None:
         if self.time_aligned is None and np.all(self.azimuth_sigma < self.p.aligned_sigma_deg * DEG):
@@ -429,18 +434,16 @@ class KalmanEstimator(Estimator):
         self._transitions: dict = {}
         if two_position:
             self.D = km.rotation_derivative(p.k_n_m_s, self.n)
-            self.Du = np.zeros_like(self.D)                 # the Earth-rate part of a rotation ...
-            self.Du[4:6, 4:6] = self.D[4:6, 4:6]
-            self.Dt = self.D - self.Du                      # ... and the tilt part (with V)
         self.Rm = km.measurement_noise(p)
+        # the angle sensor's error in a position: uniform within the indexing error
+        self.sensor_error_sigma = p.indexing_error_arcmin * ARCMIN / np.sqrt(3.0)
         self.window = max(2, int(round(p.monitor_window_s / p.step_s)))
         self.rejected = Counter()          # measurements rejected, by reason
         super().__init__(p, batch)
 
     # ------------------------------------------------------------------ model
     def _transition(self, dt: float, rate: float = 0.0):
-        """``(F, Q, DF)`` over ``dt`` at platform rate ``rate``; ``DF = D F`` is the
-        state change per radian of extra rotation at the end of the interval."""
+        """``(F, Q)`` over ``dt`` at platform rate ``rate`` (the nominal turn's)."""
         key = (round(dt * 1e6), round(rate * 1e9))
         if key not in self._transitions:
             if len(self._transitions) >= self._CACHE:
@@ -448,8 +451,7 @@ class KalmanEstimator(Estimator):
             # from the rounded interval: stamps in whole ns and model times in float
             # seconds give the same transition
             F, Q = km.transition(self.p, self.variant, key[1] * 1e-9, n=self.n, dt=key[0] * 1e-6)
-            DF = (self.Dt @ F, self.Du @ F) if self.two_position else None
-            self._transitions[key] = (F, Q, DF)
+            self._transitions[key] = (F, Q)
         return self._transitions[key]
 
     def reset(self):
@@ -457,7 +459,6 @@ class KalmanEstimator(Estimator):
         self._gimbal = None
         self._w_prev = None
         self._w_bound = np.zeros(self.B)      # recent bound of the loop rate [rad/s]
-        self._w_slow = np.zeros(self.B)
         self.x = None      # (B, n) states
         self.P = None      # (B, n, n) covariances
         self.x_prior = None
@@ -478,7 +479,8 @@ class KalmanEstimator(Estimator):
         gm = p.random_drift_sigma_deg_h * DEG / 3600.0
         sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [self.u_N] * 2 + [drift] * 2 + [gm] * 2
         if self.two_position:
-            sd += [p.accel_bias_prior_g] * 2 + [self.index_sigma, max(p.azimuth_drift_deg_h, 1e-6) * DEG / 3600]
+            ez = max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG / 3600
+            sd += [p.accel_bias_prior_g] * 2 + [self.sensor_error_sigma, ez, 0.0]
         return sd
 
     def _init(self, tilt, velocity, runs=None):
@@ -551,6 +553,10 @@ class KalmanEstimator(Estimator):
             if step.start_unknown and self.two_position:
                 self._restart('the turn began inside a gap of the input', sample=sample)
                 return
+            if step.lost:
+                self._restart('the platform turned unseen (the gimbal reads another position)',
+                              sample=sample)
+                return
             self._predict(dt, step, gimbal_angle)
         self._gimbal = gimbal_angle
         self.x_prior = self.x.copy()
@@ -601,24 +607,17 @@ class KalmanEstimator(Estimator):
     def _predict(self, dt: float, step: TurnStep, gimbal_angle):
         """Propagate over ``dt`` from the previous sample with the model the platform followed."""
         rate = step.rotation / dt
-        F, Q, DTU = self._transition(dt, rate)
+        F, Q = self._transition(dt, rate)
         if not self.two_position:
             self.x, self.P = kb.predict(self.x, self.P, F, Q)
             return
         if step.started:
             self._begin_turn()
         x = self.x
-        DT, DU = DTU
-        DF = DT + DU
-        terms, cols = [], {}
-        if step.fraction:
-            # the new position's sensor error, spread over the turn at its constant rate
-            terms.append((DF, x[:, km.I_DELTA] * step.fraction))
-            cols[km.I_DELTA] = (x @ DF.T) * step.fraction
-        # the azimuth motion over the interval besides the turn: the loop's (trapezoid of
-        # its rate at the two readings, from the gimbal), less the azimuth drift (a
-        # state) and the tilt's coupling into the azimuth channel
-        DFx = x @ DF.T
+        # the azimuth motion over the interval besides the nominal turn (which is in F):
+        # the loop's (trapezoid of its rate at the two readings, from the gimbal), less
+        # the azimuth drift (a state) and the tilt's coupling into the azimuth channel,
+        # and during a turn the new position's sensor error, spread at its constant rate
         if self.follow_loop:
             w0 = self._loop_rate(self._gimbal, self.command_prev)
             w1 = self._loop_rate(gimbal_angle, self.command)
@@ -629,19 +628,28 @@ class KalmanEstimator(Estimator):
             w0 = w1 = wm = np.zeros(self.B)
         coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
         w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
-        if LOOP_MEAN_S and self.follow_loop:
-            # the vehicle is parked: the loop holds the platform's mean azimuth, so for the
-            # Earth rate the motion is high-passed; what a constant error of the drift
-            # estimate still turns the Earth rate by (a decaying share) stays in P
-            a = min(dt / LOOP_MEAN_S, 1.0)
-            self._w_slow = self._w_slow + (w - self._w_slow) * a
-            terms.append((DT, w * dt))
-            terms.append((DU, (w - self._w_slow) * dt))
-            share = np.exp(-(self.t - self.t0) / LOOP_MEAN_S)
-            cols[km.I_EZ] = cols.get(km.I_EZ, 0.0) - dt * (x @ DT.T) - share * dt * (x @ DU.T)
-        else:
-            terms.append((DF, w * dt))
-            cols[km.I_EZ] = cols.get(km.I_EZ, 0.0) - dt * DFx
+        angle = w * dt + (x[:, km.I_DELTA] - x[:, km.I_DELTA_OLD]) * step.fraction
+        # The motion turns the tilt (stepping V through k_n) and the Earth rate alike,
+        # exactly (the rotation, not its first order): the platform's azimuth is
+        # integrated, so an error of the drift estimate walks the heading, and P says so
+        # (nothing assumes the platform's mean azimuth is fixed).
+        # Half the motion before the interval's dynamics and half after (Strang
+        # splitting): the motion and the levelling do not commute, and turning at one end
+        # leaves a bias of (angle x the interval's change of tilt) per interval.
+        T, dT = km.rotations(angle / 2, self.p.k_n_m_s, self.n)
+        FT = F @ T
+        TFT = T @ FT
+        DFx = 0.5 * (np.einsum('bij,bj->bi', dT @ FT, x)
+                     + np.einsum('bij,bj->bi', T @ F @ dT, x))  # d x' / d angle
+        # the angle's dependence on the states (linearised): the azimuth drift, the
+        # coupling of tilt and Earth rate (u_eta (ax - bx) - u_xi (ay - by))
+        cols = {km.I_EZ: -dt * DFx}
+        for j, dc in ((5, x[:, 0] - x[:, 10]), (4, -(x[:, 1] - x[:, 11])), (0, x[:, 5]),
+                      (10, -x[:, 5]), (1, -x[:, 4]), (11, x[:, 4])):
+            cols[j] = cols.get(j, 0.0) - dt * dc[:, None] * DFx
+        if step.fraction:
+            cols[km.I_DELTA] = step.fraction * DFx
+            cols[km.I_DELTA_OLD] = -step.fraction * DFx
         # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
         # second difference), the reading noise through 1/tau, and over a gap the motion
         # between the readings (up to the recent bound of the rate)
@@ -653,28 +661,35 @@ class KalmanEstimator(Estimator):
             gap = max(dt - 1.5 * h, 0.0)
             doubt2 = doubt2 + (self._w_bound * gap) ** 2 / 3
         Q = Q + doubt2[:, None, None] * DFx[:, :, None] * DFx[:, None, :]
-        self.x, self.P = kb.predict_perturbed(x, self.P, F, terms, cols, Q)
+        self.x, self.P = kb.predict_each(x, self.P, TFT, cols, Q)
+        if step.ended:
+            self._end_turn()
         if self.phase == 'turning' and not self.turning:
             self.phase = 'position2'
 
     def _begin_turn(self) -> None:
-        """A turn begins: undo the old position's sensor error, give the new one its prior.
+        """A turn begins: the sensor error of the position left moves to its own state.
 
-        The platform rests at the nominal angle + ``delta``; modelling it at the nominal
-        angle is a rotation by ``-delta`` (linearised, ``x' = x - delta D x``); the
-        state then stands for the sensor error of the position the turn goes to.
+        The platform rests at the nominal angle + ``delta_old`` and stops the turn at
+        the new nominal angle + ``delta_new``: the turn is nominal + ``delta_new -
+        delta_old``, spread over it at its constant rate.  ``delta_old`` keeps its
+        estimate and correlations; ``delta_new`` gets a fresh prior.
         """
-        x, P, i = self.x, self.P, km.I_DELTA
-        delta = x[:, i]
-        Dx = x @ self.D.T                                           # (B, n)
-        J = np.broadcast_to(np.eye(self.n), P.shape).copy()
-        J -= delta[:, None, None] * self.D
-        J[:, :, i] -= Dx
-        J[:, i, :] = 0.0
-        self.x = x - delta[:, None] * Dx
-        self.x[:, i] = 0.0
-        self.P = J @ P @ np.swapaxes(J, 1, 2)
-        self.P[:, i, i] += self.index_sigma ** 2
+        x, P, i, j = self.x, self.P, km.I_DELTA, km.I_DELTA_OLD
+        x[:, j] = x[:, i]
+        P[:, j, :] = P[:, i, :]
+        P[:, :, j] = P[:, :, i]
+        x[:, i] = 0.0
+        P[:, i, :] = 0.0
+        P[:, :, i] = 0.0
+        P[:, i, i] = self.sensor_error_sigma ** 2
+
+    def _end_turn(self) -> None:
+        """The turn is over: the old position's error is of no further use (marginalised)."""
+        j = km.I_DELTA_OLD
+        self.x[:, j] = 0.0
+        self.P[:, j, :] = 0.0
+        self.P[:, :, j] = 0.0
 
     def _loop_rate(self, gimbal_angle, command: float) -> np.ndarray:
         """Platform azimuth rate the azimuth loop commands: -(gimbal - command) / tau."""

@@ -40,6 +40,22 @@ def predict_perturbed(x, P, F, terms, cols, Q):
     return x_next, (Fb @ P) @ np.ascontiguousarray(np.swapaxes(Fb, 1, 2)) + Q
 
 
+def predict_each(x, P, Fb, cols, Q):
+    """Predict with a transition of each run's own ``Fb`` ``(B, n, n)``.
+
+    The state moves with the mean, ``x = Fb x``; ``cols`` maps a state index ``j`` to a
+    per-run column ``c_j`` ``(B, n)`` added to ``Fb`` for the covariance only (the
+    linearised dependence of the next state on state ``j`` through ``Fb`` itself);
+    ``Q`` is ``(n, n)`` or ``(B, n, n)``.
+    """
+    x_next = np.einsum('bij,bj->bi', Fb, x)
+    if cols:
+        Fb = Fb.copy()
+        for j, c in cols.items():
+            Fb[:, :, j] += c
+    return x_next, (Fb @ P) @ np.ascontiguousarray(np.swapaxes(Fb, 1, 2)) + Q
+
+
 def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
     """Update with measurements of the first ``m`` states (``H = [I 0]``), ``R`` diagonal.
 

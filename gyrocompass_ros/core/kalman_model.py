@@ -29,12 +29,12 @@ from .params import AlignmentParams, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 N_STATE = 10          # the states of eq. 2
 N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y
-N_TWO_POSITION = 14   # ... and the turn's servo error delta and the azimuth drift e_z
-I_DELTA, I_EZ = 12, 13
+N_TWO_POSITION = 15   # ... the angle sensor's error delta in the position now, the azimuth drift
+I_DELTA, I_EZ, I_DELTA_OLD = 12, 13, 14   # e_z, and during a turn the error of the position left
 N_MEAS = 4
 STATE_NAMES = ('alpha_x', 'alpha_y', 'V_x', 'V_y', 'u_xi', 'u_eta',
                'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y', 'accel_bias_x', 'accel_bias_y',
-               'turn_error', 'azimuth_drift')
+               'sensor_error', 'azimuth_drift', 'sensor_error_left')
 
 
 def measurement_matrix(n: int = N_STATE) -> np.ndarray:
@@ -111,7 +111,7 @@ def process_noise_density(p: AlignmentParams, n: int = N_STATE) -> np.ndarray:
     """
     sigma = p.random_drift_sigma_deg_h * DEG / 3600.0
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
-    wz = p.azimuth_drift_deg_h * DEG / 3600.0
+    wz = max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h)) * DEG / 3600.0
     Qc = np.zeros((n, n))
     Qc[8, 8] = Qc[9, 9] = 2.0 * p.random_drift_mu_per_s * sigma ** 2
     if n < N_TWO_POSITION:          # the two-position filter has the azimuth drift as a state
@@ -174,6 +174,36 @@ def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE) -> np.ndarray:
     T[2] += -k_n * D[1]
     T[3] += k_n * D[0]
     return T
+
+
+def rotations(angle: np.ndarray, k_n: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`rotation` for a batch of angles ``(B,)``, and its derivative in the angle.
+
+    Returns ``T, dT`` of shape ``(B, n, n)``: the exact state map of a platform turn by
+    each angle (cosines and sines, not the first-order ``I + angle D``, so a large
+    motion, e.g. the hold loop taking out a 10 deg azimuth error, keeps the tilt's
+    length), and ``d T / d angle``.
+    """
+    angle = np.asarray(angle, float)
+    B = angle.shape[0]
+    c, s = np.cos(angle), np.sin(angle)
+    Rot = np.empty((B, 2, 2))
+    Rot[:, 0, 0], Rot[:, 0, 1], Rot[:, 1, 0], Rot[:, 1, 1] = c, -s, s, c
+    dRot = np.empty((B, 2, 2))
+    dRot[:, 0, 0], dRot[:, 0, 1], dRot[:, 1, 0], dRot[:, 1, 1] = -s, -c, c, -s
+    out = []
+    for R, I2 in ((Rot, np.eye(2)), (dRot, np.zeros((2, 2)))):
+        T = np.zeros((B, n, n)) if I2[0, 0] == 0 else np.broadcast_to(np.eye(n), (B, n, n)).copy()
+        T[:, 4:6, 4:6] = R
+        D = np.zeros((B, 2, n))
+        D[:, :, 0:2] = R - I2
+        if n >= N_BIAS_STATE:
+            D[:, :, 10:12] = I2 - R
+        T[:, 0:2] += D
+        T[:, 2] += -k_n * D[:, 1]
+        T[:, 3] += k_n * D[:, 0]
+        out.append(T)
+    return out[0], out[1]
 
 
 def rotation_derivative(k_n: float, n: int) -> np.ndarray:

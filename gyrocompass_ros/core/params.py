@@ -289,6 +289,9 @@ class AlignmentParams(Schema):
     azimuth_free: bool = _azimuth_free()
     step_s: float = _step()
     # the sensors, under the platform's names: one params file describes them once
+    drift_z_deg_h: float = param(0.3, 'deg/h', 'uncompensated systematic drift of the azimuth gyro, as '
+                                 'known (the two-position filter allows for at least its magnitude)',
+                                 min=-100.0, max=100.0)
     tilt_noise_rad: float = _tilt_noise()
     velocity_noise_m_s: float = _velocity_noise()
     gimbal_noise_arcmin: float = _gimbal_noise()
@@ -313,7 +316,9 @@ class AlignmentParams(Schema):
     accel_bias_prior_g: float = param(1e-4, 'g', 'two-position Kalman: prior std of the accelerometer '
                                       'biases (the turn makes them observable)', min=0.0, min_open=True)
     azimuth_drift_deg_h: float = param(0.3, 'deg/h', 'uncompensated azimuth drift allowed for '
-                                       '(process noise on the Earth-rate components)', min=0.0)
+                                       '(prior std of the two-position filter\'s azimuth-drift state, at '
+                                       'least |drift_z_deg_h|; process noise on the Earth rate of the '
+                                       'one-position filter)', min=0.0, max=100.0)
     azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
                                       'see (residual of the vehicle swing); added to the heading sigma',
                                       min=0.0)

@@ -12,17 +12,20 @@ State per run: tilts ``alpha = (ax, ay, az)`` [rad], integrator outputs
 ``V = (Vx, Vy)`` [m/s] and the Gauss-Markov drift parts ``eps_tilde`` [rad/s].  In
 platform axes (x to azimuth chi+90 deg, y to chi, z up)::
 
-    ax' = -Vy/R + u_z ay - u_xi - u_eta az + ex - chi' ay
-    ay' =  Vx/R - u_z ax - u_eta + u_xi az + ey + chi' ax
-    az' =  u_eta ax - u_xi ay + ez - az / tau
+    ax' = -Vy/R + u_z ay - u_x + ex - (chi' - az') ay
+    ay' =  Vx/R - u_z ax - u_y + ey + (chi' - az') ax
+    az' =  u_y ax - u_x ay + ez - az / tau
     Vx' = -k_u g (ay + eps_a) - k_n ay'
     Vy' =  k_u g (ax + eps_a) + k_n ax'
 
 with ``u_xi = -u cos(lat) sin(chi)``, ``u_eta = u cos(lat) cos(chi)``,
-``u_z = u sin(lat)``.  The ``chi'`` terms are the rotation of the (space-fixed) tilt
-vector in platform axes while the platform turns about its own vertical; they vanish
-at rest and are what the paper's eq. 1 omits because it never turns the platform
-inside one integration.  ``chi`` is the azimuth of the reference basis: vehicle course
+``u_z = u sin(lat)`` and ``(u_x, u_y)`` the same turned into platform axes by ``az``
+(``u_x = u_xi cos az + u_eta sin az``, ``u_y = u_eta cos az - u_xi sin az``; eq. 1
+writes their small-angle form ``u_xi + u_eta az``, ``u_eta - u_xi az``).  The ``(chi' - az')`` terms are the rotation of the
+(space-fixed) tilt vector in platform axes while the platform turns about its own
+vertical at ``chi' - az'`` (indexing, the swing residual, and its own azimuth motion
+under drift and the hold loop); they vanish at rest and are what the paper's eq. 1
+omits (a product of small angles unless the platform turns).  ``chi`` is the azimuth of the reference basis: vehicle course
 + the indexing angle + the residual of the vehicle swing; the platform's own azimuth
 is ``chi - az`` (``az`` is a counter-clockwise rotation, azimuths are clockwise).
 
@@ -208,9 +211,15 @@ class PlatformModel:
         """
         u_xi, u_eta, chi_rate = basis if basis is not None else self.earth_rate(t, interval_mid)
         ax, ay, az, vx, vy = y.T
-        dax = -vy / self.R + self.u_z * ay - u_xi - u_eta * az + eps[:, 0] - chi_rate * ay
-        day = vx / self.R - self.u_z * ax - u_eta + u_xi * az + eps[:, 1] + chi_rate * ax
-        daz = u_eta * ax - u_xi * ay + eps[:, 2] - self.az_hold * az
+        # the Earth rate in platform axes: the basis components turned by az (exactly;
+        # eq. 1 has the small-angle form u_xi + u_eta az, u_eta - u_xi az)
+        c, s = np.cos(az), np.sin(az)
+        u_x = u_xi * c + u_eta * s
+        u_y = u_eta * c - u_xi * s
+        daz = u_y * ax - u_x * ay + eps[:, 2] - self.az_hold * az
+        turn = chi_rate - daz                  # the platform's own azimuth rate
+        dax = -vy / self.R + self.u_z * ay - u_x + eps[:, 0] - turn * ay
+        day = vx / self.R - self.u_z * ax - u_y + eps[:, 1] + turn * ax
         dvx = -self.k_u * self.g * (ay + self.eps_a) - self.k_n * day
         dvy = self.k_u * self.g * (ax + self.eps_a) + self.k_n * dax
         return np.stack([dax, day, daz, dvx, dvy], axis=1)

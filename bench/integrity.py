@@ -1,0 +1,30 @@
+"""Print the integrity stress matrix (gyrocompass_ros.analysis.integrity); asserts nothing.
+
+    python bench/integrity.py            # every case, 100 runs each (~3 min)
+    python bench/integrity.py -n 300 -k latitude
+"""
+import argparse
+import sys
+import time
+
+from gyrocompass_ros.analysis.integrity import CASES, format_table, run_case
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('-n', '--runs', type=int, default=100, help='random headings per case (100)')
+    ap.add_argument('-k', '--keyword', default='', help='only the cases whose name contains this')
+    args = ap.parse_args(argv)
+    results = []
+    for case in CASES:
+        if args.keyword and args.keyword not in case.name:
+            continue
+        t0 = time.perf_counter()
+        results.append(run_case(case, args.runs))
+        print(f'{case.name}: {time.perf_counter() - t0:.1f} s', file=sys.stderr, flush=True)
+    print(format_table(results))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,223 @@
+"""The integrity stress matrix: does any published heading lie about its sigma?
+
+Each case runs the two-position Kalman alignment over the batched platform model with
+one change from the paper case -- a parameter anywhere in the schema's range, a fault
+of the input (samples missing, outliers, duplicates), a start in the turned position,
+a restart -- and counts, as a consumer of ``alignment/heading`` would see it:
+
+* **misleading**: runs with any published heading whose ``|error|`` exceeds 4 of its
+  own published sigmas (the node publishes ``unaligned_sigma_deg`` until aligned);
+* **within 3 sigma**: the share of published aligned samples inside 3 sigma;
+* **NEES** at 2 and 15 min against its chi-square bounds, and the time to aligned.
+
+Faults go through :class:`~gyrocompass_ros.core.readings.InputGate`, the component the
+node uses, so what the gate rejects never reaches the estimator.  Run
+``python bench/integrity.py`` for the table; the tests run a subset with fewer runs.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core.estimators import make_estimator, wrap_pi
+from ..core.params import DEG, AlignmentParams, PlatformParams
+from ..core.platform import PlatformModel
+from ..core.readings import GIMBAL, PLATFORM_FRAME, TILT, VELOCITY, InputGate
+from . import stats
+from .montecarlo import scenario
+
+UNALIGNED_DEG = 180.0
+
+
+@dataclass
+class Case:
+    """One row of the matrix: a name, parameter changes and an input fault.
+
+    ``fault`` is one of '', 'gap1', 'gap3', 'gap10', 'drop5', 'outlier', 'duplicate',
+    'frame', 'start_turned', 'restart_after_turn', 'huge'.
+    """
+    name: str
+    platform: dict = field(default_factory=dict)
+    alignment: dict = field(default_factory=dict)
+    fault: str = ''
+
+    def params(self) -> tuple[PlatformParams, AlignmentParams]:
+        """The case as one params file for both nodes would give it: a platform value
+        whose name the alignment shares reaches it too, unless ``alignment`` sets it."""
+        shared = {k: v for k, v in self.platform.items() if k in AlignmentParams.field_map()}
+        return (PlatformParams().replace(**self.platform),
+                AlignmentParams().replace(**{**shared, **self.alignment}))
+
+
+CASES = [
+    Case('paper case'),
+    Case('latitude 80', {'latitude_deg': 80.0}),
+    Case('latitude -80', {'latitude_deg': -80.0}),
+    Case('latitude 30', {'latitude_deg': 30.0}),
+    Case('latitude 0', {'latitude_deg': 0.0}),
+    Case('drift 30 deg/h', {'drift_x_deg_h': 30.0, 'drift_y_deg_h': -30.0}, {'drift_prior_deg_h': 30.0}),
+    Case('drift 0', {'drift_x_deg_h': 0.0, 'drift_y_deg_h': 0.0}),
+    Case('random drift 0.05 deg/h', {'random_drift_sigma_deg_h': 0.05}),
+    Case('random drift 0.05 deg/h, mu 1e-3', {'random_drift_sigma_deg_h': 0.05, 'random_drift_mu_per_s': 1e-3}),
+    Case('tilt noise 10x', {'tilt_noise_rad': 1e-5}),
+    Case('tilt noise 10x, alignment says 1e-6', {'tilt_noise_rad': 1e-5}, {'tilt_sigma_rad': 1e-6}),
+    Case('velocity noise 10x', {'velocity_noise_m_s': 1.0}),
+    Case('accelerometer bias 1e-3 g', {'accel_bias_g': 1e-3}, {'accel_bias_prior_g': 1e-3}),
+    Case('indexing error 10 arcmin', {'indexing_error_arcmin': 10.0}),
+    Case('indexing error 0', {'indexing_error_arcmin': 0.0}),
+    Case('swing 3 deg', {'swing_amplitude_deg': 3.0}),
+    Case('swing 1 deg / 2 s', {'swing_period_s': 2.0}),
+    Case('no swing', {'swing_amplitude_deg': 0.0}),
+    Case('azimuth drift 3 deg/h', {'drift_z_deg_h': 3.0}),
+    Case('azimuth loop tau 5 s', {'azimuth_stabilisation_tau_s': 5.0}),
+    Case('azimuth loop tau 300 s', {'azimuth_stabilisation_tau_s': 300.0}),
+    Case('free azimuth', {'azimuth_free': True}),
+    Case('initial tilt 10 deg', {'initial_tilt_x_deg': 10.0, 'initial_tilt_y_deg': -10.0}),
+    Case('initial azimuth error 10 deg', {'initial_azimuth_error_deg': 10.0}),
+    Case('1 sample missing', fault='gap1'),
+    Case('3 samples missing', fault='gap3'),
+    Case('10 samples missing', fault='gap10'),
+    Case('random 5% missing', fault='drop5'),
+    Case('gap at the turn start', fault='gap_turn_start'),
+    Case('turn unseen in a gap', alignment={'max_gap_s': 30.0}, fault='gap_turn'),
+    Case('gap longer than max_gap_s', fault='gap_long'),
+    Case('outliers', fault='outlier'),
+    Case('absurd value 1e308', fault='huge'),
+    Case('duplicated stamps', fault='duplicate'),
+    Case('wrong frame', fault='frame'),
+    Case('start turned', fault='start_turned'),
+    Case('restart after the turn', fault='restart_after_turn'),
+]
+
+
+@dataclass
+class CaseResult:
+    name: str
+    runs: int
+    misleading: int
+    within_3sigma: float        # share of aligned published samples
+    nees_2min: float
+    nees_15min: float
+    nees_bounds: tuple
+    time_aligned: float | None   # when every run was aligned
+    p95_2min_deg: float
+    p95_15min_deg: float
+    rejected: dict
+    worst: tuple = ()            # (t [s], error [deg], sigma [deg]) of the largest |error| / sigma
+
+
+def _messages(s, k: int, fault: str, rng):
+    """The sensor messages of model sample ``s`` (step ``k``), with the case's fault."""
+    stamp = int(round(s.t * 1e9))
+    gimbal = np.stack([s.gimbal_angle, s.gimbal_rate], axis=1)
+    msgs = [(TILT, stamp, PLATFORM_FRAME, s.tilt), (VELOCITY, stamp, PLATFORM_FRAME, s.velocity),
+            (GIMBAL, stamp, PLATFORM_FRAME, gimbal)]
+    at = 160                                      # 80 s: after the turn, before aligned is old
+    if (fault == 'gap1' and k == at) or (fault == 'gap3' and at <= k < at + 3) or \
+            (fault == 'gap10' and at <= k < at + 10) or (fault == 'drop5' and rng.random() < 0.05):
+        return msgs[:1]                           # the partners never come: unmatched
+    if (fault == 'gap_turn_start' and 81 <= k < 85) or (fault == 'gap_turn' and 78 <= k < 120) or \
+            (fault == 'gap_long' and 300 <= k < 330):
+        return []
+    if fault == 'outlier' and k % 97 == 50:
+        bad = s.tilt + 5e-4                       # 500 sigma of the tilt noise
+        msgs[0] = (TILT, stamp, PLATFORM_FRAME, bad)
+    if fault == 'huge' and k == at:
+        msgs[0] = (TILT, stamp, PLATFORM_FRAME, np.full_like(s.tilt, 1e308))
+    if fault == 'duplicate' and k % 50 == 10:
+        msgs.insert(1, (TILT, stamp, PLATFORM_FRAME, s.tilt + 1e-4))
+    if fault == 'frame' and k % 20 == 5:
+        msgs[1] = (VELOCITY, stamp, 'base_link', s.velocity + 10.0)
+    return msgs
+
+
+def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int = 11) -> CaseResult:
+    """Run one case over ``n_runs`` random headings; count what a consumer would see."""
+    base, ap = case.params()
+    runs = scenario(base, n_runs, seed=seed)
+    model = PlatformModel(runs)
+    est = make_estimator(ap, n_runs, 'kalman_two_position')
+    gate = InputGate(ap)
+    rng = np.random.default_rng(seed + 1)
+    n = int(round(duration_s / model.h)) + 1
+    if case.fault == 'start_turned':            # turned before the alignment starts
+        model.command_index()
+        model.step(int(round(60.0 / model.h)))
+    restart_at = 300.0 if case.fault == 'restart_after_turn' else None
+    t_s, err, sig = [], [], []
+    aligned_once = np.zeros(n_runs, bool)
+    restarts, first_all = 0, None
+    for k in range(n):
+        s = model.sample()
+        fed = False
+        for msg in _messages(s, k, case.fault, rng):
+            r = gate.offer(*msg)
+            if r is not None:
+                r.feed(est)
+                fed = True
+        if restart_at is not None and s.t >= restart_at:
+            est.reset()
+            gate.reset()
+            restart_at = None
+            aligned_once[:] = False
+        if est.wants_index() or (case.fault == 'gap_turn' and k == 80):   # a turn it never sees
+            model.command_index()
+        # as a node per run publishes: the unaligned sigma until the run is aligned
+        if restart_at is None and case.fault == 'restart_after_turn' and est.t0 is None:
+            aligned_once[:] = False
+        aligned_once |= est.azimuth_sigma < ap.aligned_sigma_deg * DEG
+        if est.restarts != restarts:
+            aligned_once[:] = est.azimuth_sigma < ap.aligned_sigma_deg * DEG
+            restarts = est.restarts
+        published = np.where(aligned_once, est.azimuth_sigma, np.maximum(est.azimuth_sigma, UNALIGNED_DEG * DEG))
+        if aligned_once.all() and first_all is None:
+            first_all = s.t
+        t_s.append(s.t)
+        # a node publishes only for the samples it is fed
+        err.append(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading) if fed else np.full(n_runs, np.nan))
+        sig.append(published)
+        if k < n - 1:
+            model.step()
+    t = np.array(t_s)
+    err, sig = np.array(err), np.array(sig)
+    valid = np.isfinite(err)
+    bad = valid & (np.abs(err) > 4 * sig)
+    on = valid & (sig < UNALIGNED_DEG * DEG)
+    within = float(np.mean(np.abs(err[on]) <= 3 * sig[on])) if on.any() else float('nan')
+
+    def at(time_s):
+        k = min(int(np.searchsorted(t, time_s - 1e-9)), len(t) - 1)
+        e, sg = err[k], est_sigma_hist[k]
+        ok = np.isfinite(e) & np.isfinite(sg)          # the runs aligned by then
+        nees = float(stats.nees(e[ok], sg[ok])) if ok.any() else float('nan')
+        p95 = float(stats.error_percentiles(e)['p95'] / DEG)
+        return nees, p95
+
+    est_sigma_hist = np.where(sig >= UNALIGNED_DEG * DEG, np.nan, sig)
+    n2, p2 = at(120.0)
+    n15, p15 = at(duration_s)
+    rejected = {**{k: v for k, v in gate.rejected.items() if v}, 'unmatched': gate.unmatched,
+                'innovation': est.rejected['innovation'], 'estimator_restarts': est.restarts}
+    ratio = np.where(valid, np.abs(err) / sig, 0.0)
+    k, b = np.unravel_index(np.argmax(ratio), ratio.shape)
+    worst = (float(t[k]), float(err[k, b] / DEG), float(sig[k, b] / DEG))
+    return CaseResult(case.name, n_runs, int(bad.any(axis=0).sum()), within, n2, n15,
+                      stats.nees_bounds(n_runs), first_all, p2, p15,
+                      {k: v for k, v in rejected.items() if v}, worst)
+
+
+def format_table(results: list[CaseResult]) -> str:
+    """A Markdown table of the matrix."""
+    lines = ['| case | runs | misleading | within 3σ | NEES 2 min | NEES 15 min | bounds | aligned at | '
+             'p95 2 min | p95 15 min | worst: t, error, σ | rejected / restarts |',
+             '|---|---|---|---|---|---|---|---|---|---|---|---|']
+    for r in results:
+        lo, hi = r.nees_bounds
+        ta = f'{r.time_aligned:.1f} s' if r.time_aligned is not None else 'never'
+        rej = ', '.join(f'{k} {v}' for k, v in r.rejected.items())
+        lines.append(f'| {r.name} | {r.runs} | {r.misleading} | {100 * r.within_3sigma:.1f}% | '
+                     f'{r.nees_2min:.2f} | {r.nees_15min:.2f} | {lo:.2f}–{hi:.2f} | {ta} | '
+                     f'{r.p95_2min_deg:.3f}° | {r.p95_15min_deg:.3f}° | '
+                     f'{r.worst[0]:.1f} s, {r.worst[1]:+.3f}°, {r.worst[2]:.3f}° | {rej} |')
+    return '\n'.join(lines)
