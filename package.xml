@@ -22,7 +22,12 @@
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
 
-  <!-- Not in rosdep: filterpy, rosbags, mcap, mcap-ros2-support. Install them with pip -r requirements.txt. -->
+  <!-- rosdistro keys (rosdep/python.yaml, rosdep/base.yaml): rosdep install (from-paths src) brings these. -->
+  <exec_depend>python3-filterpy-pip</exec_depend>
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <exec_depend>mcap-ros2-support</exec_depend>
+  <!-- No rosdep key: mcap (plain), zstandard, lz4 (python). Install them with
+       pip install -r requirements.txt (which pins every non-ROS dependency). -->
   <test_depend>python3-pytest</test_depend>
 
   <export>

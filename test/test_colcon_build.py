@@ -71,3 +71,17 @@ def test_installed_simulator_runs_from_the_install_space(install):
 def test_launch_file_compiles(tmp_path):
     py_compile.compile(str(REPO / 'launch' / 'gyrocompass.launch.py'),
                        cfile=str(tmp_path / 'launch.pyc'), doraise=True)
+
+
+def test_install_space_has_setup_bash(install):
+    """The README tells robot users to `source install/setup.bash` (colcon-bash)."""
+    assert (install / 'setup.bash').is_file()
+    assert (install / 'share' / PACKAGE / 'package.bash').is_file()
+
+
+def test_package_xml_declares_the_rosdep_keys_that_exist():
+    """rosdistro has keys for filterpy, rosbags and mcap_ros2 (not for mcap, zstandard, lz4)."""
+    import xml.etree.ElementTree as ET
+
+    depends = {e.text for e in ET.parse(REPO / 'package.xml').getroot().iter('exec_depend')}
+    assert {'python3-filterpy-pip', 'python3-rosbags-pip', 'mcap-ros2-support'} <= depends
