@@ -31,6 +31,7 @@ setup(
             'observability = gyrocompass_ros.analysis.observability_cli:main',
             'montecarlo = gyrocompass_ros.analysis.montecarlo:main',
             'gyrocompass_demo = gyrocompass_ros.demo:main',
+            'recover = gyrocompass_ros.bag.recover_cli:main',
         ],
     },
 )

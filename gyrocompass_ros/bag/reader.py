@@ -103,8 +103,13 @@ class BagReader:
         if self.path.is_dir() and not (self.path / 'metadata.yaml').exists():
             if any(self.path.glob('*.mcap')):
                 raise BagError(f'{self.path}: no metadata.yaml, the recording was not '
-                               'finalised (writer killed?); recover it with recover_bag')
+                               f'finalised (writer killed?); recover it: recover {self.path}')
             raise BagError(f'{self.path}: not a rosbag2 bag (no metadata.yaml)')
+        if self.path.is_dir():
+            for part in [self.path / 'metadata.yaml', *self.path.glob('*.mcap')]:
+                _require_regular_file(part)
+        else:
+            _require_regular_file(self.path)
         try:
             self._reader = Reader(self.path)
             self._reader.open()
@@ -214,6 +219,14 @@ class RecoveryReport:
     damaged_files: list
 
 
+def _require_regular_file(path: Path) -> None:
+    """Only regular files are bag files: a FIFO would block the reader forever, a
+    directory named ``*.mcap`` cannot be read."""
+    if not path.is_file():      # follows symlinks; False for FIFOs, sockets, devices, dirs
+        kind = 'a directory' if path.is_dir() else 'not a regular file (FIFO, socket or device?)'
+        raise BagError(f'{path}: {kind}; a bag file must be a regular file')
+
+
 def _one_line(exc: Exception) -> str:
     """An exception as one line: its type when it says nothing, whitespace collapsed."""
     text = ' '.join(str(exc).split())
@@ -245,7 +258,10 @@ def recover_bag(path, output=None, *, compression: str = 'none') -> RecoveryRepo
     path = Path(path)
     if path.is_dir():
         sources = sorted(path.glob('*.mcap'), key=_split_index)
-    elif path.suffix == '.mcap' and path.is_file():
+        for source in sources:
+            _require_regular_file(source)
+    elif path.suffix == '.mcap' and path.exists():
+        _require_regular_file(path)
         sources = [path]
     else:
         raise BagError(f'{path}: no such bag directory or .mcap file')

@@ -298,12 +298,30 @@ class BagWriter:
         """
         if self.closed:
             return
-        self._finish_file()
-        info = self._bag_info()
-        tmp = self.path / 'metadata.yaml.tmp'
-        with open(tmp, 'w', encoding='utf-8') as f:
-            yaml.safe_dump({'rosbag2_bagfile_information': info}, f, sort_keys=False)
-        os.replace(tmp, self.path / 'metadata.yaml')
+        try:
+            self._finish_file()
+            info = self._bag_info()
+            tmp = self.path / 'metadata.yaml.tmp'
+            with open(tmp, 'w', encoding='utf-8') as f:
+                yaml.safe_dump({'rosbag2_bagfile_information': info}, f, sort_keys=False)
+            os.replace(tmp, self.path / 'metadata.yaml')
+        except OSError as exc:      # e.g. ENOSPC: what reached the disk can be recovered
+            self.abort()
+            raise BagError(f'{self.path}: the bag could not be finalised ({exc.strerror or exc}); '
+                           f'what reached the disk is recoverable: recover {self.path}') from None
+
+    def abort(self) -> None:
+        """Give up the bag without finishing it: close the file, write nothing more.
+
+        The bag is then what a killed writer leaves (no summary, no ``metadata.yaml``),
+        for :func:`~gyrocompass_ros.bag.reader.recover_bag`.
+        """
+        stream, self._stream, self._mcap = self._stream, None, None
+        if stream is not None:
+            try:
+                stream.close()
+            except OSError:
+                pass
 
     def __enter__(self) -> BagWriter:
         return self
