@@ -195,7 +195,8 @@ def test_reset_restarts_at_zero_and_applies_new_parameters(start, executor):
     assert spin_until(executor, future.done, 20.0) and future.result().results[0].successful
     assert sim.model.runs[0].latitude_deg == 60.0
     assert call(executor, col, Trigger, 'sim/reset').success
-    assert sim.model.runs[0].latitude_deg == 45.0 and sim.t <= 1.0
+    # at 500x one 10 ms tick is 5 s of simulation: the reply may arrive a tick later
+    assert sim.model.runs[0].latitude_deg == 45.0 and sim.t <= 10.0
 
 
 BAD = [('latitude_deg', 89.0), ('latitude_deg', 95.0), ('step_s', 0.0), ('k_u', -1.0),
@@ -250,7 +251,7 @@ def test_descriptors_carry_unit_range_and_mutability(ros_context):
     assert '< 89.0' in lat.additional_constraints
     assert sim.describe_parameter('step_s').read_only
     assert not sim.describe_parameter('real_time_factor').read_only
-    assert '> 0.0' in sim.describe_parameter('real_time_factor').additional_constraints
+    assert '>= 0.001' in sim.describe_parameter('real_time_factor').additional_constraints
     sim.destroy_node()
 
 

@@ -157,19 +157,19 @@ def _latitude():
 
 
 def _k_u():
-    return param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True)
+    return param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True, max=1e4)
 
 
 def _k_n():
-    return param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True)
+    return param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True, max=1e8)
 
 
 def _gm_sigma():
-    return param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)', min=0.0)
+    return param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)', min=0.0, max=100.0)
 
 
 def _gm_mu():
-    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=0.0, min_open=True)
+    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=1e-6, min_open=True, max=10.0)
 
 
 def _indexing_error():
@@ -184,11 +184,11 @@ def _azimuth_tau():
 
 
 def _slew_rate():
-    return param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0, min_open=True, max=360.0)
+    return param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.01, min_open=True, max=360.0)
 
 
 def _step():
-    return param(0.5, 's', 'integration (and sample) step h', min=0.0, min_open=True, max=10.0,
+    return param(0.5, 's', 'integration (and sample) step h', min=1e-3, min_open=True, max=10.0,
                  read_only=True)
 
 
@@ -217,20 +217,20 @@ class PlatformParams(Schema):
     k_u: float = _k_u()
     k_n_m_s: float = _k_n()
     tilt_noise_rad: float = param(1e-6, 'rad', 'white noise std of the accelerometer angle readings',
-                                  min=0.0)
+                                  min=0.0, max=0.1)
     velocity_noise_m_s: float = param(0.1, 'm/s', 'white noise std of the integrator outputs',
-                                      min=0.0)
+                                      min=0.0, max=100.0)
     swing_amplitude_deg: float = param(1.0, 'deg', 'amplitude of the vehicle azimuth swing', min=0.0,
                                        max=45.0)
-    swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
-                                  min_open=True)
+    swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.1,
+                                  min_open=True, max=3600.0)
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
     indexing_error_arcmin: float = _indexing_error()
     gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',
-                                       min=0.0)
+                                       min=0.0, max=600.0)
     slew_rate_deg_s: float = _slew_rate()
     step_s: float = _step()
-    seed: int = param(1, '1', 'seed of the random error sources', min=0, read_only=True)
+    seed: int = param(1, '1', 'seed of the random error sources', min=0, max=2**32 - 1, read_only=True)
 
     # --- SI views used by the model -------------------------------------------------
     @property
@@ -270,31 +270,31 @@ class AlignmentParams(Schema):
     step_s: float = _step()
     # double gyrocompassing schedule
     position1_time_s: float = param(540.0, 's', 'double: time in position 1 (settling + window)',
-                                    min=0.0, min_open=True)
+                                    min=0.0, min_open=True, max=86400.0)
     position2_time_s: float = param(340.0, 's', 'double: time in position 2 after the turn ends',
-                                    min=0.0, min_open=True)
+                                    min=0.0, min_open=True, max=86400.0)
     window_s: float = param(30.0, 's', 'double: averaging window at the end of each position',
-                            min=0.0, min_open=True)
+                            min=0.0, min_open=True, max=86400.0)
     # Kalman schedule and tuning
     index_time_s: float = param(40.0, 's', 'kalman_two_position: time of the 180 deg turn after start',
-                                min=0.0)
+                                min=0.0, max=86400.0)
     duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure (the estimate goes on)', min=0.0,
-                              min_open=True)
+                              min_open=True, max=864000.0)
     tilt_sigma_rad: float = param(1e-6, 'rad', 'Kalman: std of the tilt measurement', min=0.0,
-                                  min_open=True)
+                                  min_open=True, max=0.1)
     velocity_sigma_m_s: float = param(0.1, 'm/s', 'Kalman: std of the velocity measurement', min=0.0,
-                                      min_open=True)
+                                      min_open=True, max=100.0)
     drift_prior_deg_h: float = param(3.0, 'deg/h', 'Kalman: prior std of the systematic x/y drifts',
-                                     min=0.0, min_open=True)
+                                     min=0.0, min_open=True, max=1000.0)
     accel_bias_prior_g: float = param(1e-4, 'g', 'two-position Kalman: prior std of the accelerometer '
-                                      'biases (the turn makes them observable)', min=0.0, min_open=True)
+                                      'biases (the turn makes them observable)', min=0.0, min_open=True, max=0.1)
     azimuth_drift_deg_h: float = param(0.3, 'deg/h', 'uncompensated azimuth drift allowed for '
-                                       '(process noise on the Earth-rate components)', min=0.0)
+                                       '(process noise on the Earth-rate components)', min=0.0, max=100.0)
     azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
                                       'see (residual of the vehicle swing); added to the heading sigma',
-                                      min=0.0)
+                                      min=0.0, max=45.0)
     aligned_sigma_deg: float = param(0.1, 'deg', 'phase becomes aligned once the heading sigma is below',
-                                     min=0.0, min_open=True)
+                                     min=0.0, min_open=True, max=180.0)
 
     def check(self) -> None:
         if self.window_s > min(self.position1_time_s, self.position2_time_s):

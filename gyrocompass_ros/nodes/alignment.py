@@ -79,21 +79,25 @@ class AlignmentNodeParams(Schema):
                            'simulator publishes)', min=1, max=1000000, read_only=True)
     stale_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much time of its '
                                    'stamps (or of /clock) without a usable message while the others '
-                                   'arrive', min=0.0, min_open=True)
+                                   'arrive', min=0.0, min_open=True, max=3600.0)
     stale_wall_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much wall-clock '
-                                        'time without a usable message', min=0.0, min_open=True)
+                                        'time without a usable message', min=0.0, min_open=True, max=3600.0)
     max_future_s: float = param(2.0, 's', 'on sim time, a message stamped more than this ahead of '
                                 '/clock is rejected (it was in flight when the clock jumped back)',
-                                min=0.0)
+                                min=0.0, max=3600.0)
     diagnostics_period_s: float = param(1.0, 's', 'period of /diagnostics in node-clock time',
-                                        min=0.0, min_open=True)
+                                        min=0.01, max=3600.0)
     roll_pitch_sigma_deg: float = param(1.0, 'deg', 'sigma given to roll and pitch in '
                                         'alignment/heading (not measured: the vehicle is taken level)',
                                         min=0.0, min_open=True, max=180.0)
     unaligned_sigma_deg: float = param(180.0, 'deg', 'yaw sigma given in alignment/heading until the '
                                        'alignment is aligned', min=0.0, min_open=True, max=1e6)
     index_retry_s: float = param(5.0, 's', 'a refused or unreachable platform/index is tried again '
-                                 'after this much time', min=0.0, min_open=True)
+                                 'after this much (sim) time', min=0.01, max=3600.0)
+    index_reply_timeout_s: float = param(2.0, 's', 'a platform/index call without a reply after '
+                                         'this much (sim) time counts as lost and is tried again '
+                                         'at once (a lost reply costs this, not index_retry_s)',
+                                         min=0.01, max=3600.0)
     index_attempts: int = param(3, '1', 'platform/index calls before the turn is given up',
                                 min=1, max=100)
 
@@ -161,6 +165,15 @@ class AlignmentNode(Node):
         A start-up parameter value is refused; the message names the parameter.
     """
 
+    SCHEMAS = (AlignmentParams, AlignmentNodeParams)
+    USAGE = """Azimuth alignment (true north) of the platform by gyrocompassing.  Subscribes
+platform/tilt, platform/integrator_velocity, platform/gimbal (run it with
+use_sim_time:=true), commands the 180 deg turn through platform/index, and publishes
+alignment/heading (sensor_msgs/Imu, REP-103, covariance in rad^2),
+alignment/heading_deg, alignment/gyro_drift and /diagnostics; service
+alignment/restart.  Estimator parameters set at runtime take effect at the next
+restart, node options at once."""
+
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.params = declare_schema(self, AlignmentParams)
@@ -220,7 +233,8 @@ class AlignmentNode(Node):
         self.heading = math.nan                             # last published heading [rad]
         self.last_stamp_s = math.nan
         self._index = dict(wanted=False, attempts=0, future=None, retry_at=None,
-                           wanted_at=None, given_up=False, status='not requested')
+                           reply_deadline=None, wanted_at=None, given_up=False,
+                           status='not requested')
         self._generation = getattr(self, '_generation', 0) + 1
 
     def _wall_s(self) -> float:
@@ -345,12 +359,35 @@ class AlignmentNode(Node):
 
     # ------------------------------------------------------------------ index
     def _command_index(self) -> None:
-        """Call ``platform/index`` unless a call is out or a retry is not yet due."""
+        """Call ``platform/index`` unless a call is out or a retry is not yet due.
+
+        Times are the estimator's elapsed (sim) time.  A call without a reply after
+        ``index_reply_timeout_s`` is abandoned and counts as a failed attempt that is
+        retried at once; a turn the gimbal shows after the request counts as commanded
+        even if its reply was lost (a retry would only be refused as "still turning").
+        """
         ix = self._index
         now = self.estimator.elapsed
-        if ix['future'] is not None or (ix['retry_at'] is not None and now < ix['retry_at']):
+        started = self.estimator.turn_started
+        if (ix['attempts'] and started is not None and ix['wanted_at'] is not None
+                and started >= ix['wanted_at']):
+            if ix['future'] is not None:
+                self._index_client.remove_pending_request(ix['future'])
+            ix.update(wanted=False, future=None,
+                      status=f'commanded: turn seen from {started:.1f} s (reply not received)')
+            self.get_logger().info(f'platform/index: {ix["status"]}')
             return
-        if ix['attempts'] >= self.options.index_attempts:
+        if ix['future'] is not None:
+            if now < ix['reply_deadline']:
+                return
+            self._index_client.remove_pending_request(ix['future'])
+            ix['future'] = None
+            ix['retry_at'] = now
+            self._index_failed(f'no reply within {self.options.index_reply_timeout_s:g} s '
+                               f'(attempt {ix["attempts"]})', retry_in=0.0)
+        if ix['retry_at'] is not None and now < ix['retry_at']:
+            return
+        if ix['attempts'] >= self.options.index_attempts or not ix['wanted']:
             return
         ix['attempts'] += 1
         if not self._index_client.service_is_ready():
@@ -360,14 +397,15 @@ class AlignmentNode(Node):
             return
         ix['status'] = f'requested at {self.last_stamp_s:.1f} s'
         self.get_logger().info(f'commanding the 180 deg turn at t = {self.last_stamp_s:.1f} s '
-                               f'(elapsed {now:.1f} s)')
+                               f'(elapsed {now:.1f} s, attempt {ix["attempts"]})')
         generation = self._generation
+        ix['reply_deadline'] = now + self.options.index_reply_timeout_s
         ix['future'] = self._index_client.call_async(Trigger.Request())
         ix['future'].add_done_callback(lambda f: self._on_index_reply(f, generation))
 
     def _on_index_reply(self, future, generation: int) -> None:
-        if generation != self._generation:      # an answer to a call before the restart
-            return
+        if generation != self._generation or future is not self._index['future']:
+            return      # an answer to a call before the restart, or one given up as lost
         ix = self._index
         ix['future'] = None
         reply = future.result()
@@ -379,16 +417,17 @@ class AlignmentNode(Node):
             ix['status'] = f'refused: {reply.message if reply is not None else "no reply"}'
             self._index_failed(ix['status'])
 
-    def _index_failed(self, status: str) -> None:
+    def _index_failed(self, status: str, retry_in: float | None = None) -> None:
         ix = self._index
+        retry_in = self.options.index_retry_s if retry_in is None else retry_in
         if ix['attempts'] >= self.options.index_attempts:
             ix.update(wanted=False, given_up=True)
             ix['status'] = f'given up after {ix["attempts"]} attempts, last {status}'
             self.get_logger().error(f'platform/index {ix["status"]}; the alignment cannot turn')
             self._publish_diagnostics()
         else:
-            self.get_logger().warning(f'platform/index {status}; trying again in '
-                                      f'{self.options.index_retry_s:g} s')
+            ix['status'] = status
+            self.get_logger().warning(f'platform/index {status}; trying again in {retry_in:g} s')
 
     # ------------------------------------------------------------------ output
     def _publish_estimate(self, stamp, gimbal: np.ndarray) -> None:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
@@ -49,12 +50,18 @@ TOPICS = ('/clock', 'platform/tilt', 'platform/integrator_velocity', 'platform/g
 class SimulatorNodeParams(Schema):
     """Parameters of the simulator node itself (pacing, clock, QoS)."""
     real_time_factor: float = param(1.0, '1', 'simulated seconds per wall-clock second',
-                                    min=0.0, min_open=True, max=1e6)
+                                    min=1e-3, max=1e5)
     publish_clock: bool = param(True, '', 'publish simulation time on /clock', read_only=True)
     duration_s: float = param(0.0, 's', 'stop stepping at this simulation time; 0 runs forever',
-                              min=0.0)
+                              min=0.0, max=1e7)
     wait_for_subscribers: int = param(0, '1', 'hold at t = 0 until this many subscriptions match '
-                                      'platform/integrator_velocity', min=0, read_only=True)
+                                      'platform/integrator_velocity and every subscription the '
+                                      'graph shows on any of the published topics is matched',
+                                      min=0, max=100, read_only=True)
+    wait_settle_s: float = param(1.0, 's', 'with wait_for_subscribers: the wall time for which '
+                                 'all subscriptions must have stayed matched before t = 0 is '
+                                 'published (a subscriber creates its subscriptions one by one)',
+                                 min=0.0, max=60.0, read_only=True)
     qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the reliable publishers; a subscriber may '
                            'fall this many steps behind without loss (use the same depth)',
                            min=1, max=1000000, read_only=True)
@@ -119,19 +126,30 @@ class PlatformSimulator(Node):
         A start-up parameter value is refused; the message names the parameter.
     """
 
+    SCHEMAS = (PlatformParams, SimulatorNodeParams)
+    USAGE = """The simulated gimballed inertial platform (paper eq. 1), paced at
+real_time_factor and stamped with simulation time.  Publishes /clock,
+platform/tilt, platform/integrator_velocity, platform/gimbal, sim/truth/heading,
+sim/truth/gyro_drift; services platform/index (180 deg turn) and sim/reset.
+Physics parameters set at runtime take effect at the next sim/reset, node options
+at once."""
+
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         self.physics = declare_schema(self, PlatformParams)
         self.options = declare_schema(self, SimulatorNodeParams)
 
         qos = sensor_qos(self.options.qos_depth)
-        self._clock_pub = (self.create_publisher(ClockMsg, '/clock', qos)
+        self._matched: dict[str, int] = {}     # DDS-matched subscriptions per publisher
+        self._publishers_by_topic = {}
+        self._clock_pub = (self._publisher(ClockMsg, '/clock', qos)
                            if self.options.publish_clock else None)
-        self._tilt_pub = self.create_publisher(Vector3Stamped, 'platform/tilt', qos)
-        self._velocity_pub = self.create_publisher(Vector3Stamped, 'platform/integrator_velocity', qos)
-        self._gimbal_pub = self.create_publisher(JointState, 'platform/gimbal', qos)
-        self._heading_pub = self.create_publisher(Imu, 'sim/truth/heading', qos)
-        self._drift_pub = self.create_publisher(Vector3Stamped, 'sim/truth/gyro_drift', qos)
+        self._tilt_pub = self._publisher(Vector3Stamped, 'platform/tilt', qos)
+        self._velocity_pub = self._publisher(Vector3Stamped, 'platform/integrator_velocity', qos)
+        self._gimbal_pub = self._publisher(JointState, 'platform/gimbal', qos)
+        self._heading_pub = self._publisher(Imu, 'sim/truth/heading', qos)
+        self._drift_pub = self._publisher(Vector3Stamped, 'sim/truth/gyro_drift', qos)
+        self._all_matched_since: float | None = None
         self.create_service(Trigger, 'platform/index', self._on_index)
         self.create_service(Trigger, 'sim/reset', self._on_reset)
 
@@ -151,6 +169,26 @@ class PlatformSimulator(Node):
             f'{self.options.real_time_factor}'
             + (f', waiting for {self.options.wait_for_subscribers} subscriber(s)'
                if self.options.wait_for_subscribers else ''))
+
+    def _publisher(self, msg_type, topic: str, qos):
+        """A publisher whose DDS-matched subscription count is kept in ``_matched``."""
+        def on_matched(info, topic=topic):
+            self._matched[topic] = info.current_count
+        self._matched[topic] = 0
+        pub = self.create_publisher(msg_type, topic, qos,
+                                    event_callbacks=PublisherEventCallbacks(matched=on_matched))
+        self._publishers_by_topic[topic] = pub
+        return pub
+
+    def subscribers_ready(self) -> bool:
+        """True when ``wait_for_subscribers`` subscriptions are DDS-matched on
+        ``platform/integrator_velocity`` and, on every published topic, every
+        subscription the graph shows is matched (so a recorder that subscribed to all
+        topics gets the first sample of each, not only of the velocity topic)."""
+        if self._matched['platform/integrator_velocity'] < self.options.wait_for_subscribers:
+            return False
+        return all(self._matched[topic] >= pub.get_subscription_count()
+                   for topic, pub in self._publishers_by_topic.items())
 
     # ------------------------------------------------------------------ state
     @property
@@ -179,8 +217,16 @@ class PlatformSimulator(Node):
         """Step and publish every sample that is due; never work longer than one tick."""
         now = self._wall_s()
         if not self._started:
-            if self._velocity_pub.get_subscription_count() < self.options.wait_for_subscribers:
-                return
+            if self.options.wait_for_subscribers:
+                if not self.subscribers_ready():
+                    self._all_matched_since = None
+                    return
+                if self._all_matched_since is None:
+                    self._all_matched_since = now
+                if now - self._all_matched_since < self.options.wait_settle_s:
+                    return
+                self.get_logger().info('subscribers matched: ' + ', '.join(
+                    f'{t} {n}' for t, n in self._matched.items()))
             self._started = True
             self._pacer.anchor(self.options.real_time_factor, now, self.model.t)
         due = self._pacer.due(now)

@@ -31,21 +31,46 @@ wait_for_subscribers : int
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from gyrocompass_ros.bag import BagError, BagReader
-from gyrocompass_ros.nodes.recorder import message_class
+from gyrocompass_ros.core.params import Schema, param
+from gyrocompass_ros.nodes.recorder import message_class, number
+from gyrocompass_ros.nodes.ros_params import (StopSignals, declare_schema, init_rclpy,
+                                              spin_until_stopped, usage, wants_help,
+                                              warn_unknown_parameters)
+
+NODE_NAME = 'player'
+
+
+@dataclass(frozen=True)
+class PlayerParams(Schema):
+    """Parameters of the player node."""
+    bag: str = param('', '', 'bag directory or .mcap file to play (required)', read_only=True)
+    rate: float = number(1.0, '1', 'playback speed factor (2.0 plays twice as fast)',
+                         min=1e-3, max=1e4)
+    publish_clock: bool = param(False, '', "publish /clock with the bag's time",
+                                read_only=True)
+    clock_rate_hz: float = number(100.0, 'Hz', 'rate of /clock between bag messages',
+                                  min=0.1, max=1000.0)
+    start_offset_s: float = number(0.0, 's', "skip this much of the bag's beginning",
+                                   min=0.0, max=1e7)
+    loop: bool = param(False, '', 'start again at the end instead of stopping', read_only=True)
+    topics: tuple = param((), '', 'replay only these topics; empty = all', read_only=True)
+    wait_for_subscribers: int = param(0, '1', 'hold playback until this many subscriptions, '
+                                      'summed over the replayed topics and /clock, are matched',
+                                      min=0, max=10000, read_only=True)
+
 
 TICK_S = 0.001
 VOLATILE_DEPTH = 1000
@@ -97,24 +122,27 @@ class Player(Node):
     BagError
         If the bag cannot be read or lacks a requested topic.
     ValueError
-        If a parameter is invalid.
+        If a parameter is invalid (a ParameterError names it).
     """
 
+    SCHEMAS = (PlayerParams,)
+    USAGE = """Replay a rosbag2 bag onto its original topics: the recorded bytes at the
+recorded spacing divided by rate, with the QoS the original publishers offered
+(the heading topics transient-local)."""
+
     def __init__(self, **kwargs):
-        super().__init__('player', **kwargs)
-        number = ParameterDescriptor(dynamic_typing=True)   # accept 1 as well as 1.0
-        bag = self.declare_parameter('bag', '').value
-        self._rate = self._number('rate', 1.0, number)
-        self._publish_clock = self.declare_parameter('publish_clock', False).value
-        clock_rate_hz = self._number('clock_rate_hz', 100.0, number)
-        start_offset_s = self._number('start_offset_s', 0.0, number)
-        self._loop = self.declare_parameter('loop', False).value
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY).value
-        self._wait_for = self.declare_parameter('wait_for_subscribers', 0).value
+        super().__init__(NODE_NAME, **kwargs)
+        o = declare_schema(self, PlayerParams)
+        bag = o.bag
+        self._rate = o.rate
+        self._publish_clock = o.publish_clock
+        clock_rate_hz = o.clock_rate_hz
+        start_offset_s = o.start_offset_s
+        self._loop = o.loop
+        topics = list(o.topics)
+        self._wait_for = o.wait_for_subscribers
         if not bag:
             raise ValueError("parameter 'bag' is required: the bag directory or .mcap file")
-        if self._rate <= 0 or clock_rate_hz <= 0 or start_offset_s < 0:
-            raise ValueError('rate and clock_rate_hz must be > 0, start_offset_s >= 0')
 
         self._reader = BagReader(bag)
         try:
@@ -153,12 +181,6 @@ class Player(Node):
         """Wait until reliable subscribers have acknowledged everything published."""
         for pub in self._replay_publishers.values():
             pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
-
-    def _number(self, name, default, descriptor) -> float:
-        value = self.declare_parameter(name, default, descriptor).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"parameter '{name}' = {value!r} refused: must be a number")
-        return float(value)
 
     def _on_matched(self, topic):
         def on_matched(info):
@@ -233,26 +255,34 @@ class Player(Node):
         self.finished.set_result(self.published)
 
 
-def main(args=None):
-    """Play the bag until its end (forever with ``loop``) or SIGINT/SIGTERM."""
-    rclpy.init(args=args)
-    player = None
-    try:
-        player = Player()
-        executor = SingleThreadedExecutor()
-        executor.add_node(player)
-        executor.spin_until_future_complete(player.finished)
-        player.wait_for_acks()
-    except (BagError, ValueError) as exc:
-        rclpy.logging.get_logger('player').error(str(exc))
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if player is not None:
-            player.close()
-            player.destroy_node()
-        rclpy.try_shutdown()
+def main(args=None) -> int:
+    """Play the bag until its end (forever with ``loop``) or SIGINT/SIGTERM (exit 0);
+    a refused parameter or an unreadable bag is one error line and exit status 1."""
+    if wants_help(args):
+        print(usage(NODE_NAME, Player.USAGE, Player.SCHEMAS), end='')
+        return 0
+    with StopSignals() as signals:
+        if not init_rclpy(NODE_NAME, args):
+            return 1
+        player = None
+        try:
+            player = Player()
+            warn_unknown_parameters(player)
+            executor = SingleThreadedExecutor()
+            executor.add_node(player)
+            spin_until_stopped(executor, signals.stop, done=player.finished.done)
+            if player.finished.done():
+                player.wait_for_acks()
+        except (BagError, ValueError) as exc:
+            rclpy.logging.get_logger(NODE_NAME).error(str(exc))
+            return 1
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if player is not None:
+                player.close()
+                player.destroy_node()
+            rclpy.try_shutdown()
     return 0
 
 

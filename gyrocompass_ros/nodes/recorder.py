@@ -28,24 +28,28 @@ queue_depth : int
 """
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import importlib
-import signal
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from rclpy.signals import SignalHandlerOptions
 
 from gyrocompass_ros.bag import BagError, BagWriter
+from gyrocompass_ros.bag.writer import COMPRESSIONS
+from gyrocompass_ros.core.params import Schema, param
+from gyrocompass_ros.nodes.ros_params import (StopSignals, declare_schema, init_rclpy,
+                                              spin_until_stopped, usage, wants_help,
+                                              warn_unknown_parameters)
 
+NODE_NAME = 'recorder'
 CONTRACT_TOPICS = (
     '/clock',
     'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
@@ -53,9 +57,34 @@ CONTRACT_TOPICS = (
     'alignment/heading', 'alignment/heading_deg', 'alignment/gyro_drift',
     '/diagnostics',
 )
-SIGNAL_POLL_S = 0.1      # longest wait before a SIGINT/SIGTERM is noticed
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
 DRAIN_TIMEOUT_S = 1.0    # ... which never lasts longer than this
+
+
+def number(default: float, unit: str, description: str, **bounds):
+    """A float schema field that also takes an integer (``-p split_duration_s:=600``)."""
+    f = param(default, unit, description, **bounds)
+    return dataclasses.field(default=default, metadata={**f.metadata, 'int_as_float': True})
+
+
+@dataclass(frozen=True)
+class RecorderParams(Schema):
+    """Parameters of the recorder node."""
+    output_dir: str = param('', '', "bag directory to create (never overwritten); '' = "
+                            'bags/rec_YYYYmmdd_HHMMSS under the current directory', read_only=True)
+    topics: tuple = param((), '', 'topics to record; empty = every contract topic that appears',
+                          read_only=True)
+    compression: str = param('none', '', 'MCAP chunk compression', choices=tuple(COMPRESSIONS),
+                             read_only=True)
+    split_size_mb: float = number(0.0, 'MiB', 'start a new file at this size; 0 never splits',
+                                  min=0.0, max=1e6)
+    split_duration_s: float = number(0.0, 's', 'start a new file once its messages span this '
+                                     'much time; 0 never splits', min=0.0, max=1e7)
+    flush_period_s: float = number(0.5, 's', 'longest wall time a received message stays in '
+                                   'memory (what a SIGKILL can lose)', min=0.01, max=60.0)
+    discovery_period_s: float = number(0.5, 's', 'wall period of the search for topics not yet '
+                                       'recorded', min=0.01, max=60.0)
+    queue_depth: int = param(1000, '1', 'history depth of each subscription', min=1, max=1000000)
 
 
 def message_class(msgtype: str):
@@ -111,44 +140,46 @@ def default_output_dir(now: datetime.datetime | None = None) -> Path:
 class Recorder(Node):
     """Record topics into a bag; see the module docstring for the parameters.
 
+    Attributes
+    ----------
+    error : str or None
+        Why writing stopped (e.g. the disk is full); the node then records nothing
+        more and ``main`` exits with status 1 after finalising what it can.
+
     Raises
     ------
     BagError
-        If the output directory exists or cannot be created, or the compression is
-        unknown.
-    ValueError
-        If a parameter is invalid.
+        If the output directory exists or cannot be created.
+    ParameterError
+        If a parameter is invalid (the message names it).
     """
 
-    def __init__(self, **kwargs):
-        super().__init__('recorder', **kwargs)
-        number = ParameterDescriptor(dynamic_typing=True)   # accept 1 as well as 1.0
-        output_dir = self.declare_parameter('output_dir', '').value
-        topics = self.declare_parameter('topics', Parameter.Type.STRING_ARRAY).value
-        compression = self.declare_parameter('compression', 'none').value
-        split_size_mb = self._number('split_size_mb', 0.0, number)
-        split_duration_s = self._number('split_duration_s', 0.0, number)
-        flush_period_s = self._number('flush_period_s', 0.5, number)
-        discovery_period_s = self._number('discovery_period_s', 0.5, number)
-        self._depth = self.declare_parameter('queue_depth', 1000).value
-        if flush_period_s <= 0 or discovery_period_s <= 0 or self._depth <= 0:
-            raise ValueError('flush_period_s, discovery_period_s and queue_depth must be > 0')
+    SCHEMAS = (RecorderParams,)
+    USAGE = """Record topics into a rosbag2 bag (metadata.yaml version 9, MCAP storage):
+the CDR bytes as received, stamped with the node clock (use_sim_time:=true stamps
+them with /clock).  SIGINT/SIGTERM finalise the bag; a killed recording is
+recovered with `ros2 run gyrocompass_ros recover <bag>`."""
 
-        self.bag_path = Path(output_dir) if output_dir else default_output_dir()
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        o = self.options = declare_schema(self, RecorderParams)
+        self._depth = o.queue_depth
+        self.error: str | None = None
+        self.bag_path = Path(o.output_dir) if o.output_dir else default_output_dir()
         self._writer = BagWriter(
-            self.bag_path, compression=compression,
-            split_size_bytes=int(split_size_mb * 1024 * 1024),
-            split_duration_ns=int(split_duration_s * 1e9),
-            flush_interval_s=flush_period_s)
+            self.bag_path, compression=o.compression,
+            split_size_bytes=int(o.split_size_mb * 1024 * 1024),
+            split_duration_ns=int(o.split_duration_s * 1e9),
+            flush_interval_s=o.flush_period_s)
         self._lock = threading.Lock()
-        self._wanted = {self.resolve_topic_name(t) for t in (topics or CONTRACT_TOPICS)}
+        self._wanted = {self.resolve_topic_name(t) for t in (o.topics or CONTRACT_TOPICS)}
         self._recorded = {}
         self.context.on_shutdown(self.close)
         # housekeeping runs on wall time: with use_sim_time the node clock stands still
         # until the first /clock, and a simulator waiting for subscribers sends none
         steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.create_timer(flush_period_s, self._flush, clock=steady)
-        self._discovery = self.create_timer(discovery_period_s, self._discover, clock=steady)
+        self.create_timer(o.flush_period_s, self._flush, clock=steady)
+        self._discovery = self.create_timer(o.discovery_period_s, self._discover, clock=steady)
         self.get_logger().info(f'recording into {self.bag_path}')
         self._discover()
 
@@ -168,20 +199,41 @@ class Recorder(Node):
         return self._writer.message_count
 
     def close(self) -> None:
-        """Finalise the bag and log what was recorded; later calls do nothing."""
+        """Finalise the bag and log what was recorded; later calls do nothing.
+
+        If the bag cannot be finalised (the disk is full) it is left as a killed
+        recorder leaves it, and one error line says how to recover it.
+        """
         with self._lock:
             if self._writer.closed:
                 return
-            self._writer.close()
+            try:
+                self._writer.close()
+            except BagError as exc:
+                self._fail(str(exc), log=self.error is None)
+                return
         counts = ', '.join(f'{t}: {n}' for t, n in self._writer.topic_counts.items())
         self.get_logger().info(f'bag {self.bag_path} closed, {self._writer.message_count} '
                                f"messages ({counts or 'no topics'})")
 
-    def _number(self, name, default, descriptor) -> float:
-        value = self.declare_parameter(name, default, descriptor).value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f"parameter '{name}' = {value!r} refused: must be a number")
-        return float(value)
+    def _fail(self, error: str, log: bool = True) -> None:
+        """Stop writing: one error line; ``main`` then finalises what it can."""
+        if log:
+            self.get_logger().error(error)
+        if self.error is None:
+            self.error = error
+
+    def _write_failed(self, exc: OSError) -> None:
+        """An OSError while writing (ENOSPC, EIO): close the bag up to what fitted."""
+        self._fail(f'cannot write {self.bag_path}: {exc.strerror or exc}; stopped recording '
+                   f'after {self._writer.message_count} messages')
+        try:
+            self._writer.close()      # the summary may still fit
+        except BagError as close_exc:
+            self.get_logger().error(str(close_exc))
+        else:
+            self.get_logger().error(f'bag {self.bag_path} finalised with the '
+                                    f'{self._writer.message_count} messages written before')
 
     def _discover(self) -> None:
         """Subscribe to the wanted topics that have publishers now."""
@@ -220,56 +272,66 @@ class Recorder(Node):
         def on_message(data: bytes, info: dict) -> None:
             with lock:
                 if not self._writer.closed:
-                    write(topic, clock.now().nanoseconds, data, info['source_timestamp'])
+                    try:
+                        write(topic, clock.now().nanoseconds, data, info['source_timestamp'])
+                    except OSError as exc:
+                        self._write_failed(exc)
         return on_message
 
     def _flush(self) -> None:
         """Hand buffered messages to the OS even while the topics are quiet."""
         with self._lock:
             if not self._writer.closed:
-                self._writer.flush()
+                try:
+                    self._writer.flush()
+                except OSError as exc:
+                    self._write_failed(exc)
 
 
 def _drain(executor, recorder: Recorder) -> None:
     """Take what the subscriptions still hold: spin until two quiet rounds or a deadline."""
     deadline = time.monotonic() + DRAIN_TIMEOUT_S
     quiet = 0
-    while quiet < 2 and time.monotonic() < deadline:
+    while quiet < 2 and time.monotonic() < deadline and recorder.error is None:
         before = recorder.message_count
         executor.spin_once(timeout_sec=DRAIN_QUIET_S)
         quiet = quiet + 1 if recorder.message_count == before else 0
 
 
-def main(args=None):
+def main(args=None) -> int:
     """Record until SIGINT/SIGTERM or rclpy shutdown, then finalise the bag.
 
     The signals only stop the spinning (rclpy's own handlers would shut the context
     down at once): what the subscriptions hold at that moment is still written, then
-    the bag is closed.
+    the bag is closed.  Exit status 0, or 1 with one error line when a parameter is
+    refused, the bag cannot be created, or writing failed (e.g. the disk is full;
+    the bag is then finalised up to what fitted, or left recoverable and said so).
     """
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-    recorder = None
-    try:
-        recorder = Recorder()
-        executor = SingleThreadedExecutor()
-        executor.add_node(recorder)
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=SIGNAL_POLL_S)
-        _drain(executor, recorder)
-    except (BagError, ValueError) as exc:
-        rclpy.logging.get_logger('recorder').error(str(exc))
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if recorder is not None:
-            recorder.close()
-            recorder.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    if wants_help(args):
+        print(usage(NODE_NAME, Recorder.USAGE, Recorder.SCHEMAS), end='')
+        return 0
+    with StopSignals() as signals:
+        if not init_rclpy(NODE_NAME, args):
+            return 1
+        recorder = None
+        try:
+            recorder = Recorder()
+            warn_unknown_parameters(recorder)
+            executor = SingleThreadedExecutor()
+            executor.add_node(recorder)
+            spin_until_stopped(executor, signals.stop, done=lambda: recorder.error is not None)
+            _drain(executor, recorder)
+        except (BagError, ValueError) as exc:      # ParameterError is a ValueError
+            rclpy.logging.get_logger(NODE_NAME).error(str(exc))
+            return 1
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if recorder is not None:
+                recorder.close()
+                recorder.destroy_node()
+            rclpy.try_shutdown()
+        return 1 if recorder is not None and recorder.error is not None else 0
 
 
 if __name__ == '__main__':

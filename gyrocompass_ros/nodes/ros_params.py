@@ -38,9 +38,20 @@ def _is_float(f: dataclasses.Field) -> bool:
     return f.type in ('float', float)
 
 
+def _is_array(f: dataclasses.Field) -> bool:
+    """A string-array field (a tuple default, e.g. the recorder's ``topics``)."""
+    return isinstance(f.default, tuple)
+
+
 def _default(f: dataclasses.Field):
     """The field's default with the type ROS must see (``1`` of a float field is ``1.0``)."""
     return float(f.default) if _is_float(f) else f.default
+
+
+def _ros_type(f: dataclasses.Field) -> Parameter.Type:
+    if _is_array(f):
+        return Parameter.Type.STRING_ARRAY
+    return Parameter.Type.from_parameter_value(_default(f))
 
 
 def _constraints(m: dict) -> str:
@@ -66,10 +77,13 @@ def descriptor(f: dataclasses.Field) -> ParameterDescriptor:
     unit = m.get('unit')
     desc = ParameterDescriptor(
         name=f.name,
-        type=Parameter.Type.from_parameter_value(_default(f)).value,
+        type=_ros_type(f).value,
         description=f"{m.get('description', '')} [{unit}]" if unit else m.get('description', ''),
         additional_constraints=_constraints(m),
         read_only=bool(m.get('read_only')),
+        # schemas that take 1 for 1.0 (the recorder's and player's, as before) type
+        # their floats dynamically; the schema coerces and checks the value
+        dynamic_typing=_is_float(f) and bool(m.get('int_as_float')),
     )
     lo, hi = m.get('min'), m.get('max')
     if lo is not None and hi is not None and m.get('choices') is None:
@@ -81,10 +95,16 @@ def descriptor(f: dataclasses.Field) -> ParameterDescriptor:
     return desc
 
 
+def _value(node: Node, f: dataclasses.Field):
+    if _is_array(f):      # a string array declared without a value is "not set": empty
+        value = node.get_parameter_or(f.name, Parameter(f.name, value=None)).value
+        return tuple(value) if value is not None else f.default
+    return node.get_parameter(f.name).value
+
+
 def read_schema(node: Node, schema: type[S]) -> S:
     """Build ``schema`` from the current values of its parameters on ``node``."""
-    return schema(**{f.name: node.get_parameter(f.name).value
-                     for f in dataclasses.fields(schema)})
+    return schema(**{f.name: _value(node, f) for f in dataclasses.fields(schema)})
 
 
 def validator(node: Node, schema: type[S]) -> Callable[[list[Parameter]], SetParametersResult]:
@@ -138,7 +158,8 @@ def declare_schema(node: Node, schema: type[S]) -> S:
         if node.has_parameter(f.name):
             continue
         try:
-            node.declare_parameter(f.name, _default(f), descriptor(f))
+            default = Parameter.Type.STRING_ARRAY if _is_array(f) else _default(f)
+            node.declare_parameter(f.name, default, descriptor(f))
         except InvalidParameterTypeException:
             value = _refused_value(node, f.name)
             want = Parameter.Type.from_parameter_value(_default(f)).name.lower()
@@ -154,34 +175,196 @@ def declare_schema(node: Node, schema: type[S]) -> S:
     return values
 
 
+# ---------------------------------------------------------------------------- usage
+def _ros_type_name(f: dataclasses.Field) -> str:
+    return _ros_type(f).name.lower().replace('_array', '[]')
+
+
+def usage(executable: str, summary: str, schemas) -> str:
+    """The ``--help`` text of a node: how to run it and every parameter of ``schemas``
+    with its type, default, unit and admissible values (from the schema)."""
+    lines = [f'usage: ros2 run gyrocompass_ros {executable} [-h] '
+             '[--ros-args [--params-file FILE] [-p NAME:=VALUE ...] [-r FROM:=TO ...]]',
+             '', summary.strip(), '',
+             'Parameters (set with -p NAME:=VALUE or in a params file; floats need a '
+             'decimal point unless noted):']
+    seen = set()
+    for schema in schemas:
+        for f in dataclasses.fields(schema):
+            if f.name in seen:
+                continue
+            seen.add(f.name)
+            m = f.metadata
+            default = list(f.default) if _is_array(f) else _default(f)
+            head = f'  {f.name} ({_ros_type_name(f)}, default {default!r}'
+            if m.get('unit') and m['unit'] != '1':
+                head += f", unit {m['unit']}"
+            if constraints := _constraints(m):
+                head += f', {constraints}'
+            if m.get('read_only'):
+                head += ', read-only'
+            if m.get('int_as_float'):
+                head += ', integers accepted'
+            lines.append(head + ')')
+            lines.append(f"      {m.get('description', '')}")
+    lines += ['', 'Standard: use_sim_time (bool, default False): follow /clock.',
+              'Stops cleanly (exit 0) on SIGINT or SIGTERM; a refused parameter is one error '
+              'line and exit status 1.']
+    return '\n'.join(lines) + '\n'
+
+
+def wants_help(args=None) -> bool:
+    """True if ``-h``/``--help`` is among the non-ROS arguments (``sys.argv`` by default)."""
+    import sys
+
+    args = sys.argv[1:] if args is None else list(args)
+    in_ros = False
+    for token in args:
+        if token == '--ros-args':
+            in_ros = True
+        elif token == '--':
+            in_ros = False
+        elif not in_ros and token in ('-h', '--help'):
+            return True
+    return False
+
+
+# ---------------------------------------------------------------------------- unknown keys
+STANDARD_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
+STANDARD_PREFIXES = ('qos_overrides.',)
+
+
+def known_parameters() -> frozenset[str]:
+    """Every parameter name of every gyrocompass_ros node (a ``/**`` section serves them all)."""
+    from gyrocompass_ros.nodes import alignment, platform_simulator, player, recorder
+
+    names = set(STANDARD_PARAMETERS)
+    for node_class in (platform_simulator.PlatformSimulator, alignment.AlignmentNode,
+                       recorder.Recorder, player.Player):
+        for schema in node_class.SCHEMAS:
+            names.update(f.name for f in dataclasses.fields(schema))
+    return frozenset(names)
+
+
+def warn_unknown_parameters(node: Node) -> list[str]:
+    """Warn once per parameter given to ``node`` (params file section for the node or
+    ``/**``, ``-p``, ``parameter_overrides``) that no gyrocompass_ros node declares,
+    e.g. a misspelt ``lattitude_deg``; return the names.
+
+    rclpy keeps the overrides that reached the node (every matching params-file
+    section and ``-p``) in ``Node._parameter_overrides``; a name this node did not
+    declare is fine if another of our nodes does (a ``/**`` section configures them
+    all), and unknown otherwise.
+    """
+    overrides = getattr(node, '_parameter_overrides', {}) or {}
+    known = known_parameters()
+    unknown = sorted(name for name in overrides
+                     if not node.has_parameter(name) and name not in known
+                     and not name.startswith(STANDARD_PREFIXES))
+    for name in unknown:
+        node.get_logger().warning(
+            f"unknown parameter '{name}' ignored: no gyrocompass_ros node has it "
+            f"(misspelt? see {node.get_name()} --help)")
+    return unknown
+
+
+# ---------------------------------------------------------------------------- running
+SIGNAL_POLL_S = 0.1      # longest wait before a SIGINT/SIGTERM is noticed
+
+
+class StopSignals:
+    """SIGINT/SIGTERM set :attr:`stop` instead of interrupting whatever runs.
+
+    rclpy's own handlers shut the context down at once, from the signal: a timer or
+    callback in flight then fails (``publisher's context is invalid``).  With these,
+    the spin loop notices the event between callbacks and the node is destroyed
+    before the context is shut down.  The previous handlers come back on exit.
+    """
+
+    def __init__(self):
+        import threading
+
+        self.stop = threading.Event()
+        self._previous = {}
+
+    def __enter__(self) -> 'StopSignals':
+        import signal
+
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous[signum] = signal.signal(signum, lambda *_: self.stop.set())
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import signal
+
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
+def init_rclpy(name: str, args=None) -> bool:
+    """``rclpy.init`` without rclpy's signal handlers; False (one error line) if rcl
+    refuses the arguments (e.g. ``-p output_dir:=`` or an unreadable params file)."""
+    import sys
+
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    argv = sys.argv if args is None else list(args)
+    for before, token in zip(argv, argv[1:]):
+        if before in ('-p', '--param') and token.endswith(':=') and token.count(':=') == 1:
+            # rcl's refusal is two lines without the reason; say it in one
+            print(f"{name}: parameter '{token[:-2]}' has no value (for an empty string "
+                  f"write -p \"{token}''\")", file=sys.stderr)
+            return False
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except RuntimeError as exc:         # RCLError
+        print(f'{name}: {" ".join(str(exc).split())}', file=sys.stderr)
+        return False
+    return True
+
+
+def spin_until_stopped(executor, stop, done=None, poll_s: float = SIGNAL_POLL_S) -> None:
+    """Spin ``executor`` until the event ``stop`` is set, ``done()`` is true or the
+    context is shut down."""
+    while not stop.is_set() and executor.context.ok() and not (done is not None and done()):
+        executor.spin_once(timeout_sec=poll_s)
+
+
 def run_node(node_class, name: str, args=None) -> int:
     """``main()`` of a node built from schema parameters (ros2/demos style).
 
-    Spins ``node_class()`` until shutdown; a refused start-up parameter is one error
-    line and exit status 1, and so is an argument rcl refuses (e.g. an unreadable
-    params file).
+    ``-h``/``--help`` prints the usage from ``node_class.SCHEMAS`` and returns 0.
+    Spins ``node_class()`` until SIGINT/SIGTERM or shutdown, then destroys it and
+    shuts down: exit status 0, no traceback, whatever callback was in flight.  A
+    refused start-up parameter is one error line and exit status 1, and so is an
+    argument rcl refuses (e.g. an unreadable params file).
     """
     import sys
 
     import rclpy
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 
-    try:
-        rclpy.init(args=args)
-    except RuntimeError as exc:
-        print(f'{name}: {exc}', file=sys.stderr)
-        return 1
-    node = None
-    try:
-        node = node_class()
-        rclpy.spin(node)
-    except ParameterError as exc:
-        rclpy.logging.get_logger(name).fatal(str(exc))
-        return 1
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    if wants_help(args):
+        sys.stdout.write(usage(name, node_class.USAGE, node_class.SCHEMAS))
+        return 0
+    with StopSignals() as signals:
+        if not init_rclpy(name, args):
+            return 1
+        node = None
+        try:
+            node = node_class()
+            warn_unknown_parameters(node)
+            executor = SingleThreadedExecutor()
+            executor.add_node(node)
+            spin_until_stopped(executor, signals.stop)
+        except ParameterError as exc:
+            rclpy.logging.get_logger(name).fatal(str(exc))
+            return 1
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        finally:
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return 0
