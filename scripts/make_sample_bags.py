@@ -11,12 +11,11 @@ discovery, every node in its own process:
   180 deg turn through ``platform/index`` when its schedule wants it (540 s for
   double gyrocompassing, 40 s for the two-position Kalman filter) and publishes its
   heading, so the bag holds the live result beside the truth;
-* ``recorder`` with zstd chunks, recording the contract topics.  It runs on the wall
-  clock: with ``use_sim_time`` its topic discovery timer would wait for a ``/clock``
-  that the simulator only publishes once it runs.  So the bag's timestamps are
-  wall-clock times at the real-time factor (``ros2 bag play`` at rate 1 replays at
-  that speed), while the header stamps and the recorded ``/clock`` carry simulation
-  time.
+* ``recorder`` with zstd chunks, recording the contract topics, on simulation time
+  (``use_sim_time``): the receive times in the bag are ``/clock`` times, so the bag
+  spans the simulated duration and ``player`` (or ``ros2 bag play``) at rate 1 replays
+  it in real time, whatever real-time factor recorded it.  (Its discovery and flush
+  timers run on the wall clock, so it finds the topics before the first ``/clock``.)
 
 This script subscribes last (that releases the simulator) and waits for the alignment's
 heading at the final sample; then the recorder gets SIGINT (it drains and finalises
@@ -159,7 +158,8 @@ def record(scenario: Scenario, out: Path, real_time_factor: float, domain_id: in
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     commands = {
         'recorder': node_command('recorder', *ros_args({'output_dir': str(out),
-                                                        'compression': 'zstd'})),
+                                                        'compression': 'zstd',
+                                                        'use_sim_time': True})),
         'alignment': node_command('alignment', '--params-file', str(PARAMS_FILE), *ros_args(
             {'use_sim_time': True, 'method': scenario.method})),
         'platform_simulator': node_command('platform_simulator', '--params-file', str(PARAMS_FILE),
