@@ -387,3 +387,88 @@ def test_recover_keeps_every_whole_chunk(tmp_path, compression):
         assert bag.topics['/platform/tilt'].type_hash.startswith('RIHS01_')
         assert [m.vector.x for *_, m in bag.decoded_messages()] == \
             [float(i) for i in range(200)]
+
+
+# ------------------------------------------------------------------ rosbag2 compatibility
+# ros2 bag (rosbag2) is not installed here, so its reader's requirements are checked
+# field by field, as read from ros2/rosbag2 (rolling, 2025):
+#   rosbag2_storage/include/rosbag2_storage/yaml.hpp  convert<BagMetadata>::decode,
+#       convert<TopicInformation/TopicMetadata/FileInformation>::decode (version 9)
+#   rosbag2_storage/src/rosbag2_storage/qos.cpp  convert<rclcpp::QoS>::decode (v9: names)
+#   rosbag2_storage_mcap/src/mcap_storage.cpp  read_metadata(): the "rosbag2" Metadata
+#       record's "serialized_metadata", statistics().value(), each channel's schema,
+#       messageEncoding, metadata "offered_qos_profiles" and "topic_type_hash".
+BAG_KEYS = {'version', 'storage_identifier', 'duration', 'starting_time', 'message_count',
+            'topics_with_message_count', 'relative_file_paths', 'compression_format',
+            'compression_mode', 'files', 'custom_data', 'ros_distro'}
+TOPIC_KEYS = {'name', 'type', 'serialization_format', 'offered_qos_profiles',
+              'type_description_hash'}
+FILE_KEYS = {'path', 'starting_time', 'duration', 'message_count'}
+QOS_POLICIES = {   # rmw_qos_*_policy_from_str
+    'history': {'keep_last', 'keep_all', 'system_default', 'unknown'},
+    'reliability': {'reliable', 'best_effort', 'system_default', 'best_available', 'unknown'},
+    'durability': {'volatile', 'transient_local', 'system_default', 'best_available', 'unknown'},
+    'liveliness': {'automatic', 'manual_by_topic', 'system_default', 'best_available', 'unknown'},
+}
+QOS_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
+
+
+def check_rosbag2_metadata(info):
+    """Everything rosbag2's version-9 decoder reads, with the type it converts to."""
+    assert BAG_KEYS <= set(info), BAG_KEYS - set(info)
+    assert info['version'] == 9 and info['storage_identifier'] == 'mcap'
+    assert isinstance(info['duration']['nanoseconds'], int)
+    assert isinstance(info['starting_time']['nanoseconds_since_epoch'], int)
+    assert isinstance(info['message_count'], int)
+    assert all(isinstance(p, str) for p in info['relative_file_paths'])
+    assert isinstance(info['compression_format'], str) and isinstance(info['compression_mode'], str)
+    assert info['custom_data'] is None or all(
+        isinstance(k, str) and isinstance(v, str) for k, v in info['custom_data'].items())
+    assert isinstance(info['ros_distro'], str)
+    for f in info['files']:
+        assert FILE_KEYS <= set(f)
+        assert isinstance(f['starting_time']['nanoseconds_since_epoch'], int)
+        assert isinstance(f['duration']['nanoseconds'], int)
+    for t in info['topics_with_message_count']:
+        assert isinstance(t['message_count'], int)
+        meta = t['topic_metadata']
+        assert TOPIC_KEYS <= set(meta)
+        assert meta['serialization_format'] == 'cdr'
+        check_qos_profiles(meta['offered_qos_profiles'])
+
+
+def check_qos_profiles(profiles):
+    assert isinstance(profiles, list)      # v9: a YAML list, not a string
+    for qos in profiles:
+        for policy, names in QOS_POLICIES.items():
+            assert qos[policy] in names, (policy, qos[policy])
+        assert isinstance(qos['depth'], int)
+        for d in QOS_DURATIONS:
+            assert isinstance(qos[d]['sec'], int) and isinstance(qos[d]['nsec'], int)
+        assert isinstance(qos['avoid_ros_namespace_conventions'], bool)
+
+
+def test_bag_has_what_rosbag2_reads(contract_bag):
+    path, _, names, hashes = contract_bag
+    info = yaml.safe_load((path / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    check_rosbag2_metadata(info)
+    with open(path / info['relative_file_paths'][0], 'rb') as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        assert header.profile == 'ros2'
+        assert summary.statistics is not None                    # statistics().value()
+        assert summary.statistics.message_count == info['message_count']
+        for channel_id, channel in summary.channels.items():
+            schema = summary.schemas[channel.schema_id]          # "Could not find schema"
+            assert schema.encoding == 'ros2msg' and schema.data
+            assert channel.message_encoding == 'cdr'
+            check_qos_profiles(yaml.safe_load(channel.metadata['offered_qos_profiles']))
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
+            assert summary.statistics.channel_message_counts[channel_id] > 0
+        assert {schema.name for schema in summary.schemas.values()} == \
+            {m['topic_metadata']['type'] for m in info['topics_with_message_count']}
+        [index] = [m for m in summary.metadata_indexes if m.name == 'rosbag2']
+        [record] = [m for m in reader.iter_metadata() if m.name == 'rosbag2']
+        assert index.length > 0
+        check_rosbag2_metadata(yaml.safe_load(record.metadata['serialized_metadata']))
