@@ -95,8 +95,9 @@ class AlignmentNodeParams(Schema):
     index_retry_s: float = param(5.0, 's', 'a refused or unreachable platform/index is tried again '
                                  'after this much (sim) time', min=0.01, max=3600.0)
     index_reply_timeout_s: float = param(2.0, 's', 'a platform/index call without a reply after '
-                                         'this much (sim) time counts as lost and is tried again '
-                                         'at once (a lost reply costs this, not index_retry_s)',
+                                         'this much node-clock (/clock) time counts as lost and is '
+                                         'tried again at once (a lost reply costs this, not '
+                                         'index_retry_s)',
                                          min=0.01, max=3600.0)
     index_attempts: int = param(3, '1', 'platform/index calls before the turn is given up',
                                 min=1, max=100)
@@ -361,10 +362,14 @@ restart, node options at once."""
     def _command_index(self) -> None:
         """Call ``platform/index`` unless a call is out or a retry is not yet due.
 
-        Times are the estimator's elapsed (sim) time.  A call without a reply after
-        ``index_reply_timeout_s`` is abandoned and counts as a failed attempt that is
-        retried at once; a turn the gimbal shows after the request counts as commanded
-        even if its reply was lost (a retry would only be refused as "still turning").
+        Retries are timed by the estimator's elapsed (sample) time.  The reply deadline
+        is timed by the node clock (``/clock`` on sim time): over a lossy link the
+        samples arrive late and then in bursts, so sample time can run through many
+        deadlines in a few milliseconds while the service call is still in flight.  A
+        call without a reply ``index_reply_timeout_s`` after it was sent is abandoned and
+        counts as a failed attempt that is retried at once; a turn the gimbal shows after
+        the request counts as commanded even if its reply was lost (a retry would only
+        be refused as "still turning").
         """
         ix = self._index
         now = self.estimator.elapsed
@@ -378,7 +383,7 @@ restart, node options at once."""
             self.get_logger().info(f'platform/index: {ix["status"]}')
             return
         if ix['future'] is not None:
-            if now < ix['reply_deadline']:
+            if self._clock_s() < ix['reply_deadline']:
                 return
             self._index_client.remove_pending_request(ix['future'])
             ix['future'] = None
@@ -399,7 +404,7 @@ restart, node options at once."""
         self.get_logger().info(f'commanding the 180 deg turn at t = {self.last_stamp_s:.1f} s '
                                f'(elapsed {now:.1f} s, attempt {ix["attempts"]})')
         generation = self._generation
-        ix['reply_deadline'] = now + self.options.index_reply_timeout_s
+        ix['reply_deadline'] = self._clock_s() + self.options.index_reply_timeout_s
         ix['future'] = self._index_client.call_async(Trigger.Request())
         ix['future'].add_done_callback(lambda f: self._on_index_reply(f, generation))
 

@@ -1,0 +1,120 @@
+#!/usr/bin/env python3
+"""Helper of scripts/two_hosts.sh: the second host's view of a run.
+
+Subscribes (like the alignment node, from the other namespace) to the simulator's
+topics and to the alignment's heading and diagnostics, until the alignment's heading
+reaches ``--duration`` of simulation time or ``--timeout`` wall seconds pass; then
+prints one JSON line: messages received per topic, when the turn was made (first
+gimbal sample with a non-zero rate), the last heading's error against
+``sim/truth/heading`` at the nearest received stamp, its sigma, and the alignment's
+last ``/diagnostics`` values.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from collections import Counter
+
+TURN_RATE = 0.05      # rad/s: the 10 deg/s slew, not the vehicle swing (0.8 deg/s)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--duration', type=float, required=True)
+    parser.add_argument('--timeout', type=float, required=True)
+    args = parser.parse_args(argv)
+
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState
+
+    from gyrocompass_ros.core.rep103 import quaternion_to_heading
+    from gyrocompass_ros.nodes.alignment import heading_qos
+    from gyrocompass_ros.nodes.platform_simulator import sensor_qos
+
+    rclpy.init()
+    node = Node('two_hosts_monitor')
+    received: Counter[str] = Counter()
+    truth: dict[int, float] = {}
+    state = dict(turn_made=None, heading=None, sigma=None, stamp=-1.0, diag={})
+
+    def stamp_ns(stamp):
+        return stamp.sec * 1_000_000_000 + stamp.nanosec
+
+    def heading_of(msg):
+        q = msg.orientation
+        return float(quaternion_to_heading((q.x, q.y, q.z, q.w)))
+
+    def count(topic, then=None):
+        def on_message(msg):
+            received[topic] += 1
+            if then is not None:
+                then(msg)
+        return on_message
+
+    def on_gimbal(msg):
+        if state['turn_made'] is None and msg.velocity and abs(msg.velocity[0]) > TURN_RATE:
+            state['turn_made'] = stamp_ns(msg.header.stamp) * 1e-9
+
+    def on_truth(msg):
+        truth[stamp_ns(msg.header.stamp)] = heading_of(msg)
+
+    def on_heading(msg):
+        state['stamp'] = stamp_ns(msg.header.stamp) * 1e-9
+        state['stamp_ns'] = stamp_ns(msg.header.stamp)
+        state['heading'] = heading_of(msg)
+        state['sigma'] = math.sqrt(msg.orientation_covariance[8])
+
+    def on_diag(msg):
+        for status in msg.status:
+            if status.name == 'alignment':
+                state['diag'] = {kv.key: kv.value for kv in status.values}
+                state['level'] = int.from_bytes(status.level, 'little') \
+                    if isinstance(status.level, bytes) else int(status.level)
+
+    qos = sensor_qos()
+    node.create_subscription(Clock, '/clock', count('/clock'), qos)
+    node.create_subscription(Vector3Stamped, 'platform/tilt', count('platform/tilt'), qos)
+    node.create_subscription(Vector3Stamped, 'platform/integrator_velocity',
+                             count('platform/integrator_velocity'), qos)
+    node.create_subscription(JointState, 'platform/gimbal', count('platform/gimbal', on_gimbal), qos)
+    node.create_subscription(Imu, 'sim/truth/heading', count('sim/truth/heading', on_truth), qos)
+    node.create_subscription(Vector3Stamped, 'sim/truth/gyro_drift',
+                             count('sim/truth/gyro_drift'), qos)
+    node.create_subscription(Imu, 'alignment/heading', count('alignment/heading', on_heading),
+                             heading_qos())
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, 100)
+
+    deadline = time.monotonic() + args.timeout
+    try:
+        while time.monotonic() < deadline and state['stamp'] < args.duration - 0.25:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        end = time.monotonic() + 1.0          # the last diagnostics and truth
+        while time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except KeyboardInterrupt:
+        pass
+    error_deg = None
+    if state['heading'] is not None and truth:
+        nearest = min(truth, key=lambda s: abs(s - state['stamp_ns']))
+        error = (state['heading'] - truth[nearest] + math.pi) % (2 * math.pi) - math.pi
+        error_deg = math.degrees(error)
+    print(json.dumps({
+        'received': dict(received), 'turn_made_s': state['turn_made'],
+        'last_heading_stamp_s': state['stamp'], 'error_deg': error_deg,
+        'sigma_deg': math.degrees(state['sigma']) if state['sigma'] is not None else None,
+        'diagnostics': state['diag'], 'timed_out': state['stamp'] < args.duration - 0.25,
+    }))
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
