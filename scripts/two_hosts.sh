@@ -124,7 +124,7 @@ print(f"{loss:>4}%  published {published}/topic  received [{rx}]  heading msgs "
       f"{calls[0] if calls else 'n/a'} s ({len(calls)} call(s), {lost} reply timeout(s)), "
       f"served at {served[0] if served else 'n/a'} s, made at {fmt(m['turn_made_s'], '.1f')} s  "
       f"error {fmt(m['error_deg'], '+.3f')} deg  sigma {fmt(m['sigma_deg'], '.3f')} deg  "
-      f"at {m['last_heading_stamp_s']:.1f} s  result {diag.get('result', '?')}  "
+      f"at {fmt(m['error_stamp_s'], '.1f')} s  result {diag.get('result', '?')}  "
       f"samples {diag.get('samples', '?')} unmatched {diag.get('unmatched_samples', '?')}"
       + ('  TIMED OUT' if m['timed_out'] else ''))
 EOF

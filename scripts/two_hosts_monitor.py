@@ -42,6 +42,7 @@ def main(argv=None) -> int:
     node = Node('two_hosts_monitor')
     received: Counter[str] = Counter()
     truth: dict[int, float] = {}
+    headings: dict[int, tuple[float, float]] = {}     # stamp -> (heading, sigma)
     state = dict(turn_made=None, heading=None, sigma=None, stamp=-1.0, diag={})
 
     def stamp_ns(stamp):
@@ -70,6 +71,7 @@ def main(argv=None) -> int:
         state['stamp_ns'] = stamp_ns(msg.header.stamp)
         state['heading'] = heading_of(msg)
         state['sigma'] = math.sqrt(msg.orientation_covariance[8])
+        headings[stamp_ns(msg.header.stamp)] = (state['heading'], state['sigma'])
 
     def on_diag(msg):
         for status in msg.status:
@@ -100,15 +102,19 @@ def main(argv=None) -> int:
             rclpy.spin_once(node, timeout_sec=0.05)
     except KeyboardInterrupt:
         pass
-    error_deg = None
-    if state['heading'] is not None and truth:
-        nearest = min(truth, key=lambda s: abs(s - state['stamp_ns']))
-        error = (state['heading'] - truth[nearest] + math.pi) % (2 * math.pi) - math.pi
+    # the error at the last stamp with both a heading and its truth (the vehicle swings
+    # 1 deg in 8 s: a neighbouring stamp's truth is no reference)
+    error_deg, sigma, at = None, state['sigma'], None
+    if common := set(headings) & set(truth):
+        at = max(common)
+        heading, sigma = headings[at]
+        error = (heading - truth[at] + math.pi) % (2 * math.pi) - math.pi
         error_deg = math.degrees(error)
     print(json.dumps({
         'received': dict(received), 'turn_made_s': state['turn_made'],
         'last_heading_stamp_s': state['stamp'], 'error_deg': error_deg,
-        'sigma_deg': math.degrees(state['sigma']) if state['sigma'] is not None else None,
+        'error_stamp_s': at * 1e-9 if at is not None else None,
+        'sigma_deg': math.degrees(sigma) if sigma is not None else None,
         'diagnostics': state['diag'], 'timed_out': state['stamp'] < args.duration - 0.25,
     }))
     node.destroy_node()
