@@ -161,19 +161,19 @@ def _latitude():
 
 
 def _k_u():
-    return param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True)
+    return param(250.0, '1', 'integral gain of the levelling loop', min=0.0, min_open=True, max=1e4)
 
 
 def _k_n():
-    return param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True)
+    return param(2e5, 'm/s', 'positional gain of the levelling loop', min=0.0, min_open=True, max=1e8)
 
 
 def _gm_sigma():
-    return param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)', min=0.0)
+    return param(0.01, 'deg/h', 'std of the Gauss-Markov random drift (each axis)', min=0.0, max=100.0)
 
 
 def _gm_mu():
-    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=0.0, min_open=True)
+    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=1e-6, min_open=True, max=10.0)
 
 
 def _indexing_error():
@@ -193,7 +193,7 @@ def _azimuth_free():
 
 
 def _tilt_noise():
-    return param(1e-6, 'rad', 'white noise std of the accelerometer angle readings', min=0.0, max=1e-2)
+    return param(1e-6, 'rad', 'white noise std of the accelerometer angle readings', min=0.0, max=0.1)
 
 
 def _velocity_noise():
@@ -201,15 +201,15 @@ def _velocity_noise():
 
 
 def _gimbal_noise():
-    return param(0.1, 'arcmin', 'white noise std of the gimbal angle reading', min=0.0, max=60.0)
+    return param(0.1, 'arcmin', 'white noise std of the gimbal angle reading', min=0.0, max=600.0)
 
 
 def _slew_rate():
-    return param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.0, min_open=True, max=360.0)
+    return param(10.0, 'deg/s', 'gimbal slew rate of the 180 deg turn', min=0.01, min_open=True, max=360.0)
 
 
 def _step():
-    return param(0.5, 's', 'integration (and sample) step h', min=0.0, min_open=True, max=10.0,
+    return param(0.5, 's', 'integration (and sample) step h', min=1e-3, min_open=True, max=10.0,
                  read_only=True)
 
 
@@ -241,15 +241,15 @@ class PlatformParams(Schema):
     velocity_noise_m_s: float = _velocity_noise()
     swing_amplitude_deg: float = param(1.0, 'deg', 'amplitude of the vehicle azimuth swing', min=0.0,
                                        max=45.0)
-    swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
-                                  min_open=True)
+    swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.1,
+                                  min_open=True, max=3600.0)
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
     azimuth_free: bool = _azimuth_free()
     indexing_error_arcmin: float = _indexing_error()
     gimbal_noise_arcmin: float = _gimbal_noise()
     slew_rate_deg_s: float = _slew_rate()
     step_s: float = _step()
-    seed: int = param(1, '1', 'seed of the random error sources', min=0, read_only=True)
+    seed: int = param(1, '1', 'seed of the random error sources', min=0, max=2**32 - 1, read_only=True)
 
     # --- SI views used by the model -------------------------------------------------
     @property
@@ -297,33 +297,33 @@ class AlignmentParams(Schema):
     gimbal_noise_arcmin: float = _gimbal_noise()
     # double gyrocompassing schedule
     position1_time_s: float = param(540.0, 's', 'double: time in position 1 (settling + window)',
-                                    min=0.0, min_open=True)
+                                    min=0.0, min_open=True, max=86400.0)
     position2_time_s: float = param(340.0, 's', 'double: time in position 2 after the turn ends',
-                                    min=0.0, min_open=True)
+                                    min=0.0, min_open=True, max=86400.0)
     window_s: float = param(30.0, 's', 'double: averaging window at the end of each position',
-                            min=0.0, min_open=True)
+                            min=0.0, min_open=True, max=86400.0)
     # Kalman schedule and tuning
     index_time_s: float = param(40.0, 's', 'kalman_two_position: time of the 180 deg turn after start',
-                                min=0.0)
+                                min=0.0, max=86400.0)
     duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure (the estimate goes on)', min=0.0,
-                              min_open=True)
+                              min_open=True, max=864000.0)
     tilt_sigma_rad: float = param(0.0, 'rad', 'Kalman: std of the tilt measurement it assumes; '
-                                  '0 = tilt_noise_rad (the sensor\'s)', min=0.0, max=1e-2)
+                                  '0 = tilt_noise_rad (the sensor\'s)', min=0.0, max=0.1)
     velocity_sigma_m_s: float = param(0.0, 'm/s', 'Kalman: std of the velocity measurement it assumes; '
                                       '0 = velocity_noise_m_s (the sensor\'s)', min=0.0, max=100.0)
     drift_prior_deg_h: float = param(3.0, 'deg/h', 'Kalman: prior std of the systematic x/y drifts',
-                                     min=0.0, min_open=True)
+                                     min=0.0, min_open=True, max=1000.0)
     accel_bias_prior_g: float = param(1e-4, 'g', 'two-position Kalman: prior std of the accelerometer '
-                                      'biases (the turn makes them observable)', min=0.0, min_open=True)
+                                      'biases (the turn makes them observable)', min=0.0, min_open=True, max=0.1)
     azimuth_drift_deg_h: float = param(0.3, 'deg/h', 'uncompensated azimuth drift allowed for '
                                        '(prior std of the two-position filter\'s azimuth-drift state, at '
                                        'least |drift_z_deg_h|; process noise on the Earth rate of the '
                                        'one-position filter)', min=0.0, max=100.0)
     azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
                                       'see (residual of the vehicle swing); added to the heading sigma',
-                                      min=0.0)
+                                      min=0.0, max=45.0)
     aligned_sigma_deg: float = param(0.1, 'deg', 'phase becomes aligned once the heading sigma is below',
-                                     min=0.0, min_open=True)
+                                     min=0.0, min_open=True, max=180.0)
     # integrity: gating, consistency monitor, gaps
     innovation_gate: float = param(5.0, '1', 'Kalman: a measurement whose innovation exceeds this many '
                                    'of its sigmas (Mahalanobis distance) is rejected', min=2.0, max=100.0)
