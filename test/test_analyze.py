@@ -37,14 +37,14 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 #                   drift x, drift y [deg/h]); nan: never / no estimate
 STORED = {
     'paper_double': {
-        'double': (-0.068328, 0.088844, 918.5, 899.0, 2.994801, 2.990000),
+        'double': (0.003834, 0.028964, 899.0, 899.0, 2.999167, 3.004075),
         'kalman_two_position': (0.013571, 0.028039, 555.5, 553.5, 2.994857, 3.005841),
         'kalman_consistent': (32.559564, 24.343454, math.nan, math.nan, 0.926255, -0.479054),
         'single': (32.385103, 21.747446, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
         'kalman_two_position': (0.013084, 0.026410, 60.0, 60.0, 3.009280, 3.009490),
-        'double': (93.609355, 74.988257, math.nan, math.nan, 29.113385, 29.240248),
+        'double': (0.036727, 0.033115, 300.0, 300.0, 3.013455, 3.007432),
         'kalman_consistent': (32.571608, 24.165596, math.nan, math.nan, 0.931352, -0.483568),
     },
     'heading250_two_position': {
@@ -107,6 +107,11 @@ def test_offline_equals_the_live_alignment_node(sample_results, bag):
     streams, results = sample_results[bag]
     method = 'double' if bag == 'paper_double' else 'kalman_two_position'
     offline, live = results[method].trace, results[analyze.LIVE_LABEL].trace
+    if method == 'double':
+        # the bag was recorded when double had only the paper's window estimate (and a
+        # sigma with a tuned transient factor): compare the heading of that estimate
+        window = analyze.run_methods(streams, P.replace(double_estimate='window'), ['double'])
+        offline = window[0].trace
     has_live = np.isfinite(live.heading[:, 0])
     has_offline = np.isfinite(offline.heading[:, 0])
     assert np.all(has_offline[has_live]) and has_live[-1]
@@ -115,7 +120,8 @@ def test_offline_equals_the_live_alignment_node(sample_results, bag):
     assert diff.max() <= LIVE_TOL_RAD, (
         f'offline differs from the live run by {np.degrees(diff.max()):.2e} deg: have the core '
         'estimators changed since the bags were recorded? (scripts/make_sample_bags.py)')
-    assert offline.time_aligned == live.time_aligned
+    if method != 'double':      # double's sigma is built from the physics since the bag
+        assert offline.time_aligned == live.time_aligned
 
 
 # ---------------------------------------------------------------- replay vs the model loop

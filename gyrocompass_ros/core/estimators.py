@@ -26,15 +26,15 @@ from __future__ import annotations
 
 import numpy as np
 from . import kalman_batch as kb
+from . import double_fit as _df
 from . import kalman_model as km
-from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, AlignmentParams
+from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams
 from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
 
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
-_TREND_FACTOR = 0.35
-_LOOP_MEAN_S = 100.0      # two-position: the azimuth loop's mean rate is taken over this      # double: residual levelling transient per unit of window trend / omega_n
+_LOOP_MEAN_S = 100.0      # two-position: the azimuth loop's mean rate is taken over this
 
 
 def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:
@@ -208,9 +208,27 @@ class SingleGyrocompass(Estimator):
 class DoubleGyrocompass(Estimator):
     """Two-position (double) analytic gyrocompassing of the paper, batched.
 
-    Position 1's window is the last ``window_s`` before the turn starts, whenever it
-    starts; position 2's ends ``position2_time_s`` after the turn ends.  A turn too
-    early to fill the first window gives no heading (phase ``failed``), not a wrong one.
+    Position 1 lasts until the turn starts, whenever it starts; position 2 answers
+    ``position2_time_s`` after the turn ends.  Each position's steady integrator output
+    comes from ``p.double_estimate``:
+
+    * ``fit`` (default): the levelling loop's known response fitted to all of the
+      position's readings, swing compensated (:mod:`core.double_fit`); after the first
+      answer the position-2 fit goes on refining it.  The heading refers to the
+      platform's azimuth now (its swing residual from the gimbal reading).
+    * ``window``: the paper's mean of ``V`` over the last ``window_s`` of each position.
+
+    Windows are defined by time (the stamps), not by sample counts.  A turn too early
+    to fill the first window, or a window holding fewer than half the samples its span
+    should, gives no heading (phase ``failed``, ``failure`` says why), not a wrong one.
+
+    The sigma is built from the physics, term by term (:meth:`sigma_terms`): the fit's
+    covariance (reading noise, the Gauss-Markov drift and its change between the
+    positions, the transient's uncertainty), half the indexing error (uniform), the swing
+    residual (what the compensation leaves, or all of it for ``window``), the azimuth
+    drift (bounded by ``e_z tau`` under the azimuth loop, ``e_z`` times the time since
+    the positions' centres without it) and, for ``window``, the transient the fits say is
+    left in the windows.
     """
 
     name = 'double'
@@ -221,6 +239,16 @@ class DoubleGyrocompass(Estimator):
         self._recent = []              # (elapsed, V) of position 1, the last window's worth
         self.w1 = None
         self.w2 = _WindowMean(self.B)
+        self.mode = self.p.double_estimate
+        self.failure = ''
+        self.fit1 = _df.PositionFit(self.p, self.B)
+        self.fit2 = None
+        self.swing = _df.SwingTracker(self.p.azimuth_stabilisation_tau_s, self.B)
+        self._t_prev = None
+        self._chi1 = None
+        self._v1_transient = None
+        self._span1 = None
+        self.terms = {}
 
     def wants_index(self) -> bool:
         if not self.index_requested and self.elapsed >= self.p.position1_time_s:
@@ -228,55 +256,129 @@ class DoubleGyrocompass(Estimator):
             return True
         return False
 
+    def _fail(self, why: str) -> None:
+        self.phase = 'failed'
+        self.failure = why
+        self.platform_azimuth = np.full(self.B, np.nan)
+        self.azimuth_sigma = np.full(self.B, UNALIGNED_SIGMA)
+
+    def _window_ok(self, n: int, which: str) -> bool:
+        expected = self.p.window_s / self.p.step_s
+        if n < 0.5 * expected:
+            self._fail(f'window {which} holds {n} samples of the {expected:.0f} its {self.p.window_s:g} s should')
+            return False
+        return True
+
     def update(self, t, tilt, velocity, gimbal_angle, gimbal_rate):
         self.t0 = t if self.t0 is None else self.t0
+        dt = 0.0 if self._t_prev is None else t - self._t_prev
+        self._t_prev = t
         self.t = t
         velocity = np.asarray(velocity, float)
+        tilt = np.asarray(tilt, float)
+        was_turning = self.turn_started is not None and self.turn_ended is None
         self._track_turn(gimbal_rate)
         P, W = self.p.position2_time_s, self.p.window_s
-        n_window = max(1, int(round(W / self.p.step_s)))
         e = self.elapsed
-        if self.turn_started is None:
+        if self.phase == 'failed' or (self.phase == 'done' and self.mode == 'window'):
+            return
+        if self.turn_started is None:                # position 1
+            turn = self.swing.update(dt, gimbal_angle, 0.0)
+            self.fit1.update(t, tilt, velocity, turn)
             self._recent.append((e, velocity))
-            del self._recent[:-n_window]
+            while self._recent and self._recent[0][0] <= e - W + 1e-9:
+                self._recent.pop(0)
+            self._span1 = (0.0, e)
             self.phase = 'position1'
             return
         if self.w1 is None:                         # the turn began: freeze position 1
             self.w1 = _WindowMean(self.B)
             for te, v in self._recent:
                 self.w1.add(te, v)
-            if self.w1.n < n_window:
-                self.phase = 'failed'
-        if self.phase == 'failed' or self.turn_ended is None:
+            if self._span1 is None or self._span1[1] < W - self.p.step_s / 2:
+                self._fail(f'the turn at {e:.1f} s came before position 1 filled its {W:g} s window')
+                return
+            if not self._window_ok(self.w1.n, '1'):
+                return
+            self._v1_transient = self.w1.mean - self.fit1.steady_velocity()
+        if self.turn_ended is None:
             return
+        command = self.turn_sign * np.pi
+        if was_turning or self.fit2 is None:         # the first sample after the turn
+            self.swing = _df.SwingTracker(self.p.azimuth_stabilisation_tau_s, self.B)
+            self.fit2 = _df.PositionFit(self.p, self.B, previous=self.fit1)
+            self.swing.update(0.0, gimbal_angle, command)
+            self.fit2.update(t, tilt, velocity, None)
+        else:
+            turn = self.swing.update(dt, gimbal_angle, command)
+            self.fit2.update(t, tilt, velocity, turn)
         e2 = e - self.turn_ended
         if self.phase == 'turning':
             self.phase = 'position2'
         if P - W <= e2 < P:
             self.w2.add(e, velocity)
-        elif e2 >= P and self.phase == 'position2':
-            self._solve()
+        elif e2 >= P:
+            if self.phase == 'position2':
+                if not self._window_ok(self.w2.n, '2'):
+                    return
+                self._solve()
+            elif self.mode == 'fit':
+                self._solve()                       # the position-2 fit goes on refining
+
+    # ------------------------------------------------------------------ the answer
+    def _azimuth_drift_sigma(self) -> float:
+        """The azimuth drift's effect: under the loop at most ``e_z tau``; free, ``e_z`` times the age."""
+        ez = self.p.azimuth_drift_deg_h * DEG / 3600.0
+        tau = self.p.azimuth_stabilisation_tau_s
+        if tau > 0:
+            return ez * tau
+        if self.mode == 'window':
+            centre = 0.5 * ((self.turn_started - self.p.window_s / 2) + (self.turn_ended + self.p.position2_time_s - self.p.window_s / 2))
+        else:
+            centre = 0.5 * (self.turn_started / 2 + (self.turn_ended + self.elapsed) / 2)
+        return ez * max(self.elapsed - centre, 0.0)
 
     def _solve(self):
-        v1, v2 = self.w1.mean, self.w2.mean
         R = EARTH_RADIUS
-        chi1 = np.arctan2(v1[:, 1] - v2[:, 1], v1[:, 0] - v2[:, 0])
-        self.platform_azimuth = wrap_pi(chi1 + np.pi)          # now in position 2
-        self.drift = np.stack([(v1[:, 1] + v2[:, 1]) / (2 * R), -(v1[:, 0] + v2[:, 0]) / (2 * R)], axis=1)
-        # sigma: half the indexing error (uniform), the unseen jitter, the levelling
-        # transient left in the windows (from their trends), window noise
-        sem = np.hypot(self.w1.sem, self.w2.sem)                 # (B, 2) of the difference
-        noise = np.hypot(sem[:, 0], sem[:, 1]) / np.sqrt(2.0) / (2 * R * self.u_N)
-        omega_n = np.sqrt(self.p.k_u * GRAVITY / R)
-        # the trend bounds the residual amplitude; the heading feels a third of it on
-        # average (factor calibrated by the Monte Carlo study, NEES ~ 1)
-        resid = _TREND_FACTOR * np.hypot(self.w1.slope, self.w2.slope) / omega_n   # (B, 2) [m/s]
-        transient = np.hypot(resid[:, 0], resid[:, 1]) / np.sqrt(2.0) / (2 * R * self.u_N)
-        self.azimuth_sigma = np.sqrt(self.index_sigma ** 2 + self.jitter ** 2 + noise ** 2 + transient ** 2)
-        gm = self.p.random_drift_sigma_deg_h * DEG / 3600.0
-        self.drift_sigma = np.sqrt((sem / (2 * R)) ** 2 + (resid / (2 * R)) ** 2 + gm ** 2)[:, ::-1]
+        f1, f2, Cd = self.fit2.forcings()
+        chi_fit, var_fit = _df.heading_from_forcing(f1, f2, Cd)
+        fsum, Cs = self.fit2.forcing_sum()
+        index = self.index_sigma
+        azd = self._azimuth_drift_sigma()
+        tau_loop = self.p.azimuth_stabilisation_tau_s > 0
+        if self.mode == 'fit':
+            chi1, var = chi_fit, var_fit
+            swing = self.swing.leakage() if tau_loop else np.full(self.B, self.jitter)
+            now = self.swing.residual if tau_loop else 0.0
+            drift, dvar = fsum, np.diag(Cs)
+            self.terms = {'fit': np.sqrt(var_fit)}
+        else:
+            v1, v2 = self.w1.mean, self.w2.mean
+            chi1 = np.arctan2(v1[:, 1] - v2[:, 1], v1[:, 0] - v2[:, 0])
+            # the transient the fits say is left in the windows, and the fits' own doubt
+            b2 = v2 - self.fit2.steady_velocity()
+            Jv = _df.velocity_heading_jacobian(v1, v2)
+            transient = np.abs(np.sum(Jv * (self._v1_transient - b2), axis=1))
+            sem = np.hypot(self.w1.sem, self.w2.sem)
+            noise = np.sqrt(np.sum((Jv * sem) ** 2, axis=1))
+            var = transient ** 2 + var_fit + noise ** 2
+            swing = np.sqrt(self.swing.mean_square) if tau_loop else np.full(self.B, self.jitter)
+            now = 0.0
+            drift = np.stack([(v1[:, 1] + v2[:, 1]) / (2 * R), -(v1[:, 0] + v2[:, 0]) / (2 * R)], axis=1)
+            dvar = np.diag(Cs) + (np.stack([self._v1_transient[:, 1] + b2[:, 1],
+                                                      self._v1_transient[:, 0] + b2[:, 0]], axis=1) / (2 * R)) ** 2
+            self.terms = {'transient': transient, 'fit': np.sqrt(var_fit), 'noise': noise}
+        self.terms.update(index=np.full(self.B, index), swing=swing, azimuth_drift=np.full(self.B, azd))
+        self.platform_azimuth = wrap_pi(chi1 + np.pi + now)          # now in position 2
+        self.drift = drift
+        self.azimuth_sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd ** 2)
+        self.drift_sigma = np.sqrt(np.broadcast_to(dvar, (self.B, 2)))
         self._mark_aligned()
         self.phase = 'done'
+
+    def sigma_terms(self) -> dict:
+        """The heading sigma's terms [rad], (B,) each, as of the last answer."""
+        return dict(self.terms)
 
 
 class KalmanEstimator(Estimator):

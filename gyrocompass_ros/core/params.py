@@ -245,6 +245,7 @@ class PlatformParams(Schema):
 
 METHODS = ('double', 'kalman', 'kalman_two_position', 'single')
 KALMAN_VARIANTS = ('consistent', 'paper')
+DOUBLE_ESTIMATES = ('fit', 'window')
 
 
 @dataclass(frozen=True)
@@ -295,6 +296,10 @@ class AlignmentParams(Schema):
                                       min=0.0)
     aligned_sigma_deg: float = param(0.1, 'deg', 'phase becomes aligned once the heading sigma is below',
                                      min=0.0, min_open=True)
+    double_estimate: str = param('fit', '', "double: each position's steady integrator output from 'fit' "
+                                 "(the levelling loop's known response fitted to the whole position, swing "
+                                 "compensated; default) or 'window' (the paper's mean over the last window_s)",
+                                 choices=DOUBLE_ESTIMATES, read_only=True)
 
     def check(self) -> None:
         if self.window_s > min(self.position1_time_s, self.position2_time_s):

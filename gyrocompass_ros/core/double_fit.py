@@ -1,0 +1,271 @@
+"""Transient-aware estimates for double gyrocompassing, batched along a run axis.
+
+Double gyrocompassing needs, in each of its two positions, the *steady* level of the
+integrator outputs ``V`` -- the forcing ``f = ebar - u`` (drift less Earth rate in
+platform axes) that the levelling loop balances.  The paper averages ``V`` over the last
+30 s of each position; with its gains the loop decays at only ``k_n / 2R = 0.0157 1/s``,
+so the window mean still carries the transient (p95 0.16 deg in 15 min).
+
+:class:`PositionFit` instead fits the loop's *known* response to all of a position's
+readings: the consistent model of eq. 2 (``core.kalman_model.state_matrix``; the loop's
+frequency and damping follow from ``k_u``, ``k_n``, ``R``, ``g``), started from the first
+readings, with ``f`` unknown and the Gauss-Markov drift as the coloured noise that it
+is.  The fit is computed recursively: a Kalman filter over the position with a diffuse
+prior on ``f`` *is* the generalised least-squares fit of the loop response, weighted
+by the white reading noise and the Gauss-Markov drift's covariance, and its covariance
+is the fit's.  Only the loop's own modes are fitted (the four loop states start at the
+measured readings), which keeps the noise amplification of a free fit away.
+
+The platform is not still in azimuth: the azimuth loop (time constant ``tau``) makes it
+follow the vehicle's swing with a residual of a few hundredths of a degree.  That motion
+rotates the residual tilt (early on, 2 deg of it), and through ``k_n`` it shakes ``V`` by
+metres per second; :class:`SwingTracker` takes it from the gimbal reading (the loop
+commands the rate ``-(reading - command) / tau``, less the azimuth drift it balances,
+estimated as the rate's slow mean) and the fit rotates its tilt estimate by it.  The
+same tracker gives the platform's current swing residual, by which the heading is
+referred to the platform's azimuth *now* rather than to its mean over the fits.
+
+The covariance of the fit does not depend on the readings (the rotation is small and
+enters the mean only), so all runs of a batch share it: ``P`` is ``(1, n, n)``.  Time is
+taken from the stamps: each step propagates over the real interval since the previous
+sample (missing samples only widen the fit's covariance).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import kalman_batch as kb
+from . import kalman_model as km
+from .params import DEG, EARTH_RATE, AlignmentParams
+from .platform import wrap_pi
+
+N = km.N_STATE
+I_U = slice(4, 6)
+SWING_MEAN_S = 100.0        # the azimuth loop's slow mean (its drift balance) is taken over this
+# f = ebar - u in terms of the states u_xi, u_eta, ebar_x, ebar_y (4..7)
+_C_F = np.zeros((2, N))
+_C_F[0, 4], _C_F[0, 6] = -1.0, 1.0
+_C_F[1, 5], _C_F[1, 7] = -1.0, 1.0
+
+
+class SwingTracker:
+    """The platform's small azimuth motion under the azimuth loop, from the gimbal reading.
+
+    The loop turns the platform at ``w = -(reading - command) / tau`` less the azimuth
+    drift it balances; that drift (with the loop's offset) is the slow mean of ``w``
+    (first-order, ``SWING_MEAN_S``, started at 0, the drift's prior mean).  Integrating
+    ``w`` less its mean gives the platform's azimuth motion; less *its* slow mean, the
+    current swing residual (zero-mean over a position).
+
+    Attributes
+    ----------
+    residual : ndarray (B,)
+        The platform's azimuth now relative to its slow mean [rad].
+    mean_square : ndarray (B,)
+        Slow mean of ``residual**2`` (what an estimate blind to the swing would suffer).
+    """
+
+    def __init__(self, tau: float, batch: int):
+        self.tau = tau
+        self.rate_mean = np.zeros(batch)
+        self.theta = np.zeros(batch)
+        self.theta_mean = np.zeros(batch)
+        self.mean_square = np.zeros(batch)
+        self.rate_square = np.zeros(batch)
+        self._w = self._w0 = self._dt = None
+        self.time = 0.0
+
+    @property
+    def residual(self) -> np.ndarray:
+        return self.theta - self.theta_mean
+
+    def leakage(self) -> np.ndarray:
+        """Error of ``residual`` from the slow mean's lag, ``rms / (omega SWING_MEAN_S)``, and its start [rad]."""
+        rms = np.sqrt(self.mean_square)
+        omega = np.sqrt(self.rate_square) / np.maximum(rms, 1e-12)
+        settle = np.exp(-self.time / SWING_MEAN_S)
+        return rms * np.hypot(1.0 / np.maximum(omega * SWING_MEAN_S, 1.0), settle)
+
+    def update(self, dt: float, gimbal_angle, command: float) -> np.ndarray:
+        """Take a reading ``dt`` after the previous one; return the platform's turn over it [rad].
+
+        The turn is the integral of the loop's rate over the interval, by the parabola
+        through the last three readings (the trapezoid's ``h^3 w'' / 12`` is 1% of the
+        swing's step); the azimuth drift the loop balances (~1e-6 rad/s) is left in it,
+        since a slow mean of ``w`` would leak more of the swing than that.
+        """
+        if self.tau <= 0:
+            return np.zeros_like(self.theta)
+        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) / self.tau
+        if self._w is None or dt <= 0:
+            self._w, self._dt = w, None
+            return np.zeros_like(self.theta)
+        step = 0.5 * (self._w + w) * dt
+        if self._dt is not None:                    # the parabola's correction
+            c = ((w - self._w) / dt - (self._w - self._w0) / self._dt) / (dt + self._dt)
+            step = step - dt ** 3 * c / 6.0
+        self._w0, self._w, self._dt = self._w, w, dt
+        a = 1.0 - np.exp(-dt / SWING_MEAN_S)
+        self.rate_mean += (w - self.rate_mean) * a
+        self.theta += step - self.rate_mean * dt
+        self.theta_mean += (self.theta - self.theta_mean) * a
+        self.mean_square += (self.residual ** 2 - self.mean_square) * a
+        self.rate_square += ((w - self.rate_mean) ** 2 - self.rate_square) * a
+        self.time += dt
+        return step
+
+
+class PositionFit:
+    """The levelling loop's response fitted to one position's readings (recursive GLS).
+
+    State: the 10 of eq. 2 (``core.kalman_model``, consistent).  In one position only
+    ``f = ebar - u`` is observable (rank 8); that is all double gyrocompassing needs.
+
+    Parameters
+    ----------
+    p : AlignmentParams
+    batch : int
+    previous : PositionFit, optional
+        The fit of the position before the turn.  Its forcing ``f1`` rides along as two
+        constant states, jointly with the Gauss-Markov drift it ended with (carried over
+        the turn by its own dynamics): the drift is continuous across the turn, so the
+        two positions' errors are correlated, and this fit knows by how much (and
+        refines ``f1`` through it).
+    """
+
+    def __init__(self, p: AlignmentParams, batch: int, previous: 'PositionFit | None' = None):
+        self.p = p
+        self.B = batch
+        self.previous = previous
+        n = N + (2 if previous is not None else 0)
+        self.n_state = n
+        self.A = np.zeros((n, n))
+        self.A[:N, :N] = km.state_matrix(p, 'consistent')
+        # the random drift is the only process noise: the azimuth is held by its loop
+        self.Qc = np.zeros((n, n))
+        self.Qc[:N, :N] = km.process_noise_density(p.replace(azimuth_drift_deg_h=0.0), N)
+        D = np.zeros((n, n))
+        D[:N, :N] = km.rotation_derivative(p.k_n_m_s, N)
+        D[I_U] = 0.0                    # the swing turns the tilt (and V through k_n); u's
+        self.D_tilt = D                 # turn is zero-mean and referred to at the end
+        self.Rm = km.measurement_noise(p)
+        self._cache: dict = {}
+        # steady loop states for given (u, ebar): x_loop = M x[4:10] (with etil = 0)
+        All, Alc = self.A[:4, :4], self.A[:4, 4:N]
+        self.M = -np.linalg.solve(All, Alc)
+        self.M[:, 4:6] = 0.0
+        self.x = None
+        self.P = None
+        self.t = None
+        self.t_start = None
+        self.n = 0
+
+    def _transition(self, dt: float):
+        key = int(round(float(dt) * 1e6))          # microseconds
+        if key not in self._cache:
+            if len(self._cache) > 64:
+                self._cache.clear()
+            F, Q = km.discretise(self.A, self.Qc, dt)
+            self._cache[key] = (F, Q, self.D_tilt @ F)
+        return self._cache[key]
+
+    def start(self, t: float, tilt, velocity) -> None:
+        p = self.p
+        drift = p.drift_prior_deg_h * DEG / 3600.0
+        gm = p.random_drift_sigma_deg_h * DEG / 3600.0
+        u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
+        sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [2 * u_n] * 2 \
+            + [max(drift, 2 * u_n)] * 2 + [max(gm, 1e-12)] * 2
+        self.x = np.zeros((self.B, self.n_state))
+        self.x[:, 0:2] = tilt
+        self.x[:, 2:4] = velocity
+        self.P = np.zeros((1, self.n_state, self.n_state))
+        self.P[0, :N, :N] = np.diag(np.square(sd))
+        if self.previous is not None:
+            prev = self.previous
+            S = np.zeros((4, N))              # [etil; f] of the previous fit
+            S[0, 8] = S[1, 9] = 1.0
+            S[2:] = _C_F
+            m = prev.x[:, :N] @ S.T
+            C = S @ prev.P[0, :N, :N] @ S.T
+            phi = np.exp(-p.random_drift_mu_per_s * max(t - prev.t, 0.0))
+            G = np.diag([phi, phi, 1.0, 1.0])
+            m = m @ G.T
+            C = G @ C @ G.T
+            C[:2, :2] += np.eye(2) * gm ** 2 * (1.0 - phi ** 2)
+            idx = [8, 9, N, N + 1]
+            self.x[:, idx] = m
+            self.P[0][np.ix_(idx, idx)] = C
+        self.t = self.t_start = t
+        self.update(t, tilt, velocity, None)
+
+    def update(self, t: float, tilt, velocity, turn) -> None:
+        """Propagate to ``t`` (the platform turned by ``turn`` [rad] per run meanwhile) and fit the readings."""
+        if self.x is None:
+            self.start(t, tilt, velocity)
+            return
+        dt = t - self.t
+        if dt > 0:
+            F, Q, DF = self._transition(dt)
+            x = self.x @ F.T
+            if turn is not None:
+                x += np.asarray(turn)[:, None] * (self.x @ DF.T)
+            self.x = x
+            self.P = F @ self.P @ F.T + Q
+            self.t = t
+        z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
+        self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
+        self.n += 1
+
+    # ------------------------------------------------------------------ results
+    @property
+    def forcing(self) -> np.ndarray:
+        """``f = ebar - u`` per run, (B, 2) [rad/s]."""
+        return self.x[:, :N] @ _C_F.T
+
+    @property
+    def forcing_cov(self) -> np.ndarray:
+        """Its covariance (2, 2), shared by the runs."""
+        return _C_F @ self.P[0, :N, :N] @ _C_F.T
+
+    def forcings(self):
+        """``(f1, f2, cov of f2 - f1)``: the previous position's forcing (refined) and this one's."""
+        S = np.zeros((2, self.n_state))
+        S[:, :N] = _C_F
+        S[:, N:] = -np.eye(2)
+        return self.x[:, N:], self.forcing, S @ self.P[0] @ S.T
+
+    def forcing_sum(self):
+        """``(f1 + f2) / 2`` (the systematic drift) and its covariance."""
+        S = np.zeros((2, self.n_state))
+        S[:, :N] = _C_F / 2
+        S[:, N:] = np.eye(2) / 2
+        return self.x @ S.T, S @ self.P[0] @ S.T
+
+    def steady_velocity(self) -> np.ndarray:
+        """The integrator outputs the loop settles to for the fitted forcing, (B, 2) [m/s]."""
+        c = self.x[:, 4:N].copy()
+        return (c @ self.M.T)[:, 2:4]
+
+
+def heading_from_forcing(f1: np.ndarray, f2: np.ndarray, cov: np.ndarray):
+    """Azimuth of position 1 from the two positions' forcings, and its variance.
+
+    ``f2 - f1 = 2 u`` (position 1's Earth rate), so ``chi1 = atan2(-(f2x - f1x), f2y - f1y)``
+    (the same as ``atan2(Vy1 - Vy2, Vx1 - Vx2)``); ``cov`` (2, 2) is the covariance of the
+    difference.
+    """
+    d = f2 - f1
+    chi1 = np.arctan2(-d[:, 0], d[:, 1])
+    r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
+    J = np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
+    var = np.einsum('bi,ij,bj->b', J, cov, J)
+    return chi1, var
+
+
+def velocity_heading_jacobian(v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
+    """``d chi1 / d (V1 - V2)`` of ``chi1 = atan2(Vy1 - Vy2, Vx1 - Vx2)``, (B, 2)."""
+    d = v1 - v2
+    r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
+    return np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
+
