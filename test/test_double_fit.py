@@ -1,0 +1,114 @@
+"""Double gyrocompassing with the fitted loop response: accuracy, honest sigma, missing samples.
+
+Statistical tests over a few hundred runs with random headings and swing phases (fixed
+seeds), asserted against the paper's 0.1 deg and against the estimator's own sigma
+(NEES inside its chi-square bounds); the 1000-run figures are in bench/bench_accuracy.py.
+"""
+import numpy as np
+import pytest
+
+from gyrocompass_ros.analysis import stats
+from gyrocompass_ros.analysis.accuracy import PhasedPlatform, double_study
+from gyrocompass_ros.core.double_fit import PositionFit, SwingTracker
+from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
+from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.platform import PlatformModel
+
+N_RUNS = 200
+
+
+@pytest.fixture(scope='module')
+def paper():
+    return double_study(n=N_RUNS, seed=1, modes=('fit', 'window'))
+
+
+def test_fit_meets_the_paper_in_15_minutes_and_its_sigma_is_honest(paper):
+    fit, window = paper['fit'].at(900.0), paper['window'].at(900.0)
+    lo, hi = stats.nees_bounds(N_RUNS)
+    assert fit['answered'] == 1.0
+    assert fit['p95_deg'] <= 0.1                          # the paper's claim, over random headings
+    assert lo <= fit['nees'] <= hi
+    assert window['p95_deg'] > 1.5 * fit['p95_deg']      # the window mean carries the transient
+    assert lo <= window['nees'] <= hi                     # ... and its sigma says how much
+
+
+@pytest.mark.parametrize('physics, knows', [
+    (dict(random_drift_sigma_deg_h=0.05), dict(random_drift_sigma_deg_h=0.05)),
+    (dict(swing_amplitude_deg=3.0), {}),
+    (dict(latitude_deg=30.0), dict(latitude_deg=30.0)),
+    (dict(latitude_deg=80.0), dict(latitude_deg=80.0)),
+    (dict(indexing_error_arcmin=10.0), dict(indexing_error_arcmin=10.0)),
+], ids=['drift0.05', 'swing3', 'lat30', 'lat80', 'index10'])
+def test_sigma_is_honest_off_the_paper_case(physics, knows):
+    """The sigma comes from the physics, not from factors fitted to the paper case."""
+    n = 150
+    s = double_study(PlatformParams(**physics), n=n, seed=2, **knows)['fit'].at(900.0)
+    lo, hi = stats.nees_bounds(n)
+    assert s['answered'] == 1.0 and lo <= s['nees'] <= hi, s
+
+
+def test_noise_free_fit_recovers_the_steady_state_closed_form():
+    """No noise, no random drift, no swing: the fit's forcing gives the steady V of eq. 1
+    (Vx -> R(u_eta - ey), Vy -> R(ex - u_xi)) long before the loop has settled."""
+    pp = PlatformParams(tilt_noise_rad=0.0, velocity_noise_m_s=0.0, random_drift_sigma_deg_h=0.0,
+                        swing_amplitude_deg=0.0, gimbal_noise_arcmin=0.0, accel_bias_g=0.0,
+                        drift_z_deg_h=0.0, vehicle_heading_deg=70.0)
+    model = PlatformModel(pp)
+    fit = PositionFit(AlignmentParams(random_drift_sigma_deg_h=0.0), 1)
+    for _ in range(400):                                # 200 s: the transient is still ~4 %
+        s = model.sample()
+        fit.update(s.t, s.tilt, s.velocity, None)
+        model.step()
+    steady = model.steady_velocity()
+    assert np.abs(steady[0] - model.sample().true_velocity[0]).max() > 1.0     # not settled yet
+    # to 1e-2 m/s (0.001 deg of heading): the tilt transient still couples into the azimuth
+    # (az' = u_eta ax - u_xi ay, ~4e-5 rad under tau), which the closed form leaves out
+    np.testing.assert_allclose(fit.steady_velocity(), steady, atol=1e-2)
+
+
+def test_swing_tracker_follows_the_platform_residual():
+    """The loop's motion integrated from the gimbal reading is the platform's swing residual."""
+    model = PlatformModel(PlatformParams(swing_amplitude_deg=3.0))
+    tr = SwingTracker(30.0, 1)
+    truth, got = [], []
+    for k in range(1200):
+        s = model.sample()
+        tr.update(0.5 if k else 0.0, s.gimbal_angle, 0.0)
+        truth.append(s.platform_azimuth[0])
+        got.append(tr.residual[0])
+        model.step()
+    truth = np.array(truth) - np.convolve(truth, np.ones(200) / 200, 'same')
+    got = np.array(got)
+    late = slice(400, 1000)
+    assert np.std(truth[late] - got[late]) < 0.05 * np.std(truth[late])
+
+
+def _run(p, runs, phases, keep):
+    """Feed the samples ``keep(t)`` selects; return the final heading error and sigma."""
+    model = PhasedPlatform(runs, phases)
+    est = make_estimator(p, len(runs), 'double')
+    for k in range(int(900 / 0.5) + 1):
+        s = model.sample()
+        if keep(s.t):
+            est.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+        if est.wants_index():
+            model.command_index()
+        model.step()
+    return est, wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading)
+
+
+def test_missing_samples_widen_sigma_but_do_not_mislead():
+    """A third of the samples lost at random (time from stamps): still within 3 sigma and
+    the paper's bound; a gap over a window gives no heading, and says why."""
+    rng = np.random.default_rng(3)
+    runs = [PlatformParams(vehicle_heading_deg=h, seed=i) for i, h in enumerate((10.0, 100.0, 200.0, 300.0))]
+    phases = rng.uniform(0, 2 * np.pi, 4)
+    drop = set(np.flatnonzero(rng.random(1801) < 0.33))
+    est, err = _run(AlignmentParams(method='double'), runs, phases, lambda t: round(t / 0.5) not in drop)
+    assert est.phase == 'done'
+    assert np.all(np.abs(err) <= 3 * est.azimuth_sigma) and np.all(np.abs(err) <= 0.1 * DEG)
+    # the last 25 s before the turn missing: position 1's window is too thin to trust
+    est, _ = _run(AlignmentParams(method='double', double_estimate='window'), runs, phases,
+                  lambda t: not 515.0 < t <= 540.0)
+    assert est.phase == 'failed' and 'window 1' in est.failure
+    assert np.all(np.isnan(est.platform_azimuth)) and np.all(est.azimuth_sigma >= np.pi)
