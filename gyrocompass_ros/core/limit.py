@@ -1,0 +1,188 @@
+"""The accuracy limit: the optimal linear filter's heading sigma for a turn schedule.
+
+A covariance analysis of the consistent model of eq. 2 (``core.kalman_model``: the same
+``state_matrix``, ``discretise``, ``rotation_derivative`` and ``measurement_noise`` as the
+Kalman estimators, no second model): the covariance of a Kalman filter matched to that
+model, fed every sample, propagated over a schedule of 180 deg turns (any list of
+turn times; each turn lasts ``turn_steps`` at the slew rate, alternately +180 and -180 deg
+as the platform turns).  No real filter on this model can have a smaller heading sigma;
+the ratio of an estimator's error to it says what is left to gain.
+
+States: the 10 of eq. 2, the accelerometer biases (a turn rotates the tilt but not the
+body-fixed bias; ``accel_bias``) and, with ``indexing``, one servo error ``delta_k`` per
+turn: after turn ``k`` the platform stands at its nominal angle ``+ delta_k`` while the
+angle sensor reads the nominal angle (as in ``core.platform``: the errors do not add up
+from turn to turn), with the uniform prior's variance ``bound^2 / 3``.  It enters the
+Earth rate in platform axes as the extra rotation ``(delta_k - delta_{k-1}) d rotation /
+d angle`` at the end of the turn, linearised about the nominal Earth rate, and the
+vehicle heading as ``- delta_k``.
+
+Assumptions (stated, since a limit is only as good as them): the platform's azimuth
+motion under its loop is known from the gimbal reading, so there is no azimuth-drift
+state and no random walk on the Earth rate; the priors are the Kalman estimators' (tilt
+and V within ten reading sigmas, Earth-rate components ``u_N``, drifts ``drift_prior``,
+biases ``accel_bias_prior``); the platform is level at the turns (the tilt's rotation
+adds no uncertainty).  The heading sigma does not depend on the heading (the two
+channels are alike), which the tests check.
+"""
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from . import kalman_batch as kb
+from . import kalman_model as km
+from .params import ARCMIN, DEG, EARTH_RATE, AlignmentParams
+from .platform import turn_steps
+
+
+def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R: np.ndarray,
+                 J: Callable[[int], np.ndarray], n_steps: int) -> np.ndarray:
+    """Sigma of ``J(k) x`` after each measurement of a Kalman filter, covariance only.
+
+    Parameters
+    ----------
+    P0 : (n, n) prior covariance at step 0 (measured at once).
+    step : ``k -> (F, Q, T)``: the transition from step ``k - 1`` to ``k`` and an event map
+        ``T`` applied after it (``P = T P T^T``; None for none).
+    H, R : measurement matrix (first states only, ``H = [I 0]``) and diagonal noise.
+    J : ``k -> (n,)`` the linear functional whose sigma is wanted at step ``k``.
+    n_steps : number of steps after step 0.
+
+    Returns
+    -------
+    ndarray (n_steps + 1,)
+    """
+    m = H.shape[0]
+    if not np.array_equal(H, np.eye(m, P0.shape[0])):
+        raise ValueError('filter_sigma takes measurements of the first states (H = [I 0])')
+    z = np.zeros((1, m))
+    x = np.zeros((1, P0.shape[0]))
+    P = P0[None].copy()
+    out = np.empty(n_steps + 1)
+    for k in range(n_steps + 1):
+        if k:
+            F, Q, T = step(k)
+            P = F @ P @ F.T + Q
+            if T is not None:
+                P = T @ P @ T.T
+        _, P = kb.update_direct(x, P, z, R)
+        j = J(k)
+        out[k] = np.sqrt(max(float(j @ P[0] @ j), 0.0))
+    return out
+
+
+def _embed(M: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros((n, n))
+    out[:M.shape[0], :M.shape[1]] = M
+    return out
+
+
+def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
+                  indexing: bool = True, accel_bias: bool = True, heading_deg: float = 0.0,
+                  cumulative: bool = False):
+    """The optimal filter's heading sigma vs time for turns starting at ``turn_times_s``.
+
+    Parameters
+    ----------
+    p : AlignmentParams
+        Latitude, loop gains, reading noise (``tilt_sigma_rad``, ``velocity_sigma_m_s``),
+        random drift, priors, slew rate, ``indexing_error_arcmin`` and the step.
+    turn_times_s : sequence of float
+        When each 180 deg turn starts [s] (rounded to the step); turns may not overlap.
+    duration_s : float, optional
+        End of the analysis (default ``p.duration_s``).
+    indexing : bool
+        Give each turn its servo error (uniform within ``indexing_error_arcmin``).
+    accel_bias : bool
+        Carry the accelerometer biases as states.
+    heading_deg : float
+        The nominal vehicle heading the indexing terms are linearised about.
+    cumulative : bool
+        Servo errors that add up (each turn is ``180 deg + delta_k`` from where the
+        platform stood, the sensor reading the nominal angle), instead of the simulated
+        platform's absolute ones (each position at its nominal angle ``+ delta_k``).
+
+    Returns
+    -------
+    t : ndarray (T,) [s]
+    sigma : ndarray (T,) [rad], the vehicle heading's sigma after the sample at ``t``.
+    """
+    h = p.step_s
+    duration_s = p.duration_s if duration_s is None else duration_s
+    n_steps = int(round(duration_s / h))
+    n_turn = turn_steps(p.slew_rate_deg_s, h)
+    starts = sorted(int(round(t / h)) for t in turn_times_s)
+    for a, b in zip(starts, starts[1:]):
+        if b < a + n_turn:
+            raise ValueError(f'turns at {a * h:g} s and {b * h:g} s overlap (a turn lasts {n_turn * h:g} s)')
+    if any(s < 0 for s in starts):
+        raise ValueError('turn times must be >= 0')
+    bound = p.indexing_error_arcmin * ARCMIN
+    use_delta = indexing and bound > 0
+    nb = km.N_BIAS_STATE if accel_bias else km.N_STATE
+    n = nb + (len(starts) if use_delta else 0)
+    rate = np.pi / (n_turn * h)
+    Qc = _embed(km.process_noise_density(p.replace(azimuth_drift_deg_h=0.0), nb), n)
+    trans = {}
+    for sign in (0, 1, -1):
+        A = _embed(km.state_matrix(p, 'consistent', sign * rate, accel_bias=accel_bias, n=nb), n)
+        trans[sign] = km.discretise(A, Qc, h)
+    D_u = km.rotation_derivative(p.k_n_m_s, km.N_STATE)[4:6, 4:6]
+    u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
+
+    # schedule: which turn (if any) each step belongs to, and the position after it
+    turn_of = np.full(n_steps + 1, -1)
+    for i, s in enumerate(starts):
+        turn_of[s + 1:min(s + n_turn, n_steps) + 1] = i
+    position = np.zeros(n_steps + 1, dtype=int)     # number of turns completed by step k
+    for s in starts:
+        position[s + n_turn:] += 1
+
+    def u_nominal(pos):
+        chi = heading_deg * DEG + np.pi * (pos % 2)
+        return np.array([-u_n * np.sin(chi), u_n * np.cos(chi)])
+
+    def step(k):
+        i = turn_of[k]
+        if i < 0:
+            F, Q = trans[0]
+            return F, Q, None
+        F, Q = trans[1 if i % 2 == 0 else -1]
+        T = None
+        if use_delta and k == starts[i] + n_turn:      # the end of turn i: its servo error
+            T = np.eye(n)
+            du = D_u @ u_nominal(i + 1)
+            T[4:6, nb + i] += du
+            if i > 0 and not cumulative:
+                T[4:6, nb + i - 1] -= du
+        return F, Q, T
+
+    def J(k):
+        pos = position[k]
+        u = u_nominal(pos)
+        j = np.zeros(n)
+        j[4:6] = np.array([-u[1], u[0]]) / u_n ** 2
+        if use_delta and pos > 0:
+            if cumulative:
+                j[nb:nb + pos] = -1.0
+            else:
+                j[nb + pos - 1] = -1.0
+        return j
+
+    drift = p.drift_prior_deg_h * DEG / 3600.0
+    gm = max(p.random_drift_sigma_deg_h * DEG / 3600.0, 1e-15)
+    sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
+    if accel_bias:
+        sd += [p.accel_bias_prior_g] * 2
+    if use_delta:
+        sd += [bound / np.sqrt(3.0)] * len(starts)
+    P0 = np.diag(np.square(sd))
+    sigma = filter_sigma(P0, step, km.measurement_matrix(n), km.measurement_noise(p), J, n_steps)
+    return np.arange(n_steps + 1) * h, sigma
+
+
+def sigma_at(t: np.ndarray, sigma: np.ndarray, t_s: float) -> float:
+    """``sigma`` at the sample nearest ``t_s``."""
+    return float(sigma[int(np.argmin(np.abs(t - t_s)))])

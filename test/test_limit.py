@@ -1,0 +1,72 @@
+"""The accuracy limit (covariance analysis of the consistent model): closed forms and monotonicity."""
+import numpy as np
+import pytest
+
+from gyrocompass_ros.core import limit
+from gyrocompass_ros.core.params import DEG, EARTH_RATE, AlignmentParams
+
+P = AlignmentParams()
+
+
+def test_filter_sigma_is_the_least_squares_line_fit():
+    """Two states (position, velocity), position measured: with a diffuse prior the filter's
+    sigma of the current position is the straight-line fit's, r (1/N + (t_N - t_mean)^2 / Stt)."""
+    h, r, n = 0.5, 0.3 ** 2, 200
+    F = np.array([[1.0, h], [0.0, 1.0]])
+    sig = limit.filter_sigma(np.diag([1e6, 1e6]), lambda k: (F, np.zeros((2, 2)), None),
+                             np.eye(1, 2), np.array([[r]]), lambda k: np.array([1.0, 0.0]), n)
+    for N in (10, 50, n + 1):
+        t = np.arange(N) * h
+        want = np.sqrt(r * (1 / N + (t[-1] - t.mean()) ** 2 / np.sum((t - t.mean()) ** 2)))
+        assert sig[N - 1] == pytest.approx(want, rel=1e-6)
+
+
+def test_one_position_is_the_east_drift_floor():
+    """Before the turn only f = ebar - u is seen: the heading's sigma is the prior's split,
+    d / sqrt(u_N^2 + d^2) rad for drift prior d and Earth-rate prior u_N."""
+    t, s = limit.heading_sigma(P, [600.0], duration_s=600.0)
+    u_n = EARTH_RATE * np.cos(P.latitude_deg * DEG)
+    d = P.drift_prior_deg_h * DEG / 3600
+    assert s[-1] == pytest.approx(d / np.hypot(u_n, d), rel=1e-4)
+
+
+def test_sigma_does_not_depend_on_the_heading():
+    a = limit.heading_sigma(P, [40.0, 300.0], duration_s=400.0)[1]
+    b = limit.heading_sigma(P, [40.0, 300.0], duration_s=400.0, heading_deg=137.0)[1]
+    np.testing.assert_allclose(a, b, rtol=1e-6)
+
+
+@pytest.mark.parametrize('indexing', [False, True])
+def test_sigma_never_grows_between_turns(indexing):
+    turns = [40.0, 200.0, 400.0]
+    t, s = limit.heading_sigma(P, turns, indexing=indexing)
+    n_turn = 18.0
+    inside = np.ones(t.size, bool)
+    for a in turns:
+        inside &= ~((t > a) & (t <= a + n_turn))
+    inside[1:] &= inside[:-1]
+    d = np.diff(s)[inside[1:]]
+    assert np.all(d <= 1e-12 * s[1:][inside[1:]])
+
+
+def test_more_turns_never_hurt_without_indexing_error():
+    """Without servo errors a turn only adds information: sigma at 15 min is non-increasing
+    in the number of turns (the schedule's prefix kept), 0.022 deg with one at 40 s."""
+    schedule = [40.0, 200.0, 400.0, 600.0]
+    final = [limit.heading_sigma(P, schedule[:k], indexing=False)[1][-1] for k in range(1, 5)]
+    assert np.all(np.diff(final) <= 0.0)
+    assert final[-1] < 0.5 * final[0]
+    assert 0.015 <= final[0] / DEG <= 0.03
+
+
+def test_indexing_error_costs_and_scales():
+    """Each turn's servo error adds uncertainty: more with a larger bound."""
+    s = [limit.heading_sigma(P.replace(indexing_error_arcmin=a), [40.0])[1][-1] for a in (0.0, 1.0, 3.5, 10.0)]
+    assert np.all(np.diff(s) > 0)
+    no = limit.heading_sigma(P, [40.0], indexing=False)[1][-1]
+    assert s[0] == pytest.approx(no)
+
+
+def test_overlapping_turns_are_refused():
+    with pytest.raises(ValueError, match='overlap'):
+        limit.heading_sigma(P, [40.0, 50.0])
