@@ -30,6 +30,8 @@ setup(
             'analyze = gyrocompass_ros.analysis.analyze:main',
             'observability = gyrocompass_ros.analysis.observability_cli:main',
             'montecarlo = gyrocompass_ros.analysis.montecarlo:main',
+            'limit = gyrocompass_ros.analysis.limit_cli:main',
+            'plan = gyrocompass_ros.analysis.plan_cli:main',
             'gyrocompass_demo = gyrocompass_ros.demo:main',
         ],
     },

@@ -38,7 +38,7 @@ from .platform import turn_steps
 
 
 def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R: np.ndarray,
-                 J: Callable[[int], np.ndarray], n_steps: int) -> np.ndarray:
+                 J: Callable[[int], np.ndarray], n_steps: int, stop=None) -> np.ndarray:
     """Sigma of ``J(k) x`` after each measurement of a Kalman filter, covariance only.
 
     Parameters
@@ -49,6 +49,7 @@ def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R:
     H, R : measurement matrix (first states only, ``H = [I 0]``) and diagonal noise.
     J : ``k -> (n,)`` the linear functional whose sigma is wanted at step ``k``.
     n_steps : number of steps after step 0.
+    stop : ``(k, sigma) -> bool``, optional: end early (the result is then shorter).
 
     Returns
     -------
@@ -70,6 +71,8 @@ def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R:
         _, P = kb.update_direct(x, P, z, R)
         j = J(k)
         out[k] = np.sqrt(max(float(j @ P[0] @ j), 0.0))
+        if stop is not None and stop(k, out[k]):
+            return out[:k + 1]
     return out
 
 
@@ -81,7 +84,7 @@ def _embed(M: np.ndarray, n: int) -> np.ndarray:
 
 def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
                   indexing: bool = True, accel_bias: bool = True, heading_deg: float = 0.0,
-                  cumulative: bool = False):
+                  cumulative: bool = False, stop_below: float | None = None):
     """The optimal filter's heading sigma vs time for turns starting at ``turn_times_s``.
 
     Parameters
@@ -103,6 +106,9 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         Servo errors that add up (each turn is ``180 deg + delta_k`` from where the
         platform stood, the sensor reading the nominal angle), instead of the simulated
         platform's absolute ones (each position at its nominal angle ``+ delta_k``).
+    stop_below : float, optional
+        Stop once the last turn is over and sigma is at or below this [rad] (sigma
+        cannot grow after it); the arrays then end there.
 
     Returns
     -------
@@ -179,8 +185,10 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     if use_delta:
         sd += [bound / np.sqrt(3.0)] * len(starts)
     P0 = np.diag(np.square(sd))
-    sigma = filter_sigma(P0, step, km.measurement_matrix(n), km.measurement_noise(p), J, n_steps)
-    return np.arange(n_steps + 1) * h, sigma
+    after = (starts[-1] + n_turn) if starts else 0
+    stop = None if stop_below is None else (lambda k, s: k >= after and s <= stop_below)
+    sigma = filter_sigma(P0, step, km.measurement_matrix(n), km.measurement_noise(p), J, n_steps, stop)
+    return np.arange(sigma.size) * h, sigma
 
 
 def sigma_at(t: np.ndarray, sigma: np.ndarray, t_s: float) -> float:

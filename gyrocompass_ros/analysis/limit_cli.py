@@ -1,0 +1,83 @@
+"""``limit``: the optimal linear filter's heading sigma vs time for turn schedules.
+
+    limit                                   # the paper case: one turn at 40 s, and four
+    limit --turns 40 --turns 40,200,400,600 --indexing-error-arcmin 1
+    limit --params-file config/paper.yaml --latitude-deg 80 --times 60,120,300,900
+
+Prints, per schedule, sigma (and the p95 of a Gaussian error, 1.96 sigma) at the given
+times, with and without the turns' servo errors (``core.limit``).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+import numpy as np
+
+from ..core import limit
+from ..core.params import DEG, AlignmentParams, ParameterError, load_yaml, subset
+
+P95 = 1.96          # p95 of |error| for a Gaussian error of sigma 1
+GRADE = {            # CLI option -> AlignmentParams field (the sensor grade)
+    'latitude_deg': 'latitude_deg', 'random_drift_deg_h': 'random_drift_sigma_deg_h',
+    'random_drift_mu_per_s': 'random_drift_mu_per_s', 'tilt_noise_rad': 'tilt_sigma_rad',
+    'velocity_noise_m_s': 'velocity_sigma_m_s', 'indexing_error_arcmin': 'indexing_error_arcmin',
+    'slew_rate_deg_s': 'slew_rate_deg_s',
+}
+
+
+def add_grade_options(ap: argparse.ArgumentParser) -> None:
+    """Options shared with ``plan``: a params file and the sensor grade on top of it."""
+    ap.add_argument('--params-file', help='ROS params YAML (default: the paper case)')
+    for opt in GRADE:
+        ap.add_argument('--' + opt.replace('_', '-'), type=float, default=None,
+                        help=f'overrides {GRADE[opt]}')
+    ap.add_argument('--no-accel-bias', action='store_true', help='accelerometer biases known (not states)')
+    ap.add_argument('--cumulative', action='store_true',
+                    help='servo errors add up from turn to turn (default: each position at nominal + its own)')
+
+
+def params_from(args) -> AlignmentParams:
+    values = load_yaml(args.params_file) if args.params_file else {}
+    p = subset(AlignmentParams, values)
+    changes = {field: getattr(args, opt) for opt, field in GRADE.items() if getattr(args, opt) is not None}
+    return p.replace(**changes)
+
+
+def parse_turns(text: str) -> list[float]:
+    return [float(v) for v in text.split(',') if v.strip()]
+
+
+def table(p: AlignmentParams, schedules, times, accel_bias=True, cumulative=False) -> str:
+    head = f"{'turns [s]':28s}" + ''.join(f'{t:>9g}s' for t in times)
+    lines = [f'heading sigma [deg] of the optimal linear filter (p95 ~ {P95} sigma); '
+             f"latitude {p.latitude_deg:g} deg, random drift {p.random_drift_sigma_deg_h:g} deg/h, "
+             f"indexing error {p.indexing_error_arcmin:g}'", head]
+    for sched in schedules:
+        for indexing in (False, True):
+            t, s = limit.heading_sigma(p, sched, duration_s=max(times), indexing=indexing,
+                                       accel_bias=accel_bias, cumulative=cumulative)
+            name = (','.join(f'{v:g}' for v in sched) or 'none') + (' +indexing' if indexing else '')
+            lines.append(f'{name:28s}' + ''.join(f'{limit.sigma_at(t, s, x) / DEG:10.4f}' for x in times))
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='limit', description=__doc__.splitlines()[0])
+    ap.add_argument('--turns', action='append', help='comma-separated turn start times [s] (repeatable)')
+    ap.add_argument('--times', default='60,120,300,600,900', help='report times [s]')
+    add_grade_options(ap)
+    args = ap.parse_args(argv)
+    try:
+        p = params_from(args)
+        schedules = [parse_turns(s) for s in (args.turns or ['40', '40,200,400,600'])]
+        times = parse_turns(args.times)
+        print(table(p, schedules, times, not args.no_accel_bias, args.cumulative))
+    except (OSError, ParameterError, ValueError) as err:
+        print(f'limit: {err}', file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
