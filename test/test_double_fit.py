@@ -112,3 +112,14 @@ def test_missing_samples_widen_sigma_but_do_not_mislead():
                   lambda t: not 515.0 < t <= 540.0)
     assert est.phase == 'failed' and 'window 1' in est.failure
     assert np.all(np.isnan(est.platform_azimuth)) and np.all(est.azimuth_sigma >= np.pi)
+
+
+@pytest.mark.parametrize('mode', ['window', 'fit'])
+def test_an_early_turn_never_gives_a_confident_wrong_heading(mode):
+    """A turn at 120 s: the window mean is still full of the levelling transient (errors of
+    tens of degrees) and must say so; the fit answers well.  No |error| > 4 sigma in either."""
+    s = double_study(n=50, seed=5, modes=(mode,), position1_time_s=120.0, position2_time_s=700.0)[mode]
+    e, sig = np.abs(s.error[-1]), s.sigma[-1]
+    assert np.all(e <= 4 * sig)
+    if mode == 'fit':
+        assert np.percentile(e, 95) <= 0.1 * DEG

@@ -242,10 +242,14 @@ class PositionFit:
         S[:, N:] = np.eye(2) / 2
         return self.x @ S.T, S @ self.P[0] @ S.T
 
-    def steady_velocity(self) -> np.ndarray:
-        """The integrator outputs the loop settles to for the fitted forcing, (B, 2) [m/s]."""
-        c = self.x[:, 4:N].copy()
-        return (c @ self.M.T)[:, 2:4]
+    def steady_velocity(self, forcing: np.ndarray | None = None) -> np.ndarray:
+        """The integrator outputs the loop settles to for the fitted (or a given) forcing, (B, 2) [m/s].
+
+        ``u`` and ``ebar`` enter the loop only through ``f = ebar - u``, so the steady
+        state is ``M_ebar f``.
+        """
+        f = self.forcing if forcing is None else forcing
+        return f @ self.M[2:4, 2:4].T
 
 
 def heading_from_forcing(f1: np.ndarray, f2: np.ndarray, cov: np.ndarray):

@@ -35,6 +35,7 @@ from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
 _LOOP_MEAN_S = 100.0      # two-position: the azimuth loop's mean rate is taken over this
+_LINEAR_SIGMA = 0.2       # double: a sigma [rad] past which its linearisation is not trusted
 
 
 def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:
@@ -357,8 +358,12 @@ class DoubleGyrocompass(Estimator):
             chi1 = np.arctan2(v1[:, 1] - v2[:, 1], v1[:, 0] - v2[:, 0])
             # the transient the fits say is left in the windows, and the fits' own doubt
             b2 = v2 - self.fit2.steady_velocity()
+            self._v1_transient = v1 - self.fit2.steady_velocity(f1)     # f1 refined across the turn
             Jv = _df.velocity_heading_jacobian(v1, v2)
-            transient = np.abs(np.sum(Jv * (self._v1_transient - b2), axis=1))
+            db = self._v1_transient - b2
+            # the part along 2u moves the heading too once it is large (atan2 is not linear)
+            transient = np.maximum(np.abs(np.sum(Jv * db, axis=1)),
+                                   np.sum(db ** 2, axis=1) / np.maximum(np.sum((v1 - v2) ** 2, axis=1), 1e-30))
             sem = np.hypot(self.w1.sem, self.w2.sem)
             noise = np.sqrt(np.sum((Jv * sem) ** 2, axis=1))
             var = transient ** 2 + var_fit + noise ** 2
@@ -371,7 +376,11 @@ class DoubleGyrocompass(Estimator):
         self.terms.update(index=np.full(self.B, index), swing=swing, azimuth_drift=np.full(self.B, azd))
         self.platform_azimuth = wrap_pi(chi1 + np.pi + now)          # now in position 2
         self.drift = drift
-        self.azimuth_sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd ** 2)
+        sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd ** 2)
+        # the linearised sigma holds only while the doubt is small beside 2u: past a fifth
+        # of it (a window still full of transient, a fit not yet converged) the heading is
+        # published as unknown rather than with a confident sigma
+        self.azimuth_sigma = np.where(np.isfinite(sigma) & (sigma < _LINEAR_SIGMA), sigma, UNALIGNED_SIGMA)
         self.drift_sigma = np.sqrt(np.broadcast_to(dvar, (self.B, 2)))
         self._mark_aligned()
         self.phase = 'done'
