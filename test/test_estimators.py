@@ -43,12 +43,12 @@ def test_double_gyrocompassing_paper_case(traces):
     """Heading from the difference, drifts from the half-sums (channels per eq. 1)."""
     tr, truth = traces['double']
     err = np.abs(tr.error[-1]) / DEG
-    # the 2 deg initial tilt's levelling transient is not fully gone at 540 s with the
-    # paper's gains (decay 0.0157 1/s): 0.16 deg at course 0/30, 0.02 deg elsewhere
-    assert np.all(err <= 0.2)
-    assert np.all(err[2:] <= 0.1)
+    # the levelling transient (not gone at 540 s with the paper's gains) is fitted, not
+    # averaged: every course within the paper's 0.1 deg, and within 3 sigma
+    assert np.all(err <= 0.1)
+    assert np.all(np.abs(tr.error[-1]) <= 3 * tr.sigma[-1])
     drift_err = np.abs(tr.drift[-1] - truth.drift[-1][:, :2]) / (DEG / 3600.0)
-    assert np.all(drift_err <= 0.05)                     # deg/h, of 3 deg/h
+    assert np.all(drift_err <= 0.02)                     # deg/h, of 3 deg/h
     assert tr.t[-1] <= 900.0
 
 

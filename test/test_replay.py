@@ -64,14 +64,17 @@ class HeadingLog(Node):
 def test_player_into_alignment_reproduces_offline_and_live(ros_context, executor, private_ns,
                                                            bag, method):
     streams = read_streams(BAGS / bag)
-    results = {r.label: r for r in analyze.run_methods(streams, AlignmentParams(), [method])}
+    # the double bag was recorded when the node ran the paper's window mean
+    extra = {'double_estimate': 'window'} if method == 'double' else {}
+    results = {r.label: r for r in analyze.run_methods(streams, AlignmentParams(**extra), [method])}
     offline, live = results[method].trace, results[analyze.LIVE_LABEL].trace
 
     ns = private_ns['namespace']
     remaps = [x for topic in REPLAYED for x in ('-r', f'{topic}:={ns}{topic}')]
     log = HeadingLog(ros_context, private_ns)
     alignment = AlignmentNode(context=ros_context, **private_ns, parameter_overrides=[
-        Parameter('use_sim_time', value=True), Parameter('method', value=method)])
+        Parameter('use_sim_time', value=True), Parameter('method', value=method)]
+        + [Parameter(k, value=v) for k, v in extra.items()])
     # the alignment's three sensor subscriptions and its /clock subscription
     player = Player(context=ros_context, cli_args=['--ros-args', *remaps], parameter_overrides=[
         Parameter('bag', value=str(BAGS / bag)), Parameter('rate', value=RATE),
@@ -98,6 +101,7 @@ def test_player_into_alignment_reproduces_offline_and_live(ros_context, executor
         diff = np.abs(np.angle(np.exp(1j * (replayed - ref))))
         assert diff.max() <= TOLERANCE_RAD, f'{name}: {np.degrees(diff.max()):.2e} deg apart'
     assert len(stamps) >= np.isfinite(offline.heading[:, 0]).sum() - 2      # latched, depth 1
-    assert math.isclose(alignment.estimator.time_aligned, offline.time_aligned, abs_tol=1e-9)
+    got, want = alignment.estimator.time_aligned, offline.time_aligned      # None: never aligned
+    assert (got is None and want is None) or math.isclose(got, want, abs_tol=1e-9)
     assert abs(math.remainder(alignment.heading - offline.heading[-1, 0], 2 * math.pi)) <= TOLERANCE_RAD
 

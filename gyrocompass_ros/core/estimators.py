@@ -141,38 +141,21 @@ class Estimator:
 
 
 class _WindowMean:
-    """Running mean of V over a time window, per run, with its trend.
-
-    The trend tells how far the levelling loop still is from steady state: a decaying
-    oscillation of amplitude ``E`` changes at most at ``E omega_n``, so
-    ``|dV/dt| / omega_n`` is the residual transient the mean still carries.
-    """
+    """Running mean of V over a time window, per run, with its standard error."""
 
     def __init__(self, batch):
         self.n = 0
-        self.t = self.t2 = 0.0
         self.v = np.zeros((batch, 2))
         self.v2 = np.zeros((batch, 2))
-        self.tv = np.zeros((batch, 2))
 
     def add(self, t, velocity):
         self.n += 1
-        self.t += t
-        self.t2 += t * t
         self.v += velocity
         self.v2 += velocity ** 2
-        self.tv += t * velocity
 
     @property
     def mean(self):
         return self.v / max(self.n, 1)
-
-    @property
-    def slope(self):
-        """Least-squares dV/dt over the window, (B, 2)."""
-        n = max(self.n, 2)
-        var_t = self.t2 / n - (self.t / n) ** 2
-        return (self.tv / n - (self.t / n) * (self.v / n)) / max(var_t, 1e-12)
 
     @property
     def sem(self):
