@@ -8,13 +8,15 @@ horizontal drift estimates.  The vehicle heading follows from the gimbal reading
 
 * :class:`SingleGyrocompass` -- ``chi = atan2(Vy, Vx)``, for comparison; biased by
   the east drift (``~ e_E / (u cos lat)``).
-* :class:`DoubleGyrocompass` -- the paper's two-position method: settle, average ``V``
-  over a window, turn 180 deg, settle, average, then ``chi = atan2(Vy1 - Vy2,
-  Vx1 - Vx2)`` and the drifts from the half-sums, with the channel assignment that
-  follows from eq. 1: ``ebar_x = (Vy1 + Vy2) / 2R``, ``ebar_y = -(Vx1 + Vx2) / 2R``
-  (the paper swaps them).  The azimuth drift needs no compensation here: the platform
-  is held to the vehicle by the angle sensor (see ``core.platform``), which bounds
-  the azimuth drift's effect to ``ez tau``; the limit is half the indexing error.
+* :class:`DoubleGyrocompass` -- the paper's two-position method: a position, a 180 deg
+  turn, a second position, then ``chi = atan2(Vy1 - Vy2, Vx1 - Vx2)`` from each
+  position's steady integrator output and the drifts from the half-sums, with the
+  channel assignment that follows from eq. 1: ``ebar_x = (Vy1 + Vy2) / 2R``,
+  ``ebar_y = -(Vx1 + Vx2) / 2R`` (the paper swaps them).  The steady output is fitted
+  with the levelling loop's known response (``core.double_fit``, default) or, as in the
+  paper, averaged over a window.  The azimuth drift needs no compensation: the platform
+  is held to the vehicle by the angle sensor (see ``core.platform``), which bounds its
+  effect to ``ez tau``; the limits are half the indexing error and the random drift.
 * :class:`KalmanEstimator` -- the 10-state filter of eq. 2 (``core.kalman_model``),
   variant ``consistent`` or ``paper``; with ``two_position=True`` it runs through a
   180 deg turn with the turn in the model, which makes every state observable.
