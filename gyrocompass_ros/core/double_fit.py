@@ -80,11 +80,17 @@ class SwingTracker:
         return self.theta - self.theta_mean
 
     def leakage(self) -> np.ndarray:
-        """Error of ``residual`` from the slow mean's lag, ``rms / (omega SWING_MEAN_S)``, and its start [rad]."""
+        """Error of ``residual`` [rad]: what the two slow means leak of the swing and their start.
+
+        A first-order mean over ``T`` passes a swing of frequency ``omega`` with
+        ``1 / (omega T)`` of its amplitude; the rate's mean leaks that into the integral
+        and the integral's mean once more, so ``2 rms / (omega T)`` (``omega`` from the
+        RMS of the rate over that of the residual); the start decays as ``exp(-t / T)``.
+        """
         rms = np.sqrt(self.mean_square)
         omega = np.sqrt(self.rate_square) / np.maximum(rms, 1e-12)
         settle = np.exp(-self.time / SWING_MEAN_S)
-        return rms * np.hypot(1.0 / np.maximum(omega * SWING_MEAN_S, 1.0), settle)
+        return rms * np.hypot(2.0 / np.maximum(omega * SWING_MEAN_S, 1.0), settle)
 
     def update(self, dt: float, gimbal_angle, command: float) -> np.ndarray:
         """Take a reading ``dt`` after the previous one; return the platform's turn over it [rad].
