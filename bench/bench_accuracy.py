@@ -89,7 +89,8 @@ def plot(res, limits, path: Path) -> Path:
         marker = 'o' if np.isfinite(e['rms']).sum() < 10 else None
         ax.semilogy(st.t, e['p95'] / DEG, '-', color=c, marker=marker, label=f'{label}: p95')
         ax.semilogy(st.t, e['rms'] / DEG, ':', color=c, marker=marker, label=f'{label}: RMS')
-    for label, sched, c in (('double fit', 'turn at 540 s', 'tab:purple'), ('kalman_two_position', 'turn at 40 s', 'k')):
+    for label, sched, c in (('double fit', 'turn at 540 s', 'tab:purple'),
+                            ('kalman_two_position', 'turn at 40 s', 'k')):
         t, s = limits[label][True]
         ax.semilogy(t, P95 * s / DEG, '--', color=c, lw=1,
                     label=f'limit, {sched}: 1.96 sigma (indexing error included)')

@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import sys
 
-import numpy as np
 
 from ..core import limit
 from ..core.params import DEG, AlignmentParams, ParameterError, load_yaml, subset

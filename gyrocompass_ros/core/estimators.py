@@ -319,7 +319,8 @@ class DoubleGyrocompass(Estimator):
         if tau > 0:
             return ez * tau
         if self.mode == 'window':
-            centre = 0.5 * ((self.turn_started - self.p.window_s / 2) + (self.turn_ended + self.p.position2_time_s - self.p.window_s / 2))
+            half = self.p.window_s / 2
+            centre = 0.5 * ((self.turn_started - half) + (self.turn_ended + self.p.position2_time_s - half))
         else:
             centre = 0.5 * (self.turn_started / 2 + (self.turn_ended + self.elapsed) / 2)
         return ez * max(self.elapsed - centre, 0.0)
