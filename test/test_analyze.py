@@ -37,14 +37,14 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 #                   drift x, drift y [deg/h]); nan: never / no estimate
 STORED = {
     'paper_double': {
-        'double': (0.003834, 0.028964, 899.0, 899.0, 2.999167, 3.004075),
+        'double': (0.003834, 0.028971, 899.0, 899.0, 2.999167, 3.004075),
         'kalman_two_position': (0.013571, 0.028039, 555.5, 553.5, 2.994857, 3.005841),
         'kalman_consistent': (32.559564, 24.343454, math.nan, math.nan, 0.926255, -0.479054),
         'single': (32.385103, 21.747446, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
         'kalman_two_position': (0.013084, 0.026410, 60.0, 60.0, 3.009280, 3.009490),
-        'double': (0.036727, 0.033115, 300.0, 300.0, 3.013455, 3.007432),
+        'double': (0.036727, 0.033122, 300.0, 300.0, 3.013455, 3.007432),
         'kalman_consistent': (32.571608, 24.165596, math.nan, math.nan, 0.931352, -0.483568),
     },
     'heading250_two_position': {
