@@ -264,6 +264,7 @@ class PlatformParams(Schema):
 
 METHODS = ('double', 'kalman', 'kalman_two_position', 'single')
 KALMAN_VARIANTS = ('consistent', 'paper')
+DOUBLE_ESTIMATES = ('fit', 'window')
 
 
 @dataclass(frozen=True)
@@ -334,6 +335,10 @@ class AlignmentParams(Schema):
     max_gap_s: float = param(10.0, 's', 'a gap between samples longer than this restarts the alignment '
                              '(shorter ones are bridged by the model, with the unseen motion as noise)',
                              min=0.0, min_open=True, max=3600.0)
+    double_estimate: str = param('fit', '', "double: each position's steady integrator output from 'fit' "
+                                 "(the levelling loop's known response fitted to the whole position, swing "
+                                 "compensated; default) or 'window' (the paper's mean over the last window_s)",
+                                 choices=DOUBLE_ESTIMATES, read_only=True)
 
     @property
     def tilt_sigma(self) -> float:
