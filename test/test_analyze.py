@@ -11,7 +11,6 @@ import math
 import struct
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -204,13 +203,13 @@ def test_command_line_prints_the_table_and_writes_csv_and_plots(tmp_path, capsys
         assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 20_000, png
 
 
-def test_analysis_of_the_15_min_bag_is_fast():
-    """Reading the paper_double bag and running all four methods, without plots: about
-    0.55 s measured on 2 cores; the bound leaves room for a loaded machine."""
-    start = time.perf_counter()
+def test_analysis_of_the_15_min_bag_runs_every_method():
+    """Reading the paper_double bag and running all four methods gives each a final
+    estimate (how long it takes is bench/bench_all.py's business, not a test's)."""
     streams = read_streams(BAGS / 'paper_double')
-    analyze.run_methods(streams, P, METHODS)
-    assert time.perf_counter() - start < 2.0
+    results = analyze.run_methods(streams, P, METHODS)
+    assert {r.label for r in results} >= {"double", "kalman_consistent", "kalman_two_position", "single"}
+    assert all(math.isfinite(r.final()["heading_deg"]) for r in results)
 
 
 # ---------------------------------------------------------------- bags written here

@@ -27,9 +27,9 @@ from ..bag import BagError, BagReader
 from ..core.estimators import Estimator, is_turning, wrap_pi
 from ..core.params import DEG, AlignmentParams, ParameterError
 from ..core.procedure import Trace
+from ..core.readings import InputGate, gimbal_values
 from ..core.rep103 import quaternion_to_heading
 
-GIMBAL_JOINT = 'azimuth'
 # role -> (topic name suffix, message type); topics match with or without a namespace
 SENSORS = {
     'tilt': ('platform/tilt', 'geometry_msgs/msg/Vector3Stamped'),
@@ -186,18 +186,18 @@ def _values(role: str, msg):
         q = msg.orientation
         heading = float(quaternion_to_heading((q.x, q.y, q.z, q.w)))
         return (heading,) if role == 'truth_heading' else (heading, math.sqrt(msg.orientation_covariance[8]))
-    names = list(msg.name)
-    if names and GIMBAL_JOINT not in names:
-        return None
-    i = names.index(GIMBAL_JOINT) if names else 0
-    if i >= len(msg.position) or i >= len(msg.velocity):
-        return None
-    return float(msg.position[i]), float(msg.velocity[i])
+    return gimbal_values(msg.name, msg.position, msg.velocity)
 
 
 def read_streams(path, namespace: str | None = None,
-                 progress: Callable[[int, int], None] | None = None) -> BagStreams:
+                 progress: Callable[[int, int], None] | None = None,
+                 params: AlignmentParams | None = None) -> BagStreams:
     """Read the alignment inputs (and the truth, if recorded) from a bag.
+
+    The sensor messages go, in the order they were recorded, through the same input
+    gate as the alignment node's (:class:`~gyrocompass_ros.core.readings.InputGate`:
+    checks, plausibility bounds from ``params``, frame, duplicates, order, matching by
+    stamp), so a faulty bag gives the samples the node would have been fed.
 
     Parameters
     ----------
@@ -207,6 +207,8 @@ def read_streams(path, namespace: str | None = None,
         Use the topics of this namespace (needed when the bag holds several).
     progress : callable, optional
         ``progress(messages_read, messages_total)``, called after every message.
+    params : AlignmentParams, optional
+        For the gate's plausibility bounds (the defaults otherwise).
 
     Returns
     -------
@@ -224,38 +226,47 @@ def read_streams(path, namespace: str | None = None,
             raise BagError(f'{path}: {exc}') from None
         role_of = {topic: role for role, topic in topics.items()}
         total = sum(reader.topics[t].message_count for t in role_of)
-        rows = {role: {} for role in topics}
+        rows = {role: {} for role in topics if role not in SENSORS}
+        samples = {}
+        gate = InputGate(params or AlignmentParams())
         last = dict.fromkeys(topics, -1)
         ended = set()                          # roles whose stamps went backwards once
-        ignored = rejected = 0
+        ignored = malformed = 0
         messages = reader.decoded_messages(role_of)
         for n, (topic, _, _, msg) in enumerate(messages, 1):
             role = role_of[topic]
             stamp = _stamp(msg)
-            if role in ended or stamp <= last[role]:
+            if role in ended or stamp < last[role] or (role not in SENSORS and stamp == last[role]):
                 ended.add(role)                # the first run of this topic is over
                 ignored += 1
-            elif (values := _values(role, msg)) is None or not np.all(np.isfinite(values)):
-                rejected += role in SENSORS    # the alignment node rejects these too
-            else:
+            elif (values := _values(role, msg)) is None:
+                malformed += role in SENSORS   # the alignment node rejects these too
+            elif role in SENSORS:
+                last[role] = max(last[role], stamp)
+                readings = gate.offer(role, stamp, msg.header.frame_id, values)
+                if readings is not None:
+                    samples[readings.stamp_ns] = readings
+            elif np.all(np.isfinite(values)):
                 rows[role][stamp] = values
                 last[role] = stamp
             if progress is not None:
                 progress(n, total)
-    stamps = sorted(set(rows['tilt']) & set(rows['velocity']) & set(rows['gimbal']))
+    stamps = sorted(samples)
     if not stamps:
         raise BagError(f'{path}: no sample with tilt, velocity and gimbal at the same header stamp')
-    unmatched = sum(len(rows[r]) for r in SENSORS) - 3 * len(stamps)
+    unmatched = gate.unmatched + gate.pending
+    rejected = sum(gate.rejected.values()) + malformed
 
     def column(role, width, fill=math.nan):
         table = rows[role]
         return np.array([table.get(s, (fill,) * width) for s in stamps], dtype=float)
 
-    gimbal = column('gimbal', 2)
     return BagStreams(
         path=Path(path), topics=topics, stamp_ns=np.array(stamps, dtype=np.int64),
-        tilt=column('tilt', 2), velocity=column('velocity', 2),
-        gimbal_angle=gimbal[:, 0], gimbal_rate=gimbal[:, 1],
+        tilt=np.array([samples[s].tilt[0] for s in stamps]),
+        velocity=np.array([samples[s].velocity[0] for s in stamps]),
+        gimbal_angle=np.array([samples[s].gimbal_angle[0] for s in stamps]),
+        gimbal_rate=np.array([samples[s].gimbal_rate[0] for s in stamps]),
         truth_heading=column('truth_heading', 1)[:, 0] if 'truth_heading' in rows else None,
         truth_drift=column('truth_drift', 3) if 'truth_drift' in rows else None,
         live_heading=column('live_heading', 2) if 'live_heading' in rows else None,

@@ -27,6 +27,7 @@ over a run axis); run ``i`` of a batch is the single run with the same readings.
 from __future__ import annotations
 
 from collections import Counter
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -42,6 +43,17 @@ from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
 _LINEAR_SIGMA = 0.2       # double: a sigma [rad] past which its linearisation is not trusted
+
+
+@lru_cache(maxsize=None)
+def _nis_bound(confidence: float, dof: int) -> float:
+    """Upper bound of a chi-square variable with ``dof`` degrees of freedom, over ``dof``."""
+    return float(chi2.ppf(confidence, dof) / dof)
+
+
+def _median(a) -> float:
+    a = np.asarray(a, float)
+    return float(a.flat[0]) if a.size == 1 else float(np.median(a))
 
 
 def is_turning(gimbal_rate, slew_rate_deg_s: float) -> np.ndarray:
@@ -183,7 +195,7 @@ class Estimator:
         self._turn_t_last = t
         rate = np.asarray(gimbal_rate, float)
         if self.position is None:
-            angle = 0.0 if gimbal_angle is None else float(np.median(gimbal_angle))
+            angle = 0.0 if gimbal_angle is None else _median(gimbal_angle)
             self.position = float(np.round(angle / np.pi) * np.pi)
             self.command = self.command_prev = self.position
         if t_prev is None:
@@ -198,7 +210,7 @@ class Estimator:
             if t - t_prev > 1.5 * self.p.step_s:
                 unknown = True
                 if gimbal_angle is not None:
-                    done = abs(float(np.median(wrap_pi(np.asarray(gimbal_angle) - self.position))))
+                    done = abs(_median(wrap_pi(np.asarray(gimbal_angle) - self.position)))
                     t_start = min(max(t - done / (np.pi / self.turn_duration), t_prev), t)
             self._turn_t0 = t_start
             self._turn_sign = float(np.sign(np.mean(rate)))
@@ -214,7 +226,7 @@ class Estimator:
             ended = True
         self.command_prev, self.command = c0, c1
         lost = (not self.turning and gimbal_angle is not None
-                and abs(float(np.median(wrap_pi(np.asarray(gimbal_angle) - c1)))) > np.pi / 2)
+                and abs(_median(wrap_pi(np.asarray(gimbal_angle) - c1))) > np.pi / 2)
         return TurnStep(c1 - c0, abs(c1 - c0) / np.pi, started, ended, unknown, lost)
 
     def _mark_aligned(self) -> None:
@@ -690,7 +702,7 @@ class KalmanEstimator(Estimator):
         if n < self.window // 2:
             return
         dof = km.N_MEAS * n
-        bound = chi2.ppf(self._MONITOR_CONFIDENCE, dof) / dof
+        bound = _nis_bound(self._MONITOR_CONFIDENCE, dof)
         ratio = self._nis_window.sum(axis=0) / dof
         rejected_share = self._rej_window.sum(axis=0) / dof
         bad = (ratio > bound) | (rejected_share > 0.05)
