@@ -348,12 +348,19 @@ restart, node options at once."""
     def _feed(self, r: Readings) -> None:
         """Feed one complete sample to the estimator and publish what it gives."""
         before = (self.phase, self.result)
-        gaps = self.gate.gaps
         restarts = self.estimator.restarts
+        gated = self.rejected['innovation']
         r.feed(self.estimator)
+        if self.rejected['innovation'] != gated:
+            self._degraded_at = r.t
+            n = self.rejected['innovation']
+            if gated == 0 or n // 100 != gated // 100:
+                self.get_logger().warning(f'measurement rejected by the innovation gate at t = {r.t:.1f} s '
+                                          f'(beyond {self.params.innovation_gate:g} sigma); {n} so far')
         self.samples += 1
         self.last_stamp_s = r.t
-        if self.gate.gaps != gaps:
+        if self.gate.gaps != self._counts_seen:            # the gate saw a gap before this sample
+            self._counts_seen = self.gate.gaps
             self._degraded_at = r.t
             self.get_logger().warning(f'{self.gate.missing} samples missing so far ({self.gate.gaps} gaps); '
                                       f'the estimator propagates over the gap')
