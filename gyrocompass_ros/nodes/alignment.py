@@ -191,6 +191,7 @@ restart, node options at once."""
         self.gate = InputGate(self.params, frame_id=self.options.sensor_frame_id,
                               max_future_s=self.options.max_future_s if self.use_sim_time else None)
         self.restarts = 0
+        self.last_restart = ''                  # the estimator's last restart and its reason
         self._degraded_at = -math.inf          # stamp of the last gap or rejection [s]
         self._counts_seen = 0
         self._alive_wall = dict.fromkeys(SENSOR_TOPICS, self._wall_s())
@@ -365,7 +366,10 @@ restart, node options at once."""
             self.get_logger().warning(f'{self.gate.missing} samples missing so far ({self.gate.gaps} gaps); '
                                       f'the estimator propagates over the gap')
         for event in self.estimator.events:
-            self.get_logger().warning(f'alignment {event}')
+            # a lost estimate is an error; a gap or an inconsistency restarts by design
+            log = self.get_logger().error if 'not finite' in event else self.get_logger().warning
+            log(f'alignment {event}')
+            self.last_restart = event
         self.estimator.events.clear()
         if self.estimator.restarts != restarts:
             self.restarts += 1
@@ -599,6 +603,7 @@ restart, node options at once."""
             'missing_samples': str(self.gate.missing),
             'consistent': 'no' if self.inconsistent else 'yes',
             'estimator_restarts': str(self.estimator.restarts),
+            'last_restart': self.last_restart,
             'unmatched_samples': str(self.unmatched),
             'stale_topics': ', '.join(stale),
             'index': self._index['status'],

@@ -1,0 +1,104 @@
+"""The one input path (core.readings.InputGate) and the estimators' reaction to what it
+passes: checks by reason, matching by stamp, gaps; time from stamps; NaN restarts."""
+import numpy as np
+import pytest
+
+from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
+from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.platform import PlatformModel
+from gyrocompass_ros.core.readings import GIMBAL, TILT, VELOCITY, InputGate, Plausibility
+
+P = AlignmentParams()
+NS = 1_000_000_000
+
+
+def offer_all(gate, t_ns, tilt=(0.0, 0.0), velocity=(0.0, 0.0), gimbal=(0.0, 0.0), frame='platform'):
+    out = [gate.offer(TILT, t_ns, frame, tilt), gate.offer(VELOCITY, t_ns, frame, velocity),
+           gate.offer(GIMBAL, t_ns, '', gimbal)]
+    return [r for r in out if r is not None]
+
+
+def test_complete_samples_in_stamp_order_and_every_rejection_by_reason():
+    gate = InputGate(P)
+    (r,) = offer_all(gate, 1 * NS, tilt=(1e-3, -1e-3))
+    assert r.t == 1.0 and r.stamp_ns == NS and r.tilt.shape == (1, 2)
+    assert gate.offer(TILT, 2 * NS, 'platform', (np.nan, 0.0)) is None
+    assert gate.offer(TILT, 2 * NS, 'platform', (1.0, 0.0)) is None            # 1 rad is no tilt
+    assert gate.offer(TILT, 2 * NS, 'base_link', (0.0, 0.0)) is None           # wrong frame
+    assert gate.offer(VELOCITY, 1 * NS, 'platform', (0.0, 0.0)) is None         # duplicate
+    assert gate.offer(VELOCITY, NS // 2, 'platform', (0.0, 0.0)) is None        # out of order
+    assert dict(gate.rejected) == {'nonfinite': 1, 'implausible': 1, 'frame': 1, 'duplicate': 1,
+                                   'out_of_order': 1}
+
+
+def test_future_stamps_are_refused_on_a_clock():
+    gate = InputGate(P, max_future_s=2.0)
+    assert gate.offer(TILT, 10 * NS, 'platform', (0.0, 0.0), now_ns=5 * NS) is None
+    assert gate.rejected['future'] == 1
+
+
+def test_gaps_are_counted_and_incomplete_samples_dropped():
+    gate = InputGate(P)
+    offer_all(gate, 0)
+    gate.offer(TILT, NS // 2, 'platform', (0.0, 0.0))                 # its partners never come
+    (r,) = offer_all(gate, 2 * NS)
+    assert gate.unmatched == 1 and gate.gaps == 1 and gate.missing == 3
+    assert r.t == 2.0
+
+
+def test_plausibility_follows_the_parameters():
+    lim = Plausibility.from_params(P)
+    assert lim.tilt_rad == pytest.approx(20 * DEG)
+    assert lim.velocity_m_s > 2 * P.k_n_m_s * 10 * DEG        # the start transient fits
+    assert Plausibility.from_params(P.replace(k_n_m_s=1e3)).velocity_m_s < lim.velocity_m_s
+
+
+def run(est, model, seconds, drop=()):
+    """Feed the model's samples (except those at the steps in ``drop``); return the last."""
+    for k in range(int(seconds / model.h)):
+        s = model.sample()
+        if k not in drop:
+            est.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+        if est.wants_index():
+            model.command_index()
+        model.step()
+    return s
+
+
+@pytest.mark.parametrize('missing', [1, 3, 10])
+def test_missing_samples_are_propagated_over_their_real_interval(missing):
+    """The issue's case: samples missing at 80 s used to cost degrees at sigma 0.03 deg."""
+    full = make_estimator(P, 1)
+    s_full = run(full, PlatformModel(PlatformParams()), 200.0)
+    gapped = make_estimator(P, 1)
+    s = run(gapped, PlatformModel(PlatformParams()), 200.0, drop=range(160, 160 + missing))
+    err = float(wrap_pi(gapped.heading(s.gimbal_angle) - s.vehicle_heading)[0])
+    assert abs(err) <= 3 * gapped.azimuth_sigma[0]
+    assert gapped.azimuth_sigma[0] < 0.1 * DEG and gapped.restarts == 0
+    assert abs(gapped.heading(s.gimbal_angle)[0] - full.heading(s_full.gimbal_angle)[0]) < 0.02 * DEG
+
+
+def test_a_gap_longer_than_max_gap_restarts_with_its_reason():
+    est = make_estimator(P.replace(max_gap_s=5.0), 1)
+    run(est, PlatformModel(PlatformParams()), 150.0, drop=range(160, 180))
+    assert est.restarts == 1 and 'gap of 10.5 s' in est.events[0]
+
+
+def test_a_non_finite_estimate_restarts_and_never_reports_aligned():
+    est = make_estimator(P, 1)
+    model = PlatformModel(PlatformParams())
+    run(est, model, 100.0)
+    assert est.time_aligned is not None
+    est.P[0, 0, 0] = np.nan                           # whatever made it: the estimate is lost
+    s = model.sample()
+    est.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+    assert est.restarts == 1 and 'not finite' in est.events[-1]
+    assert est.time_aligned is None and np.all(np.isfinite(est.P))
+
+
+@pytest.mark.parametrize('gimbal_deg', [0.0, 180.0, -180.0, 540.0])
+def test_any_starting_position(gimbal_deg):
+    """The initial position is the multiple of 180 deg nearest the first reading."""
+    est = make_estimator(P, 1)
+    est.update(0.0, np.zeros((1, 2)), np.zeros((1, 2)), np.array([gimbal_deg * DEG + 1e-3]), np.zeros(1))
+    assert est.position == pytest.approx(gimbal_deg * DEG)
