@@ -26,6 +26,7 @@
     swing_amplitude_deg: 0.2           # idling engine / wind on a parked robot
     swing_period_s: 5.0
     azimuth_stabilisation_tau_s: 30.0
+    azimuth_free: false                # true: no loop holds the platform to the vehicle
     indexing_error_arcmin: 3.5         # angle sensor + servo of the 180 deg turn
     gimbal_noise_arcmin: 0.1
     slew_rate_deg_s: 10.0
@@ -37,5 +38,45 @@
     publish_clock: true                # other nodes run with use_sim_time: true
     wait_for_subscribers: 0
     qos_depth: 2000
-    # duration_s is also an alignment parameter: set the simulator's in the launch
-    # file or with -p (0 = run forever).
+    # duration_s means the simulator's stop time here and the alignment's deadline in
+    # the alignment node: each is in its node's section below.
+
+platform_simulator:
+  ros__parameters:
+    # the simulator node: all it reads besides `/**` (the defaults; `--help` says more)
+    duration_s: 0.0                    # stop stepping at this simulation time [s]
+    wait_settle_s: 1.0                 # with wait_for_subscribers: the wall time for which ... [s]
+
+alignment:
+  ros__parameters:
+    # the alignment node: all it reads besides `/**` (the defaults; `--help` says more)
+    method: kalman_two_position        # alignment method
+    kalman_variant: consistent         # single-position Kalman model: 'consistent'
+    position1_time_s: 540.0            # double: time in position 1 [s]
+    position2_time_s: 340.0            # double: time in position 2 after the turn ends [s]
+    window_s: 30.0                     # double: averaging window at the end of each position [s]
+    index_time_s: 40.0                 # kalman_two_position: time of the 180 deg turn after ... [s]
+    duration_s: 900.0                  # alignment deadline: not aligned by then is a failure [s]
+    tilt_sigma_rad: 0.0                # Kalman: std of the tilt measurement it assumes [rad]
+    velocity_sigma_m_s: 0.0            # Kalman: std of the velocity measurement it assumes [m/s]
+    drift_prior_deg_h: 3.0             # Kalman: prior std of the systematic x/y drifts [deg/h]
+    accel_bias_prior_g: 0.0001         # two-position Kalman: prior std of the accelerometer ... [g]
+    azimuth_drift_deg_h: 0.3           # uncompensated azimuth drift allowed for [deg/h]
+    azimuth_jitter_deg: 0.03           # RMS platform azimuth jitter the estimator cannot see [deg]
+    aligned_sigma_deg: 0.1             # phase becomes aligned once the heading sigma is ... [deg]
+    innovation_gate: 5.0               # Kalman: a measurement whose innovation exceeds this ...
+    monitor_window_s: 30.0             # Kalman: sliding window of the normalised-innovation ... [s]
+    monitor_restart_s: 60.0            # Kalman: an inconsistency that lasts this long ... [s]
+    max_gap_s: 10.0                    # a gap between samples longer than this restarts the ... [s]
+    double_estimate: fit               # double: each position's steady integrator output ...
+    frame_id: base_link                # frame_id of alignment/heading
+    stale_timeout_s: 5.0               # a sensor topic is stale after this much time of its ... [s]
+    stale_wall_timeout_s: 5.0          # a sensor topic is stale after this much wall-clock ... [s]
+    max_future_s: 2.0                  # on sim time, a message stamped more than this ahead ... [s]
+    diagnostics_period_s: 1.0          # period of /diagnostics in node-clock time [s]
+    roll_pitch_sigma_deg: 1.0          # sigma given to roll and pitch in alignment/heading [deg]
+    unaligned_sigma_deg: 180.0         # yaw sigma given in alignment/heading until the ... [deg]
+    index_retry_s: 5.0                 # a refused or unreachable platform/index is tried ... [s]
+    index_reply_timeout_s: 2.0         # a platform/index call without a reply after this ... [s]
+    index_attempts: 3                  # platform/index calls before the turn is given up
+    sensor_frame_id: platform          # frame_id the tilt and velocity messages must carry

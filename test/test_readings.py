@@ -102,3 +102,27 @@ def test_any_starting_position(gimbal_deg):
     est = make_estimator(P, 1)
     est.update(0.0, np.zeros((1, 2)), np.zeros((1, 2)), np.array([gimbal_deg * DEG + 1e-3]), np.zeros(1))
     assert est.position == pytest.approx(gimbal_deg * DEG)
+
+
+@pytest.mark.parametrize('path', ['config/paper.yaml', 'config/default.yaml'])
+def test_params_files_list_every_parameter_each_node_reads(path):
+    """One source of truth: each file sets every parameter of the simulator and the
+    alignment node (shared sensor names once, under `/**`), and each set is valid."""
+    import dataclasses
+    from pathlib import Path
+
+    from gyrocompass_ros.core.params import load_yaml
+    from gyrocompass_ros.nodes.alignment import AlignmentNodeParams
+    from gyrocompass_ros.nodes.platform_simulator import SimulatorNodeParams
+    full = Path(__file__).resolve().parents[1] / path
+    for node, schemas in (('platform_simulator', (PlatformParams, SimulatorNodeParams)),
+                          ('alignment', (AlignmentParams, AlignmentNodeParams))):
+        values = load_yaml(full, node)
+        for schema in schemas:
+            names = {f.name for f in dataclasses.fields(schema)}
+            assert names <= set(values), (node, sorted(names - set(values)))
+            schema(**{k: values[k] for k in names})
+    shared = load_yaml(full, None)
+    for name in ('tilt_noise_rad', 'velocity_noise_m_s', 'random_drift_sigma_deg_h',
+                 'indexing_error_arcmin', 'drift_z_deg_h', 'azimuth_free'):
+        assert name in shared, name
