@@ -672,7 +672,7 @@ class KalmanEstimator(Estimator):
         # an outlier is a sample or two; a run of rejections is the model losing its way,
         # which the monitor must see (and the gate must not make worse)
         force = self._rejected_in_row >= self._MAX_REJECTED_IN_ROW
-        self.x, self.P, self.y, self.S, accepted = kb.update_gated(self.x, self.P, z, self.Rm,
+        self.x, self.P, self.y, self.S, accepted = kb.update_gated(self.x, self.P, z, self._noise(tilt),
                                                                    self.p.innovation_gate, force)
         rejected = ~accepted
         self._rejected_in_row = np.where(rejected, self._rejected_in_row + 1, 0)
@@ -691,6 +691,16 @@ class KalmanEstimator(Estimator):
             if self.t0 is None or self.x is None:
                 return
         self._publish_estimate()
+
+    def _noise(self, tilt) -> np.ndarray:
+        """``R`` of this sample.  The one-position filters do not model the platform's
+        azimuth motion, which turns the tilt (and steps V through ``k_n``) by the swing
+        residual: that unmodelled motion, ``|tilt| jitter``, is measurement noise for them
+        (shared by a batch: the median tilt)."""
+        if self.two_position:
+            return self.Rm
+        turn = float(np.median(np.hypot(tilt[:, 0], tilt[:, 1]))) * self.jitter
+        return self.Rm + np.diag([turn ** 2] * 2 + [(self.p.k_n_m_s * turn) ** 2] * 2)
 
     def _monitor(self, rejected_count) -> None:
         """Normalised innovations over the sliding window against their chi-square bound."""
