@@ -693,14 +693,15 @@ class KalmanEstimator(Estimator):
         self._publish_estimate()
 
     def _noise(self, tilt) -> np.ndarray:
-        """``R`` of this sample.  The one-position filters do not model the platform's
-        azimuth motion, which turns the tilt (and steps V through ``k_n``) by the swing
-        residual: that unmodelled motion, ``|tilt| jitter``, is measurement noise for them
-        (shared by a batch: the median tilt)."""
+        """The measurement variances of this sample, ``(m,)`` or per run ``(B, m)``.  The one-position
+        filters do not model the platform's azimuth motion, which turns the tilt (and
+        steps V through ``k_n``) by the swing residual: that unmodelled motion,
+        ``|tilt| jitter``, is measurement noise for them."""
         if self.two_position:
-            return self.Rm
-        turn = float(np.median(np.hypot(tilt[:, 0], tilt[:, 1]))) * self.jitter
-        return self.Rm + np.diag([turn ** 2] * 2 + [(self.p.k_n_m_s * turn) ** 2] * 2)
+            return np.diag(self.Rm)
+        turn = np.hypot(tilt[:, 0], tilt[:, 1]) * self.jitter
+        extra = np.stack([turn ** 2] * 2 + [(self.p.k_n_m_s * turn) ** 2] * 2, axis=1)
+        return np.diag(self.Rm)[None, :] + extra
 
     def _monitor(self, rejected_count) -> None:
         """Normalised innovations over the sliding window against their chi-square bound."""

@@ -82,7 +82,8 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
     sequential, so ``sum_i y_i^2 / S_i`` is the joint normalised innovation squared.
     A shared covariance ``(1, n, n)`` becomes one per run when runs disagree on what to
     reject.  ``force`` ``(B, m)`` marks measurements to use whatever their innovation
-    (so a filter that has lost its way is not locked out by its own gate).
+    (so a filter that has lost its way is not locked out by its own gate).  ``R`` holds
+    the measurement variances (the diagonal of ``R``): ``(m,)``, or ``(B, m)`` per run.
 
     Returns
     -------
@@ -99,7 +100,11 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
     y = np.empty((B, m))
     S = np.empty((B, m))
     accepted = np.empty((B, m), bool)
-    for i, r in enumerate(np.diag(R)):
+    Rv = np.atleast_2d(np.asarray(R, float))
+    if P.shape[0] != B and Rv.shape[0] == B and not np.all(Rv == Rv[:1]):
+        P = np.broadcast_to(P, (B, n, n)).copy()              # runs' noise differs: split P
+    for i in range(m):
+        r = Rv[:, i]
         s = P[:, i, i] + r                                     # (runs,)
         yi = z[:, i] - x[:, i]
         ok = yi ** 2 <= gate ** 2 * s
