@@ -24,6 +24,7 @@
     velocity_noise_m_s: 0.1
     swing_amplitude_deg: 1.0
     swing_period_s: 8.0
+    swing_phase_deg: 0.0               # phase at t = 0 (the Monte Carlo draws it per run)
     azimuth_stabilisation_tau_s: 30.0
     indexing_error_arcmin: 3.5         # angle sensor + servo
     gimbal_noise_arcmin: 0.1

@@ -224,6 +224,8 @@ class PlatformParams(Schema):
                                        max=45.0)
     swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.0,
                                   min_open=True)
+    swing_phase_deg: float = param(0.0, 'deg', 'phase of the vehicle azimuth swing at t = 0 '
+                                   '(the swing is A sin(2 pi t / T + phase))', min=-360.0, max=360.0)
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
     indexing_error_arcmin: float = _indexing_error()
     gimbal_noise_arcmin: float = param(0.1, 'arcmin', 'white noise std of the gimbal angle reading',

@@ -36,7 +36,7 @@ Error sources and their models (all documented in README):
 * azimuth channel: the platform is held to the vehicle by the angle sensor through a
   first-order loop with time constant ``tau`` (the ``- az / tau`` term; ``tau = 0``
   leaves the azimuth free).  The same loop is how the vehicle swing
-  ``psi = psi0 + A sin(2 pi t / T)`` reaches the platform: it follows the loop's
+  ``psi = psi0 + A sin(2 pi t / T + phase)`` reaches the platform: it follows the loop's
   steady-state response, of amplitude ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s,
   tau = 30 s: 0.042 deg, 24x smaller), and the azimuth drift ``ez`` leaves a bounded
   offset ``ez tau`` (0.0025 deg for 0.3 deg/h) instead of growing without end;
@@ -128,6 +128,7 @@ class PlatformModel:
         # vehicle swing and its smoothed residual on the platform
         self.swing_A = _stack(r, 'swing_amplitude_deg') * DEG
         self.swing_w = 2.0 * np.pi / _stack(r, 'swing_period_s')
+        self.swing_phase = _stack(r, 'swing_phase_deg') * DEG
         wtau = self.swing_w * _stack(r, 'azimuth_stabilisation_tau_s')
         self.swing_gain = 1.0 / np.sqrt(1.0 + wtau ** 2)
         tau = _stack(r, 'azimuth_stabilisation_tau_s')
@@ -180,7 +181,7 @@ class PlatformModel:
 
     def _swing(self, t):
         """Vehicle swing (psi - psi0) and the platform's residual of it, with rates."""
-        wt = self.swing_w * t
+        wt = self.swing_w * t + self.swing_phase
         veh = self.swing_A * np.sin(wt)
         veh_rate = self.swing_A * self.swing_w * np.cos(wt)
         res = self.swing_A * self.swing_gain * np.sin(wt - self.swing_lag)
