@@ -100,7 +100,7 @@ def run_chunk(task: dict) -> dict:
 
     A pure function of ``task`` (what makes the study engine-independent).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     params = task['params']
     base = subset(PlatformParams, params)
     ap = subset(AlignmentParams, params)
@@ -116,7 +116,8 @@ def run_chunk(task: dict) -> dict:
         out[f'{m}/final_sigma'] = tr.sigma[-1].copy()
         k = time_to_index(np.abs(tr.error), bound)
         out[f'{m}/time_to_bound'] = np.where(k < tr.t.size, tr.t[np.minimum(k, tr.t.size - 1)], np.nan)
-    out['cpu_s'] = np.array(time.perf_counter() - t0)
+    out['cpu_s'] = np.array(time.process_time() - c0)
+    out['wall_s'] = np.array(time.perf_counter() - t0)
     return out
 
 

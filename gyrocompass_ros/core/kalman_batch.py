@@ -45,7 +45,59 @@ def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
 
     The measurements are independent, so they are taken one at a time (scalar updates,
     no matrix inverse); the result equals filterpy's joint update.  Returns ``x, P``.
+    With numba this is one compiled loop over the runs (:func:`_update_kernel`, the same
+    arithmetic in the same order: equal bit for bit); else :func:`_update_direct_numpy`.
     """
+    if _update_kernel is None or P.shape[0] not in (1, x.shape[0]):
+        return _update_direct_numpy(x, P, z, R)
+    x = np.array(x, dtype=float, order='C')          # copies: the caller's arrays stay as they were
+    Pn = np.array(P, dtype=float, order='C')
+    _update_kernel(x, Pn, np.ascontiguousarray(z, dtype=float), np.ascontiguousarray(np.diag(R), dtype=float))
+    return x, Pn
+
+
+def _update_kernel_py(x, P, z, r):
+    """In place: scalar updates of ``x`` (B, n), ``P`` (B or 1, n, n) by ``z`` (B, m), then ``(P + P^T) / 2``.
+
+    A shared covariance (``P.shape[0] == 1``, the linear filters) is updated once and its
+    gain applied to every run's state, as the numpy broadcast does.
+    """
+    B, n = x.shape
+    nP = P.shape[0]
+    m = r.shape[0]
+    Pi = np.empty(n)
+    k = np.empty(n)
+    for p in range(nP):
+        for i in range(m):
+            for j in range(n):
+                Pi[j] = P[p, j, i]
+            d = Pi[i] + r[i]
+            for j in range(n):
+                k[j] = Pi[j] / d
+            runs = range(B) if nP == 1 else range(p, p + 1)
+            for b in runs:
+                innov = z[b, i] - x[b, i]
+                for j in range(n):
+                    x[b, j] += k[j] * innov
+            for j in range(n):
+                for l in range(n):
+                    P[p, j, l] -= k[j] * Pi[l]
+        for j in range(n):
+            for l in range(j, n):
+                v = 0.5 * (P[p, j, l] + P[p, l, j])
+                P[p, j, l] = v
+                P[p, l, j] = v
+
+
+try:
+    from numba import njit as _njit
+    _update_kernel = _njit(cache=True, nogil=True)(_update_kernel_py)
+except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
+    _update_kernel = None
+
+
+def _update_direct_numpy(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
+    """:func:`update_direct` in numpy over the run axis (the reference of the compiled one)."""
     x = x.copy()
     P = P.copy()
     for i, r in enumerate(np.diag(R)):

@@ -224,7 +224,39 @@ class PlatformModel:
         return w
 
     def step(self, n: int = 1) -> None:
-        """Advance all runs by ``n`` steps of ``h`` (RK4, drift held over a step)."""
+        """Advance all runs by ``n`` steps of ``h`` (RK4, drift held over a step).
+
+        With numba the step is one compiled loop over the runs (:func:`_rk4_kernel`, the
+        same arithmetic as :meth:`derivative` in the same order; equal to the numpy
+        step to rounding of sin/cos, ~1e-16); without it, :meth:`_step_numpy`.
+        """
+        if _rk4_kernel is None:
+            return self._step_numpy(n)
+        h = self.h
+        c = self._kernel_constants()
+        for _ in range(n):
+            w = self._current_noise()
+            t = self.t
+            _rk4_kernel(self.y, self.eps_tilde, w, t, t + h / 2, t + h, h, self.R, self.g, c,
+                        self.idx_from, self.idx_to, self.idx_t0)
+            self._w = None
+            self.k += 1
+            self.t = self.k * h
+
+    def _kernel_constants(self) -> np.ndarray:
+        """Per-run constants of the compiled step, (B, 18), in :func:`_rk4_kernel`'s order."""
+        c = getattr(self, '_kc', None)
+        if c is None:
+            c = self._kc = np.ascontiguousarray(np.column_stack([
+                self.u_N, self.u_z, self.k_u, self.k_n, self.psi0, self.eps_bar, self.eps_a, self.az_hold,
+                self.swing_A, self.swing_w, self.swing_phase, self.swing_gain, self.swing_lag,
+                self.turn_duration, self.gm_phi, self.gm_q]))
+        self.y = np.ascontiguousarray(self.y)
+        self.eps_tilde = np.ascontiguousarray(self.eps_tilde)
+        return c
+
+    def _step_numpy(self, n: int = 1) -> None:
+        """The RK4 step in numpy over the run axis (the reference of the compiled step)."""
         h = self.h
         for _ in range(n):
             w = self._current_noise()
@@ -275,6 +307,21 @@ class PlatformModel:
     # ------------------------------------------------------------------ readings
     def sample(self) -> Sample:
         """Readings (with noise) and truth at the current time ``t``."""
+        if _sample_kernel is None:
+            return self._sample_numpy()
+        w = self._current_noise()
+        B = self.B
+        c = self._kernel_constants()
+        out = dict(tilt=np.empty((B, 2)), velocity=np.empty((B, 2)), gimbal_angle=np.empty(B),
+                   gimbal_rate=np.empty(B), turning=np.empty(B, bool), vehicle_heading=np.empty(B),
+                   platform_azimuth=np.empty(B), drift=np.empty((B, 3)), alpha=np.empty((B, 3)),
+                   true_velocity=np.empty((B, 2)))
+        _sample_kernel(self.y, self.eps_tilde, w, self.t, self.t - self.h / 2, c, self.noise_std,
+                       self.idx_from, self.idx_to, self.idx_t0, self.err_from, self.err_to, *out.values())
+        return Sample(t=self.t, **out)
+
+    def _sample_numpy(self) -> Sample:
+        """The readings in numpy over the run axis (the reference of the compiled sample)."""
         w = self._current_noise()
         t = self.t
         std = self.noise_std
@@ -311,6 +358,109 @@ class PlatformModel:
         u_eta = self.u_N * np.cos(chi)
         return np.stack([self.R * (u_eta - self.eps_bar[:, 1]),
                          self.R * (self.eps_bar[:, 0] - u_xi)], axis=1)
+
+
+try:                                   # numba: the step as one compiled loop over the runs
+    from numba import njit as _njit
+except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
+    _njit = None
+
+
+def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, idx_from, idx_to, idx_t0):
+    """One RK4 step of every run, in place: ``y`` (B, 5), ``eps_tilde`` (B, 3).
+
+    Per run, exactly the arithmetic of ``PlatformModel.earth_rate``/``derivative`` and
+    ``_step_numpy`` in the same order (no fast-math, so no reassociation or fused
+    multiply-adds); ``c`` holds the run's constants (``_kernel_constants``).
+    """
+    B = y.shape[0]
+    k = np.empty((4, 5))
+    for b in range(B):
+        u_N, u_z, k_u, k_n, psi0 = c[b, 0], c[b, 1], c[b, 2], c[b, 3], c[b, 4]
+        e0, e1, e2 = c[b, 5] + eps_tilde[b, 0], c[b, 6] + eps_tilde[b, 1], c[b, 7] + eps_tilde[b, 2]
+        eps_a, az_hold = c[b, 8], c[b, 9]
+        amp, sw, phase, gain, lag, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13], c[b, 14], c[b, 15]
+        span = idx_to[b] - idx_from[b]
+        t0 = idx_t0[b]
+        ramp = (mid > t0) and (mid < t0 + dur)
+        idx_rate = span / dur if ramp else 0.0
+        for s in range(4):
+            tau = t if s == 0 else (mid if s < 3 else t_end)
+            # basis azimuth and rate at tau (turn rate of the step's midpoint)
+            prog = (tau - t0) / dur
+            prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
+            idx = idx_from[b] + span * prog
+            wt = sw * tau + phase
+            res = amp * gain * np.sin(wt - lag)
+            res_rate = amp * gain * sw * np.cos(wt - lag)
+            chi = psi0 + idx + res
+            chi_rate = idx_rate + res_rate
+            u_xi = -u_N * np.sin(chi)
+            u_eta = u_N * np.cos(chi)
+            if s == 0:
+                ax, ay, az, vx, vy = y[b, 0], y[b, 1], y[b, 2], y[b, 3], y[b, 4]
+            else:
+                f = h if s == 3 else h / 2
+                ax = y[b, 0] + f * k[s - 1, 0]
+                ay = y[b, 1] + f * k[s - 1, 1]
+                az = y[b, 2] + f * k[s - 1, 2]
+                vx = y[b, 3] + f * k[s - 1, 3]
+                vy = y[b, 4] + f * k[s - 1, 4]
+            dax = -vy / R + u_z * ay - u_xi - u_eta * az + e0 - chi_rate * ay
+            day = vx / R - u_z * ax - u_eta + u_xi * az + e1 + chi_rate * ax
+            k[s, 0] = dax
+            k[s, 1] = day
+            k[s, 2] = u_eta * ax - u_xi * ay + e2 - az_hold * az
+            k[s, 3] = -k_u * g * (ay + eps_a) - k_n * day
+            k[s, 4] = k_u * g * (ax + eps_a) + k_n * dax
+        for i in range(5):
+            y[b, i] = y[b, i] + h / 6.0 * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
+        for i in range(3):
+            eps_tilde[b, i] = c[b, 16] * eps_tilde[b, i] + c[b, 17] * w[b, i]
+
+
+_rk4_kernel = None if _njit is None else _njit(cache=True, nogil=True)(_rk4_kernel_py)
+
+
+def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0, err_from, err_to,
+                      tilt, velocity, gimbal_angle, gimbal_rate, turning, vehicle_heading, platform_azimuth,
+                      drift, alpha, true_velocity):
+    """Readings and truth of every run at ``t`` into the output arrays (``_sample_numpy``'s arithmetic)."""
+    for b in range(y.shape[0]):
+        psi0, eps_a = c[b, 4], c[b, 8]
+        amp, sw, phase, gain, lag, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13], c[b, 14], c[b, 15]
+        span = idx_to[b] - idx_from[b]
+        t0 = idx_t0[b]
+        prog = (t - t0) / dur
+        prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
+        ramp = (mid > t0) and (mid < t0 + dur)
+        idx_rate = span / dur if ramp else 0.0
+        idx = idx_from[b] + span * prog
+        wt = sw * t + phase
+        veh = amp * np.sin(wt)
+        veh_rate = amp * sw * np.cos(wt)
+        res = amp * gain * np.sin(wt - lag)
+        res_rate = amp * gain * sw * np.cos(wt - lag)
+        chi_p = psi0 + idx + res - y[b, 2]
+        psi = psi0 + veh
+        sensor_err = err_from[b] + (err_to[b] - err_from[b]) * prog
+        tilt[b, 0] = y[b, 0] + eps_a + std[b, 0] * w[b, 3]
+        tilt[b, 1] = y[b, 1] + eps_a + std[b, 1] * w[b, 4]
+        velocity[b, 0] = y[b, 3] + std[b, 2] * w[b, 5]
+        velocity[b, 1] = y[b, 4] + std[b, 3] * w[b, 6]
+        gimbal_angle[b] = (chi_p - psi) - sensor_err + std[b, 4] * w[b, 7]
+        gimbal_rate[b] = idx_rate + res_rate - veh_rate
+        turning[b] = idx_rate != 0.0
+        vehicle_heading[b] = psi
+        platform_azimuth[b] = chi_p
+        for i in range(3):
+            drift[b, i] = c[b, 5 + i] + eps_tilde[b, i]
+            alpha[b, i] = y[b, i]
+        true_velocity[b, 0] = y[b, 3]
+        true_velocity[b, 1] = y[b, 4]
+
+
+_sample_kernel = None if _njit is None else _njit(cache=True, nogil=True)(_sample_kernel_py)
 
 
 def turn_steps(slew_rate_deg_s: float, step_s: float) -> int:
