@@ -239,7 +239,14 @@ def run_study(spec: StudySpec, out: Path | None, engine=None, progress: bool = T
         return {'complete': False, 'chunks_done': len(tasks) - len(pending) + done_now, 'chunks': len(tasks)}
     return finish(spec, out, names, points, limit, plots,
                   timing={'wall_s': wall, 'chunks_run': done_now, 'chunks_resumed': len(tasks) - len(pending),
-                          'engine': engine.describe()})
+                          'engine': engine.describe(), **peak_rss_mib()})
+
+
+def peak_rss_mib() -> dict:
+    """Peak resident memory of this process and of its largest finished child (local workers) [MiB]."""
+    import resource
+    return {'peak_rss_mib': round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+            'peak_rss_largest_child_mib': round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1)}
 
 
 # ---------------------------------------------------------------------- merging and outputs
@@ -365,11 +372,11 @@ def _collect_runs(spec: StudySpec, out: Path, params: dict) -> list[list]:
         for task in spec.tasks([params]):
             if m not in task['methods']:
                 continue
-            with np.load(chunk_path(out, task)) as z:
-                for j in range(task['count']):
-                    rows.append([m, task['start'] + j, float(z['heading_deg'][j]), float(z['swing_phase_deg'][j]),
-                                 float(z[f'{m}/final_error'][j] / DEG), float(z[f'{m}/final_sigma'][j] / DEG),
-                                 float(z[f'{m}/time_to_bound'][j])])
+            with np.load(chunk_path(out, task)) as z:       # each array read once (a read decompresses)
+                cols = [z['heading_deg'], z['swing_phase_deg'], z[f'{m}/final_error'] / DEG,
+                        z[f'{m}/final_sigma'] / DEG, z[f'{m}/time_to_bound']]
+            for j in range(task['count']):
+                rows.append([m, task['start'] + j, *(float(c[j]) for c in cols)])
     return rows
 
 

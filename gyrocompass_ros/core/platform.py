@@ -384,19 +384,21 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, idx_from, idx_to,
         t0 = idx_t0[b]
         ramp = (mid > t0) and (mid < t0 + dur)
         idx_rate = span / dur if ramp else 0.0
+        u_xi = u_eta = chi_rate = 0.0
         for s in range(4):
-            tau = t if s == 0 else (mid if s < 3 else t_end)
-            # basis azimuth and rate at tau (turn rate of the step's midpoint)
-            prog = (tau - t0) / dur
-            prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
-            idx = idx_from[b] + span * prog
-            wt = sw * tau + phase
-            res = amp * gain * np.sin(wt - lag)
-            res_rate = amp * gain * sw * np.cos(wt - lag)
-            chi = psi0 + idx + res
-            chi_rate = idx_rate + res_rate
-            u_xi = -u_N * np.sin(chi)
-            u_eta = u_N * np.cos(chi)
+            if s != 2:                             # stages 2 and 3 share the midpoint's basis
+                tau = t if s == 0 else (mid if s == 1 else t_end)
+                # basis azimuth and rate at tau (turn rate of the step's midpoint)
+                prog = (tau - t0) / dur
+                prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
+                idx = idx_from[b] + span * prog
+                wt = sw * tau + phase
+                res = amp * gain * np.sin(wt - lag)
+                res_rate = amp * gain * sw * np.cos(wt - lag)
+                chi = psi0 + idx + res
+                chi_rate = idx_rate + res_rate
+                u_xi = -u_N * np.sin(chi)
+                u_eta = u_N * np.cos(chi)
             if s == 0:
                 ax, ay, az, vx, vy = y[b, 0], y[b, 1], y[b, 2], y[b, 3], y[b, 4]
             else:

@@ -1,0 +1,148 @@
+"""Monte Carlo benchmarks on this machine (prints figures; asserts nothing).
+
+    python bench/bench_montecarlo.py                       # steps, 1000 runs on 1/2 cores, LocalCluster
+    python bench/bench_montecarlo.py --scale 10000,100000  # + large studies: wall time, peak RSS
+
+1. one Kalman step (predict + update, 10 states) per run: filterpy for one run, a plain
+   per-run numpy loop (the same equations run by run), the batched ``kalman_batch``
+   (compiled update) over N runs; the 14-state two-position estimator per run batched;
+   the platform step per run, compiled vs its numpy reference;
+2. the paper-case study, 1000 runs x 4 methods, on 1 and 2 local cores (target <= 7 s on 2);
+3. runs per second through a dask LocalCluster of 2 workers against the local engine;
+4. with ``--scale``: studies of that many runs x 4 methods through the CLI in a fresh
+   process: wall time and peak RSS of the main process and of the largest worker.
+
+The machine has 2 cores shared with other work: figures vary by up to 2x between runs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import bench_core  # noqa: E402  (sibling script)
+
+from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine  # noqa: E402
+from gyrocompass_ros.analysis.study import StudySpec, run_study, scenario  # noqa: E402
+from gyrocompass_ros.core import kalman_batch as kb  # noqa: E402
+from gyrocompass_ros.core import kalman_model as km  # noqa: E402
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
+from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
+
+METHODS = ('double', 'kalman_two_position', 'kalman', 'single')
+
+
+def bench_plain_loop(n_runs: int = 100) -> float:
+    """The batched equations run by run in a Python loop over (n, n) numpy arrays, per run [s]."""
+    p = AlignmentParams()
+    F, Q = km.transition(p, 'consistent')
+    r = np.diag(km.measurement_noise(p))
+    x = [np.zeros(km.N_STATE) for _ in range(n_runs)]
+    P = [np.eye(km.N_STATE) * 1e-6 for _ in range(n_runs)]
+    z = np.zeros(km.N_MEAS)
+
+    def step():
+        for b in range(n_runs):
+            xb, Pb = F @ x[b], F @ P[b] @ F.T + Q
+            for i in range(km.N_MEAS):
+                Pi = Pb[:, i].copy()
+                k = Pi / (Pi[i] + r[i])
+                xb = xb + k * (z[i] - xb[i])
+                Pb = Pb - np.outer(k, Pi)
+            P[b] = 0.5 * (Pb + Pb.T)
+            x[b] = xb
+    return bench_core.best_of(step, repeat=3, number=5) / n_runs
+
+
+def bench_kb_step(n_runs: int) -> float:
+    """Batched predict + update, 10 states, one covariance per run, per run [s]."""
+    return bench_core.bench_kb_step(n_runs)
+
+
+def bench_platform_step(n_runs: int, compiled: bool) -> float:
+    """One platform step + sample per run [s] (compiled loops or the numpy references)."""
+    m = PlatformModel(scenario(PlatformParams(), n_runs, 0))
+    step, sample = (m.step, m.sample) if compiled else (m._step_numpy, m._sample_numpy)
+
+    def go():
+        sample()
+        step()
+    go()
+    return bench_core.best_of(go, repeat=3, number=100) / n_runs
+
+
+def study(n: int, engine, seed: int = 0) -> tuple[float, dict]:
+    spec = StudySpec(runs=n, methods=METHODS, seed=seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        summary = run_study(spec, Path(tmp) / 'mc', engine, progress=False, plots=False)
+        return time.perf_counter() - t0, summary
+
+
+def bench_scale(n: int) -> None:
+    """``n`` runs x 4 methods through the CLI in a fresh process: wall, peak RSS, p95."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / 'mc'
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.montecarlo', '-n', str(n), '--out',
+                        str(out), '--no-plots', '--no-progress', '--chunk', '500'], check=True,
+                       stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+        timing = json.loads((out / 'timing.json').read_text())
+        summary = json.loads((out / 'summary.json').read_text())
+        disk = sum(f.stat().st_size for f in (out / 'chunks').iterdir()) / 2 ** 20
+    tp = summary['methods']['kalman_two_position']['at']['120']
+    print(f'  {n:6d} runs x 4 methods: {wall:7.1f} s wall ({n / wall:5.0f} runs/s), peak RSS main '
+          f'{timing["peak_rss_mib"]:.0f} MiB, largest worker {timing["peak_rss_largest_child_mib"]:.0f} MiB, '
+          f'chunk files {disk:.0f} MiB; two-position p95 at 2 min {tp["p95_deg"]:.4f} deg')
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--runs', type=int, default=1000)
+    ap.add_argument('--scale', default='', help='comma-separated run counts for the large studies')
+    ap.add_argument('--skip', default='', help='comma-separated parts to skip: steps,cores,dask')
+    args = ap.parse_args(argv)
+    skip = set(args.skip.split(','))
+    if 'steps' not in skip:
+        print('== one Kalman step (predict + update, 10 states) per run')
+        print(f'  filterpy KalmanFilter, one run                 {bench_core.bench_filterpy_step() * 1e6:8.2f} us')
+        print(f'  plain per-run numpy loop (100 runs)            {bench_plain_loop() * 1e6:8.2f} us')
+        print(f'  kalman_batch, {args.runs} runs at once              {bench_kb_step(args.runs) * 1e6:8.2f} us')
+        for method in ('kalman', 'kalman_two_position'):
+            print(f'  estimator {method:20s} {args.runs} runs  '
+                  f'{bench_core.bench_batched_step(args.runs, method) * 1e6:8.2f} us')
+        print('== one platform step + sample per run, 250 runs at once')
+        print(f'  compiled (numba)                               {bench_platform_step(250, True) * 1e6:8.2f} us')
+        print(f'  numpy reference                                {bench_platform_step(250, False) * 1e6:8.2f} us')
+    if 'cores' not in skip:
+        print(f'== paper case, {args.runs} runs x 4 methods, 15 min each (chunks of 250)')
+        for w in (1, 2):
+            wall, s = study(args.runs, LocalEngine(w))
+            tp = s['methods']['kalman_two_position']['at']['120']
+            print(f'  local engine, {w} process{"es" if w > 1 else "  "}: {wall:6.1f} s wall '
+                  f'(CPU in chunks {sum(s["timing"]["cpu_s"].values()):.1f} s); '
+                  f'two-position p95 at 2 min {tp["p95_deg"]:.4f} deg')
+    if 'dask' not in skip:
+        print(f'== runs per second, {args.runs} runs x 4 methods: LocalCluster (2 workers) vs local engine (2)')
+        wall_l, _ = study(args.runs, LocalEngine(2), seed=1)
+        wall_d, _ = study(args.runs, DaskEngine('local:2'), seed=1)
+        print(f'  local engine   {args.runs / wall_l:6.1f} runs/s ({wall_l:.1f} s)')
+        print(f'  LocalCluster   {args.runs / wall_d:6.1f} runs/s ({wall_d:.1f} s, cluster start included)')
+    for n in [int(v) for v in args.scale.split(',') if v.strip()]:
+        if n == [int(v) for v in args.scale.split(',') if v.strip()][0]:
+            print('== large studies through the CLI (local engine, every core, chunks of 500)')
+        bench_scale(n)
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
