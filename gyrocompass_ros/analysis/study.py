@@ -315,7 +315,6 @@ def _fmt(v) -> str:
 def finish(spec: StudySpec, out: Path, names, points, limit, plots, timing) -> dict:
     """Merge every point, write the tables, summary and plots; return the summary."""
     rows, series, summary_points, cpu_total = [], [], [], {}
-    runs_rows = [] if len(points) == 1 else None
     for pi, params in enumerate(points):
         acc, _, cpu = merge_point(spec, out, pi, params)
         swept = {n: params[n] for n in names}
@@ -341,8 +340,6 @@ def finish(spec: StudySpec, out: Path, names, points, limit, plots, timing) -> d
                 series.append([*swept.values(), m, float(t), *(float(c[k]) for c in cols)])
         summary_points.append({'params': swept, 'methods': methods})
         del acc
-    if runs_rows is not None:
-        runs_rows = _collect_runs(spec, out, points[0])
     summary = {'runs': spec.runs, 'seed': spec.seed, 'duration_s': spec.duration_s,
                'biases_drawn_from_priors': spec.draw_biases, 'swept': names,
                'percentile_resolution': 'histogram, 100 bins per decade (within 1.2%)',
@@ -353,31 +350,34 @@ def finish(spec: StudySpec, out: Path, names, points, limit, plots, timing) -> d
     _write_csv(out / 'table.csv', [*names, *TABLE_COLUMNS], [[r.get(c) for c in (*names, *TABLE_COLUMNS)] for r in rows])
     _write_parquet(out / 'table.parquet', [*names, *TABLE_COLUMNS], rows)
     _write_csv(out / 'timeseries.csv', [*names, *SERIES_COLUMNS], series)
-    if runs_rows is not None:
-        _write_csv(out / 'runs.csv', ['method', 'run', 'heading_deg', 'swing_phase_deg', 'final_error_deg',
-                                      'final_sigma_deg', 'time_to_0.1deg_s'], runs_rows)
+    if len(points) == 1:                              # per run: streamed from the chunk files
+        _write_csv(out / 'runs.csv', RUNS_COLUMNS, iter_runs(spec, out, points[0]))
     timing = dict(timing, cpu_s={m: round(v, 3) for m, v in cpu_total.items()})
     (out / 'timing.json').write_text(json.dumps(timing, indent=2))
     summary['timing'] = timing
     if plots:
         from . import study_plots
-        summary['plots'] = [str(p) for p in study_plots.plot_study(out, names, rows, series, runs_rows, spec,
+        runs = (lambda n: iter_runs(spec, out, points[0], n)) if len(points) == 1 else None
+        summary['plots'] = [str(p) for p in study_plots.plot_study(out, names, rows, series, runs, spec,
                                                                   limit is not None)]
     return summary
 
 
-def _collect_runs(spec: StudySpec, out: Path, params: dict) -> list[list]:
-    rows = []
+RUNS_COLUMNS = ('method', 'run', 'heading_deg', 'swing_phase_deg', 'final_error_deg', 'final_sigma_deg',
+                'time_to_0.1deg_s')
+
+
+def iter_runs(spec: StudySpec, out: Path, params: dict, max_runs: int | None = None):
+    """Per-run rows (``RUNS_COLUMNS``) of one point, method by method, streamed chunk by chunk."""
     for m in spec.methods:
         for task in spec.tasks([params]):
-            if m not in task['methods']:
+            if m not in task['methods'] or (max_runs is not None and task['start'] >= max_runs):
                 continue
             with np.load(chunk_path(out, task)) as z:       # each array read once (a read decompresses)
                 cols = [z['heading_deg'], z['swing_phase_deg'], z[f'{m}/final_error'] / DEG,
                         z[f'{m}/final_sigma'] / DEG, z[f'{m}/time_to_bound']]
             for j in range(task['count']):
-                rows.append([m, task['start'] + j, *(float(c[j]) for c in cols)])
-    return rows
+                yield [m, task['start'] + j, *(float(c[j]) for c in cols)]
 
 
 def _write_csv(path: Path, header, rows) -> None:

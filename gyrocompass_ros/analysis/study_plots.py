@@ -14,9 +14,9 @@ def _plt():
     return plt
 
 
-def plot_study(out: Path, names, rows, series, runs_rows, spec, has_limit: bool) -> list[Path]:
+def plot_study(out: Path, names, rows, series, runs, spec, has_limit: bool) -> list[Path]:
     if not names:
-        return [plot_error_vs_time(out, series, spec), plot_error_vs_heading(out, runs_rows, spec)]
+        return [plot_error_vs_time(out, series, spec), plot_error_vs_heading(out, runs, spec)]
     paths = []
     for name in names:
         paths.append(plot_vs_parameter(out, names, name, rows, spec, has_limit))
@@ -49,11 +49,13 @@ def plot_error_vs_time(out: Path, series, spec) -> Path:
     return path
 
 
-def plot_error_vs_heading(out: Path, runs_rows, spec, max_runs: int = 20000) -> Path:
+def plot_error_vs_heading(out: Path, runs, spec, max_runs: int = 20000) -> Path:
+    """Final |error| against heading per run; ``runs(max_runs)`` yields the per-run rows."""
     plt = _plt()
     fig, ax = plt.subplots(figsize=(9, 4.5))
+    rows = [(row[0], row[2], row[4]) for row in runs(max_runs) if row[1] < max_runs]
     for m in spec.methods:
-        r = [(row[2], row[4]) for row in runs_rows if row[0] == m and row[1] < max_runs]
+        r = [(h, e) for mm, h, e in rows if mm == m]
         h, e = np.array(r).T
         ax.semilogy(h, np.abs(e) * 60, '.', ms=3, label=m)
     ax.set_xlabel('vehicle heading [deg]')
