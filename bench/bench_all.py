@@ -5,7 +5,8 @@
 1. a 15-min paper-case alignment (kalman_two_position) over real DDS: wall time, achieved
    real-time factor, messages lost (target >= 90x, 0 lost);
 2. offline analysis of the sample bag bags/paper_double (target <= 1 s);
-3. the Monte Carlo study, 1000 runs x 4 methods (target about 10 s, < 2 GB);
+3. the Monte Carlo study, 1000 runs x 4 methods on every core (target <= 7 s; bench_montecarlo.py
+   has 1 vs 2 cores, Dask and the 10k/100k-run studies);
 4. one Kalman step: filterpy for one run vs the batched estimator per run (target <= 2 us).
 
 The recorder's throughput and memory have their own benchmark, bench/bench_recorder.py.

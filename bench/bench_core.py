@@ -3,7 +3,7 @@
     python bench/bench_core.py [--runs 1000]
 
 Prints figures; asserts nothing (targets: batched step <= 2 us per run, 1000-run Monte
-Carlo of all methods in about 10 s and under 2 GB).
+Carlo of all methods <= 7 s on both cores).
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from gyrocompass_ros.analysis import montecarlo
+from gyrocompass_ros.analysis.engines import LocalEngine
 from gyrocompass_ros.core import kalman_batch as kb
 from gyrocompass_ros.core import kalman_model as km
 from gyrocompass_ros.core.estimators import make_estimator
@@ -98,15 +99,17 @@ def main(argv=None) -> int:
         print(f'  estimator {method:20s} per run of {args.runs:5d}  '
               f'{bench_batched_step(args.runs, method) * 1e6:8.2f} us   (one run: '
               f'{bench_batched_step(1, method) * 1e6:.1f} us)')
-    print(f'== Monte Carlo, {args.runs} runs x 4 methods, 15 min each')
+    print(f'== Monte Carlo, {args.runs} runs x 4 methods, 15 min each, every core '
+          f'(bench/bench_montecarlo.py: 1 vs 2 cores, Dask, 100k runs)')
     t0 = time.perf_counter()
     summary = montecarlo.run(args.runs, ['double', 'kalman_two_position', 'kalman', 'single'], 900.0, 0,
-                             500, 10, {}, None, progress=lambda *a: None)
+                             250, 10, {}, None, engine=LocalEngine())
     wall = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    print(f'  wall {wall:.1f} s, peak RSS {rss:.0f} MiB')
-    for m, s in summary['methods'].items():
-        print(f'  {m:20s} {s["wall_s"]:5.1f} s')
+    child = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
+    print(f'  wall {wall:.1f} s, peak RSS {rss:.0f} MiB (largest worker {child:.0f} MiB)')
+    for m, cpu in summary['timing']['cpu_s'].items():
+        print(f'  {m:20s} {cpu:5.1f} s CPU (runs of one model shared evenly)')
     tp = summary['methods']['kalman_two_position']['at']['120']
     print(f'  two-position at 2 min: p95 {tp["p95_deg"]:.3f} deg, RMS {tp["rms_deg"]:.3f} deg, '
           f'sigma {tp["sigma_rms_deg"]:.3f} deg, NEES {tp["nees"]:.2f}')

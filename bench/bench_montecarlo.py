@@ -79,6 +79,32 @@ def bench_platform_step(n_runs: int, compiled: bool) -> float:
     return bench_core.best_of(go, repeat=3, number=100) / n_runs
 
 
+def bench_numba_bought(runs: int = 250) -> None:
+    """CPU of one chunk of every method group, compiled loops vs the numpy references, in turn."""
+    from gyrocompass_ros.analysis import study as st
+    from gyrocompass_ros.core import platform as pm
+    kernels = (pm._rk4_kernel, pm._sample_kernel, kb._update_kernel)
+
+    def use(on: bool):
+        pm._rk4_kernel, pm._sample_kernel, kb._update_kernel = kernels if on else (None, None, None)
+    task = dict(point=0, chunk=0, params={}, start=0, count=runs, seed=0, duration_s=900.0, every=10,
+                draw_biases=False, bound_deg=0.1)
+    st.run_chunk(dict(task, methods=('kalman_two_position',), count=2, duration_s=5.0))     # load the kernels
+    cpu = {True: 0.0, False: 0.0}
+    try:
+        for group in st.schedule_groups(METHODS):
+            for on in (True, False, True, False):                # interleaved: the same load for both
+                use(on)
+                t0 = time.process_time()
+                st.run_chunk(dict(task, methods=group))
+                cpu[on] += (time.process_time() - t0) / 2
+    finally:
+        use(True)
+    print(f'  one chunk of {runs} runs x 4 methods, CPU: compiled {cpu[True]:.2f} s, numpy {cpu[False]:.2f} s '
+          f'({cpu[False] / cpu[True]:.2f}x); per 1000 runs x 4 methods {cpu[True] * 1000 / runs:.1f} s vs '
+          f'{cpu[False] * 1000 / runs:.1f} s of CPU')
+
+
 def study(n: int, engine, seed: int = 0) -> tuple[float, dict]:
     spec = StudySpec(runs=n, methods=METHODS, seed=seed)
     with tempfile.TemporaryDirectory() as tmp:
@@ -123,6 +149,8 @@ def main(argv=None) -> int:
         print('== one platform step + sample per run, 250 runs at once')
         print(f'  compiled (numba)                               {bench_platform_step(250, True) * 1e6:8.2f} us')
         print(f'  numpy reference                                {bench_platform_step(250, False) * 1e6:8.2f} us')
+        print('== what numba bought (platform step/sample, Kalman update)')
+        bench_numba_bought()
     if 'cores' not in skip:
         print(f'== paper case, {args.runs} runs x 4 methods, 15 min each (chunks of 250)')
         for w in (1, 2):

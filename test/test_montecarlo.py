@@ -124,7 +124,7 @@ def test_resumed_study_equals_an_uninterrupted_one(tmp_path):
     assert again['timing']['chunks_resumed'] == 2 and again['timing']['chunks_run'] == 4
     assert _outputs(tmp_path / 'full') == _outputs(tmp_path / 'resumed')
     # a different study in the same directory is refused, not mixed in
-    with pytest.raises(montecarlo.StudyError, match='different study'):
+    with pytest.raises(montecarlo.StudyError, match=r'different study \(seed differ'):
         run_study(StudySpec(**{**spec.__dict__, 'seed': 9}), tmp_path / 'resumed', LocalEngine(1), progress=False)
 
 

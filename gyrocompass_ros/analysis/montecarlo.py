@@ -36,7 +36,7 @@ def run(n: int, methods, duration_s: float, seed: int, block: int, every: int, p
     spec = StudySpec(runs=n, methods=tuple(methods), duration_s=duration_s, seed=seed, chunk=block, every=every,
                      params=dict(params), sweep=tuple(sweep), draw_biases=draw_biases,
                      report_times=tuple(report_times))
-    return run_study(spec, out, engine=engine or make_engine(None, 1), progress=bool(progress) and progress is True,
+    return run_study(spec, out, engine=engine or make_engine(None, 1), progress=progress is True,
                      limit=limit, plots=plots)
 
 
@@ -125,6 +125,10 @@ def main(argv=None) -> int:
     except (OSError, ParameterError, SweepError, StudyError, EngineError) as err:
         print(f'montecarlo: {err}', file=sys.stderr)
         return 1
+    except KeyboardInterrupt:
+        print(f'montecarlo: interrupted; the finished chunks are in {args.out}/chunks, the same command resumes',
+              file=sys.stderr)
+        return 130
     print(format_summary(summary))
     t = summary['timing']
     print(f"{t['engine']}: {t['chunks_run']} chunks run, {t['chunks_resumed']} resumed, {t['wall_s']:.1f} s wall")

@@ -188,7 +188,13 @@ def _prepare(out: Path, spec: StudySpec, fresh: bool) -> None:
     if spec_file.exists() and not fresh:
         have = spec_file.read_text()
         if have != want:
-            raise StudyError(f'{out} holds a different study (study.json); use another --out or --fresh')
+            try:
+                old = json.loads(have)
+                diff = sorted(k for k in set(old) | set(spec.to_json()) if old.get(k) != spec.to_json().get(k))
+            except ValueError:
+                diff = ['study.json unreadable']
+            raise StudyError(f"{out} holds a different study ({', '.join(diff)} differ); "
+                             f"use another --out or --fresh")
     spec_file.write_text(want)
     (out / 'chunks').mkdir(exist_ok=True)
 
