@@ -12,7 +12,8 @@
 4. with ``--scale``: studies of that many runs x 4 methods through the CLI in a fresh
    process: wall time and peak RSS of the main process and of the largest worker.
 
-The machine has 2 cores shared with other work: figures vary by up to 2x between runs.
+The machine has 2 cores shared with other work: figures vary by up to 2x between runs, and
+the "parallel capacity" line says how much a second process can gain at the time.
 """
 from __future__ import annotations
 
@@ -105,6 +106,22 @@ def bench_numba_bought(runs: int = 250) -> None:
           f'{cpu[False] * 1000 / runs:.1f} s of CPU')
 
 
+def _burn(n: int) -> float:
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i
+    return time.perf_counter() - t0
+
+
+def parallel_capacity(n: int = 40_000_000) -> None:
+    """How much two processes gain on this machine: one pure-Python loop alone vs two at once."""
+    solo = _burn(n)
+    both = [t for _, t in LocalEngine(2).map_unordered(_burn, [n, n])]    # each loop's own time
+    print(f'  a loop alone {solo:.2f} s, the same loop in two processes at once {max(both):.2f} s: '
+          f'{2 * solo / max(both):.2f}x the work per second (2.00 on two free cores)')
+
+
 def study(n: int, engine, seed: int = 0) -> tuple[float, dict]:
     spec = StudySpec(runs=n, methods=METHODS, seed=seed)
     with tempfile.TemporaryDirectory() as tmp:
@@ -152,6 +169,8 @@ def main(argv=None) -> int:
         print('== what numba bought (platform step/sample, Kalman update)')
         bench_numba_bought()
     if 'cores' not in skip:
+        print('== parallel capacity of this machine')
+        parallel_capacity()
         print(f'== paper case, {args.runs} runs x 4 methods, 15 min each (chunks of 250)')
         for w in (1, 2):
             wall, s = study(args.runs, LocalEngine(w))

@@ -47,6 +47,7 @@ from .reduce import ErrorStats, time_to_index
 FORMAT = 1
 DEFAULT_REPORT_TIMES = (60.0, 120.0, 300.0, 600.0, 900.0)
 DEFAULT_METHODS = ('double', 'kalman_two_position', 'kalman', 'single')
+COST = {'kalman_two_position': 4.0}           # relative CPU per run, for the order of submission
 
 # limit(params, method, t_s) -> heading sigma limit [deg] or None: the project's covariance limit
 LimitFn = Callable[[dict, str, float], Optional[float]]
@@ -218,6 +219,9 @@ def run_study(spec: StudySpec, out: Path | None, engine=None, progress: bool = T
     _prepare(out, spec, fresh)
     tasks = spec.tasks(points)
     pending = [t for t in tasks if not chunk_path(out, t).exists()]
+    # longest first (the two-position filter costs ~4x a chunk of the others), so the last
+    # tasks to finish are short ones; the order of running never changes a result
+    pending.sort(key=lambda t: -t['count'] * sum(COST.get(m, 1.0) for m in t['methods']))
     weight = lambda t: t['count'] * len(t['methods'])       # noqa: E731  (run-method pairs)
     t_wall = time.perf_counter()
     bar = None
