@@ -207,3 +207,18 @@ def test_mean_error_is_not_biased_by_a_common_swing_phase():
         z[name] = np.abs(e.mean(axis=1)) / (e.std(axis=1) / np.sqrt(n))      # |mean| in standard errors
     assert np.all(z['common'] > 10.0)
     assert np.all(z['drawn'] < 3.5)
+
+
+def test_swing_phase_shifts_the_vehicle_swing_and_the_platform_residual_alike():
+    """Phase phi at t = 0 is the phase-0 swing advanced by phi / omega, for both terms."""
+    p0 = PlatformParams(swing_amplitude_deg=2.0, swing_period_s=8.0)
+    shifted = PlatformModel(p0.replace(swing_phase_deg=90.0))
+    plain = PlatformModel(p0)
+    t = np.linspace(0.0, 20.0, 41)
+    for ti in t:
+        a = shifted._swing(ti)
+        b = plain._swing(ti + 2.0)                                # 90 deg of an 8 s period
+        np.testing.assert_allclose(np.ravel(a), np.ravel(b), rtol=0, atol=1e-12)
+    s = shifted.sample()
+    assert s.vehicle_heading[0] == pytest.approx(p0.vehicle_heading_deg * DEG + 2.0 * DEG, abs=1e-12)
+    assert PlatformModel(p0).sample().vehicle_heading[0] == pytest.approx(p0.vehicle_heading_deg * DEG)
