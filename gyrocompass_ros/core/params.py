@@ -243,6 +243,8 @@ class PlatformParams(Schema):
                                        max=45.0)
     swing_period_s: float = param(8.0, 's', 'period of the vehicle azimuth swing', min=0.1,
                                   min_open=True, max=3600.0)
+    swing_phase_deg: float = param(0.0, 'deg', 'phase of the vehicle azimuth swing at t = 0 '
+                                   '(the swing is A sin(2 pi t / T + phase))', min=-360.0, max=360.0)
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
     azimuth_free: bool = _azimuth_free()
     indexing_error_arcmin: float = _indexing_error()
