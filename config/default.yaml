@@ -25,6 +25,7 @@
     # --- vehicle motion and the azimuth gimbal -----------------------------------
     swing_amplitude_deg: 0.2           # idling engine / wind on a parked robot
     swing_period_s: 5.0
+    swing_phase_deg: 0.0               # phase of the swing at t = 0
     azimuth_stabilisation_tau_s: 30.0
     azimuth_free: false                # true: no loop holds the platform to the vehicle
     indexing_error_arcmin: 3.5         # angle sensor + servo of the 180 deg turn

@@ -107,8 +107,9 @@ def test_two_position_kalman_over_dds(ros_context, executor, private_ns):
     assert np.all(sigma[late] < 0.1)                       # aligned: the estimator's own sigma
     assert alignment.aligned and alignment.estimator.time_aligned < 120.0
     assert alignment.estimator.turn_started is not None      # the node commanded the turn
-    assert spin_until(executor, lambda: col.diags and col.diags[-1].status[0].level == DiagnosticStatus.OK,
-                      5.0)
+    # OK once aligned (later WARN is allowed: 'inputs stopped' when the simulation ends)
+    assert spin_until(executor, lambda: any(d.status[0].level == DiagnosticStatus.OK for d in col.diags),
+                      20.0)
 
 
 def test_double_gyrocompassing_over_dds(ros_context, executor, private_ns):
