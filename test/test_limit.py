@@ -70,3 +70,12 @@ def test_indexing_error_costs_and_scales():
 def test_overlapping_turns_are_refused():
     with pytest.raises(ValueError, match='overlap'):
         limit.heading_sigma(P, [40.0, 50.0])
+
+
+def test_study_limit_is_the_montecarlo_hook():
+    """montecarlo --limit gyrocompass_ros.core.limit:study_limit: the limit per method."""
+    from gyrocompass_ros.core.limit import study_limit
+    two = study_limit({}, 'kalman_two_position', 900.0)
+    assert 0.005 < two < 0.05
+    assert study_limit({'indexing_error_arcmin': 0.0}, 'kalman_two_position', 900.0) < two
+    assert study_limit({}, 'kalman', 900.0) is None

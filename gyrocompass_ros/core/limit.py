@@ -194,3 +194,27 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
 def sigma_at(t: np.ndarray, sigma: np.ndarray, t_s: float) -> float:
     """``sigma`` at the sample nearest ``t_s``."""
     return float(sigma[int(np.argmin(np.abs(t - t_s)))])
+
+
+_STUDY_CACHE: dict = {}
+
+
+def study_limit(params: dict, method: str, t_s: float) -> float | None:
+    """The limit for a Monte Carlo study: ``montecarlo --limit gyrocompass_ros.core.limit:study_limit``.
+
+    For ``kalman_two_position`` (its turn at ``index_time_s``) and ``double`` (its turn
+    at ``position1_time_s``) the optimal linear filter's heading sigma [deg] at ``t_s``,
+    cached per grid point and method; None for the one-position methods (no limit
+    below the east-drift ambiguity).
+    """
+    from .params import AlignmentParams, subset
+
+    p = subset(AlignmentParams, params)
+    turn = {'kalman_two_position': p.index_time_s, 'double': p.position1_time_s}.get(method)
+    if turn is None:
+        return None
+    key = (p, method)
+    if key not in _STUDY_CACHE:
+        _STUDY_CACHE[key] = heading_sigma(p, [turn])
+    t, sigma = _STUDY_CACHE[key][:2]
+    return float(np.degrees(sigma_at(t, sigma, t_s)))
