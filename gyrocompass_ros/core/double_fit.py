@@ -180,7 +180,7 @@ class PositionFit:
         drift = p.drift_prior_deg_h * DEG / 3600.0
         gm = p.random_drift_sigma_deg_h * DEG / 3600.0
         u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
-        sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [2 * u_n] * 2 \
+        sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [2 * u_n] * 2 \
             + [max(drift, 2 * u_n)] * 2 + [max(gm, 1e-12)] * 2
         self.x = np.zeros((self.B, self.n_state))
         self.x[:, 0:2] = tilt
