@@ -39,7 +39,8 @@ def test_fit_meets_the_paper_in_15_minutes_and_its_sigma_is_honest(paper):
     (dict(latitude_deg=80.0), dict(latitude_deg=80.0)),
     (dict(indexing_error_arcmin=10.0), dict(indexing_error_arcmin=10.0)),
     (dict(swing_amplitude_deg=3.0, swing_period_s=60.0), {}),
-], ids=['drift0.05', 'swing3', 'lat30', 'lat80', 'index10', 'slow_swing3'])
+    (dict(azimuth_free=True), dict(azimuth_free=True)),
+], ids=['drift0.05', 'swing3', 'lat30', 'lat80', 'index10', 'slow_swing3', 'free'])
 def test_sigma_is_honest_off_the_paper_case(physics, knows):
     """The sigma comes from the physics, not from factors fitted to the paper case."""
     n = 150

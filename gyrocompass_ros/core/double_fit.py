@@ -20,10 +20,15 @@ The platform is not still in azimuth: the azimuth loop (time constant ``tau``) m
 follow the vehicle's swing with a residual of a few hundredths of a degree.  That motion
 rotates the residual tilt (early on, 2 deg of it), and through ``k_n`` it shakes ``V`` by
 metres per second; :class:`SwingTracker` takes it from the gimbal reading (the loop
-commands the rate ``-(reading - command) / tau``, less the azimuth drift it balances,
-estimated as the rate's slow mean) and the fit rotates its tilt estimate by it.  The
-same tracker gives the platform's current swing residual, by which the heading is
-referred to the platform's azimuth *now* rather than to its mean over the fits.
+commands the rate ``w = -(reading - command) / tau``) and the fit rotates its tilt
+estimate by the platform's own azimuth rate, as the simulator does (``core.platform``:
+the tilt turns at ``chi' - az'``): ``w`` less what the loop balances, the tilt's
+coupling into the azimuth channel ``u_eta ax - u_xi ay`` (from the fit's own tilt and
+Earth-rate estimates) and the azimuth drift (uncompensated: its prior mean, zero; its
+effect is the sigma's azimuth-drift term).  A free platform (``azimuth_free``) has no
+loop: it turns by the coupling and the drift alone.  The same tracker gives the
+platform's current swing residual, by which the heading is referred to the platform's
+azimuth *now* rather than to its mean over the fits.
 
 The covariance of the fit does not depend on the readings (the rotation is small and
 enters the mean only), so all runs of a batch share it: ``P`` is ``(1, n, n)``.  Time is
@@ -51,8 +56,9 @@ _C_F[1, 5], _C_F[1, 7] = -1.0, 1.0
 class SwingTracker:
     """The platform's small azimuth motion under the azimuth loop, from the gimbal reading.
 
-    The loop turns the platform at ``w = -(reading - command) / tau`` less the azimuth
-    drift it balances; that drift (with the loop's offset) is the slow mean of ``w``
+    The loop commands the rate ``w = -(reading - command) / tau``; the platform turns at
+    ``w`` less the azimuth drift and tilt coupling the loop balances (subtracted by
+    :meth:`PositionFit.update`).  The balanced part is the slow mean of ``w``
     (first-order, ``SWING_MEAN_S``, started at 0, the drift's prior mean).  Integrating
     ``w`` less its mean gives the platform's azimuth motion; less *its* slow mean, the
     current swing residual (zero-mean over a position).
@@ -97,8 +103,9 @@ class SwingTracker:
 
         The turn is the integral of the loop's rate over the interval, by the parabola
         through the last three readings (the trapezoid's ``h^3 w'' / 12`` is 1% of the
-        swing's step); the azimuth drift the loop balances (~1e-6 rad/s) is left in it,
-        since a slow mean of ``w`` would leak more of the swing than that.
+        swing's step); what the loop balances (~1e-6 rad/s) is left in it, since a slow
+        mean of ``w`` would leak more of the swing than that (a 3 deg / 60 s swing: NEES
+        5 instead of 0.8); :meth:`PositionFit.update` takes out its model of it.
         """
         if self.tau <= 0:
             return np.zeros_like(self.theta)
@@ -155,6 +162,8 @@ class PositionFit:
         D[I_U] = 0.0                    # the swing turns the tilt (and V through k_n); u's
         self.D_tilt = D                 # turn is zero-mean and referred to at the end
         self.Rm = km.measurement_noise(p)
+        u_var = (EARTH_RATE * np.cos(p.latitude_deg * DEG)) ** 2 / 2.0
+        self._u_share = u_var / (u_var + (p.drift_prior_deg_h * DEG / 3600.0) ** 2)
         self._cache: dict = {}
         # steady loop states for given (u, ebar): x_loop = M x[4:10] (with etil = 0)
         All, Alc = self.A[:4, :4], self.A[:4, 4:N]
@@ -205,8 +214,32 @@ class PositionFit:
         self.t = self.t_start = t
         self.update(t, tilt, velocity, None)
 
-    def update(self, t: float, tilt, velocity, turn) -> None:
-        """Propagate to ``t`` (the platform turned by ``turn`` [rad] per run meanwhile) and fit the readings."""
+    def earth_rate(self) -> np.ndarray:
+        """The Earth rate in platform axes ``(u_xi, u_eta)`` per run, as well as the fit knows it.
+
+        One position sees only ``f = ebar - u``: its best split under the priors (a uniform
+        heading, ``u`` of variance ``u_N^2 / 2`` per axis; the drift prior) is
+        ``u = -w f``.  After the turn ``f - f1 = -2 u`` (``u`` flips, the drift stays).
+        """
+        if self.previous is not None:
+            return (self.x[:, N:] - self.forcing) / 2.0
+        return -self._u_share * self.forcing
+
+    def coupling(self) -> np.ndarray:
+        """``u_eta ax - u_xi ay`` per run [rad/s]: the tilt's coupling into the azimuth channel."""
+        u = self.earth_rate()
+        return u[:, 1] * self.x[:, 0] - u[:, 0] * self.x[:, 1]
+
+    def update(self, t: float, tilt, velocity, turn, azimuth_drift=0.0) -> None:
+        """Propagate to ``t`` and fit the readings.
+
+        ``turn`` [rad] per run is what the azimuth loop commanded over the interval (the
+        integral of ``-(reading - command) / tau``, zero for a free platform; ``None``: no
+        azimuth motion at all).  The platform turns by that less the azimuth drift
+        ``azimuth_drift`` [rad/s] and the tilt's coupling ``u_eta ax - u_xi ay`` that
+        the loop balances (``az' = coupling + e_z - az / tau``; the platform's rate is
+        ``chi' - az'``, ``core.platform``), and the tilt turns with it.
+        """
         if self.x is None:
             self.start(t, tilt, velocity)
             return
@@ -215,7 +248,8 @@ class PositionFit:
             F, Q, DF = self._transition(dt)
             x = self.x @ F.T
             if turn is not None:
-                x += np.asarray(turn)[:, None] * (self.x @ DF.T)
+                angle = np.asarray(turn, float) - (self.coupling() + azimuth_drift) * dt
+                x += angle[:, None] * (self.x @ DF.T)
             self.x = x
             self.P = F @ self.P @ F.T + Q
             self.t = t

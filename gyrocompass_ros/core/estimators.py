@@ -299,9 +299,10 @@ class DoubleGyrocompass(Estimator):
     The sigma is built from the physics, term by term (:meth:`sigma_terms`): the fit's
     covariance (reading noise, the Gauss-Markov drift and its change between the
     positions, the transient's uncertainty), half the indexing error (uniform), the swing
-    residual (what the compensation leaves, or all of it for ``window``), the azimuth
+    residual (what the compensation leaves, or all of it for ``window``; none on a free
+    platform, ``azimuth_free``, which sees none of the swing), the azimuth
     drift (bounded by ``e_z tau`` under the azimuth loop, ``e_z`` times the time since
-    the positions' centres without it) and, for ``window``, the transient the fits say is
+    the positions' centres on a free platform) and, for ``window``, the transient the fits say is
     left in the windows.
     """
 
@@ -419,10 +420,11 @@ class DoubleGyrocompass(Estimator):
         fsum, Cs = self.fit2.forcing_sum()
         index = self.index_sigma
         azd = self._azimuth_drift_sigma()
-        tau_loop = self.p.azimuth_stabilisation_tau_s > 0
+        # a free platform sees none of the vehicle swing: no residual to compensate or leak
+        tau_loop = not self.p.azimuth_free
         if self.mode == 'fit':
             chi1, var = chi_fit, var_fit
-            swing = self.swing.leakage() if tau_loop else np.full(self.B, self.jitter)
+            swing = self.swing.leakage() if tau_loop else np.zeros(self.B)
             now = self.swing.residual if tau_loop else 0.0
             drift, dvar = fsum, np.diag(Cs)
             self.terms = {'fit': np.sqrt(var_fit)}
@@ -440,7 +442,7 @@ class DoubleGyrocompass(Estimator):
             sem = np.hypot(self.w1.sem, self.w2.sem)
             noise = np.sqrt(np.sum((Jv * sem) ** 2, axis=1))
             var = transient ** 2 + var_fit + noise ** 2
-            swing = np.sqrt(self.swing.mean_square) if tau_loop else np.full(self.B, self.jitter)
+            swing = np.sqrt(self.swing.mean_square) if tau_loop else np.zeros(self.B)
             now = 0.0
             drift = np.stack([(v1[:, 1] + v2[:, 1]) / (2 * R), -(v1[:, 0] + v2[:, 0]) / (2 * R)], axis=1)
             dvar = np.diag(Cs) + (np.stack([self._v1_transient[:, 1] + b2[:, 1],
