@@ -90,7 +90,7 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     Parameters
     ----------
     p : AlignmentParams
-        Latitude, loop gains, reading noise (``tilt_sigma_rad``, ``velocity_sigma_m_s``),
+        Latitude, loop gains, reading noise (``tilt_sigma``, ``velocity_sigma``: assumed or the sensor's),
         random drift, priors, slew rate, ``indexing_error_arcmin`` and the step.
     turn_times_s : sequence of float
         When each 180 deg turn starts [s] (rounded to the step); turns may not overlap.
@@ -179,7 +179,7 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
 
     drift = p.drift_prior_deg_h * DEG / 3600.0
     gm = max(p.random_drift_sigma_deg_h * DEG / 3600.0, 1e-15)
-    sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
+    sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
     if accel_bias:
         sd += [p.accel_bias_prior_g] * 2
     if use_delta:
