@@ -117,7 +117,7 @@ def main(argv=None) -> int:
         return 2
     print(f"plan: p95 <= {args.accuracy_deg:g} deg; latitude {p.latitude_deg:g} deg, random drift "
           f"{p.random_drift_sigma_deg_h:g} deg/h (mu {p.random_drift_mu_per_s:g} 1/s), reading noise "
-          f"{p.tilt_sigma_rad:g} rad / {p.velocity_sigma_m_s:g} m/s, indexing error {p.indexing_error_arcmin:g}' "
+          f"{p.tilt_sigma:g} rad / {p.velocity_sigma:g} m/s, indexing error {p.indexing_error_arcmin:g}' "
           f"(expected p95 = {P95} sigma of the optimal linear filter)")
     for turns, t, s_end in found:
         reach = f'reached at {t:.1f} s' if np.isfinite(t) else \
