@@ -13,6 +13,7 @@ from gyrocompass_ros.core.double_fit import PositionFit, SwingTracker
 from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
 from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
+from gyrocompass_ros.core.procedure import run_alignment
 
 N_RUNS = 200
 
@@ -66,6 +67,23 @@ def test_noise_free_fit_recovers_the_steady_state_closed_form():
     # to 1e-2 m/s (0.001 deg of heading): the tilt transient still couples into the azimuth
     # (az' = u_eta ax - u_xi ay, ~4e-5 rad under tau), which the closed form leaves out
     np.testing.assert_allclose(fit.steady_velocity(), steady, atol=1e-2)
+
+
+@pytest.mark.parametrize('free', [False, True], ids=['held', 'free'])
+def test_noise_free_double_follows_the_platforms_own_azimuth_motion(free):
+    """No noise, swing, indexing error or azimuth drift: the platform still turns, by the
+    tilt's coupling into its azimuth channel (``az' = u_eta ax - u_xi ay + ...``; under the
+    loop the gimbal reading's rate less that coupling, free the coupling alone), and the
+    levelling transient's 2 deg tilt turns with it.  The fit models that motion, so the
+    two-position heading is exact to 1e-3 deg (turning the tilt by the loop's whole commanded
+    rate, as before the simulator turned the tilt with the platform, left 1.4e-3 deg)."""
+    quiet = dict(random_drift_sigma_deg_h=0.0, indexing_error_arcmin=0.0, azimuth_free=free)
+    runs = [PlatformParams(tilt_noise_rad=0.0, velocity_noise_m_s=0.0, swing_amplitude_deg=0.0,
+                           gimbal_noise_arcmin=0.0, accel_bias_g=0.0, drift_z_deg_h=0.0,
+                           vehicle_heading_deg=h, **quiet) for h in (0.0, 70.0, 160.0, 250.0, 330.0)]
+    trace, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(method='double', **quiet), 5),
+                             900.0, record_every=20)
+    assert np.all(np.abs(trace.error[-1]) <= 1e-3 * DEG), trace.error[-1] / DEG
 
 
 def test_swing_tracker_follows_the_platform_residual():
