@@ -24,14 +24,15 @@ commands the rate ``w = -(reading - command) / tau``) and the fit rotates its ti
 estimate by the platform's own azimuth rate, as the simulator does (``core.platform``:
 the tilt turns at ``chi' - az'``): ``w`` less what the loop balances, the tilt's
 coupling into the azimuth channel ``u_eta ax - u_xi ay`` (from the fit's own tilt and
-Earth-rate estimates) and the azimuth drift (uncompensated: its prior mean, zero; its
-effect is the sigma's azimuth-drift term).  A free platform (``azimuth_free``) has no
-loop: it turns by the coupling and the drift alone.  The same tracker gives the
+Earth-rate estimates) and the azimuth drift ``e_z`` (a state of the fit, prior as the
+two-position filter's; the slow mean of ``w`` would leak the swing).  A free platform
+(``azimuth_free``) has no loop: it turns by the coupling and the drift alone.  The same tracker gives the
 platform's current swing residual, by which the heading is referred to the platform's
 azimuth *now* rather than to its mean over the fits.
 
-The covariance of the fit does not depend on the readings (the rotation is small and
-enters the mean only), so all runs of a batch share it: ``P`` is ``(1, n, n)``.  Time is
+The turn is linearised in the states it depends on (``e_z``, the tilt and Earth rate of
+the coupling), as in an extended filter, so once the platform moves each run has its own
+covariance (``P`` is ``(B, n, n)``; ``(1, n, n)``, shared, before).  Time is
 taken from the stamps: each step propagates over the real interval since the previous
 sample (missing samples only widen the fit's covariance).
 """
@@ -131,7 +132,8 @@ class SwingTracker:
 class PositionFit:
     """The levelling loop's response fitted to one position's readings (recursive GLS).
 
-    State: the 10 of eq. 2 (``core.kalman_model``, consistent).  In one position only
+    State: the 10 of eq. 2 (``core.kalman_model``, consistent), then (after the turn)
+    the previous position's ``f1``, then the azimuth drift ``e_z``.  In one position only
     ``f = ebar - u`` is observable (rank 8); that is all double gyrocompassing needs.
 
     Parameters
@@ -141,7 +143,7 @@ class PositionFit:
     previous : PositionFit, optional
         The fit of the position before the turn.  Its forcing ``f1`` rides along as two
         constant states, jointly with the Gauss-Markov drift it ended with (carried over
-        the turn by its own dynamics): the drift is continuous across the turn, so the
+        the turn by its own dynamics) and its azimuth drift (the same gyro's): the drift is continuous across the turn, so the
         two positions' errors are correlated, and this fit knows by how much (and
         refines ``f1`` through it).
     """
@@ -150,8 +152,16 @@ class PositionFit:
         self.p = p
         self.B = batch
         self.previous = previous
-        n = N + (2 if previous is not None else 0)
+        n = N + (2 if previous is not None else 0) + 1
         self.n_state = n
+        self.i_ez = n - 1               # the azimuth drift, constant (a state, as in km's two-position model)
+        self._C_F = np.zeros((2, n))
+        self._C_F[:, :N] = _C_F
+        # d u / d x of earth_rate(): -w f in one position, (f1 - f) / 2 after the turn
+        self._J_u = -self._C_F.copy()
+        if previous is not None:
+            self._J_u[:, N:N + 2] = np.eye(2)
+            self._J_u /= 2.0
         self.A = np.zeros((n, n))
         self.A[:N, :N] = km.state_matrix(p, 'consistent')
         # the random drift is the only process noise: the azimuth is held by its loop
@@ -164,6 +174,8 @@ class PositionFit:
         self.Rm = km.measurement_noise(p)
         u_var = (EARTH_RATE * np.cos(p.latitude_deg * DEG)) ** 2 / 2.0
         self._u_share = u_var / (u_var + (p.drift_prior_deg_h * DEG / 3600.0) ** 2)
+        if previous is None:
+            self._J_u *= self._u_share
         self._cache: dict = {}
         # steady loop states for given (u, ebar): x_loop = M x[4:10] (with etil = 0)
         All, Alc = self.A[:4, :4], self.A[:4, 4:N]
@@ -194,23 +206,28 @@ class PositionFit:
         self.x = np.zeros((self.B, self.n_state))
         self.x[:, 0:2] = tilt
         self.x[:, 2:4] = velocity
-        self.P = np.zeros((1, self.n_state, self.n_state))
-        self.P[0, :N, :N] = np.diag(np.square(sd))
-        if self.previous is not None:
+        ez = max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG / 3600.0
+        P0 = np.zeros((self.n_state, self.n_state))
+        P0[:N, :N] = np.diag(np.square(sd))
+        P0[self.i_ez, self.i_ez] = ez ** 2
+        if self.previous is None:
+            self.P = P0[None]
+        else:
             prev = self.previous
-            S = np.zeros((4, N))              # [etil; f] of the previous fit
-            S[0, 8] = S[1, 9] = 1.0
-            S[2:] = _C_F
-            m = prev.x[:, :N] @ S.T
-            C = S @ prev.P[0, :N, :N] @ S.T
+            S = np.zeros((5, prev.n_state))   # [etil; f; e_z] of the previous fit
+            S[0, 8] = S[1, 9] = S[4, prev.i_ez] = 1.0
+            S[2:4] = prev._C_F
+            m = prev.x @ S.T
+            C = S @ prev.P @ S.T
             phi = np.exp(-p.random_drift_mu_per_s * max(t - prev.t, 0.0))
-            G = np.diag([phi, phi, 1.0, 1.0])
+            G = np.diag([phi, phi, 1.0, 1.0, 1.0])
             m = m @ G.T
             C = G @ C @ G.T
-            C[:2, :2] += np.eye(2) * gm ** 2 * (1.0 - phi ** 2)
-            idx = [8, 9, N, N + 1]
+            C[:, :2, :2] += np.eye(2) * gm ** 2 * (1.0 - phi ** 2)
+            idx = np.array([8, 9, N, N + 1, self.i_ez])
             self.x[:, idx] = m
-            self.P[0][np.ix_(idx, idx)] = C
+            self.P = np.broadcast_to(P0, (C.shape[0],) + P0.shape).copy()
+            self.P[:, idx[:, None], idx[None, :]] = C
         self.t = self.t_start = t
         self.update(t, tilt, velocity, None)
 
@@ -221,24 +238,22 @@ class PositionFit:
         heading, ``u`` of variance ``u_N^2 / 2`` per axis; the drift prior) is
         ``u = -w f``.  After the turn ``f - f1 = -2 u`` (``u`` flips, the drift stays).
         """
-        if self.previous is not None:
-            return (self.x[:, N:] - self.forcing) / 2.0
-        return -self._u_share * self.forcing
+        return self.x @ self._J_u.T
 
     def coupling(self) -> np.ndarray:
         """``u_eta ax - u_xi ay`` per run [rad/s]: the tilt's coupling into the azimuth channel."""
         u = self.earth_rate()
         return u[:, 1] * self.x[:, 0] - u[:, 0] * self.x[:, 1]
 
-    def update(self, t: float, tilt, velocity, turn, azimuth_drift=0.0) -> None:
+    def update(self, t: float, tilt, velocity, turn) -> None:
         """Propagate to ``t`` and fit the readings.
 
         ``turn`` [rad] per run is what the azimuth loop commanded over the interval (the
         integral of ``-(reading - command) / tau``, zero for a free platform; ``None``: no
-        azimuth motion at all).  The platform turns by that less the azimuth drift
-        ``azimuth_drift`` [rad/s] and the tilt's coupling ``u_eta ax - u_xi ay`` that
-        the loop balances (``az' = coupling + e_z - az / tau``; the platform's rate is
-        ``chi' - az'``, ``core.platform``), and the tilt turns with it.
+        azimuth motion at all).  The platform turns by that less the azimuth drift ``e_z``
+        (a state) and the tilt's coupling ``u_eta ax - u_xi ay`` that the loop balances
+        (``az' = coupling + e_z - az / tau``; the platform's rate is ``chi' - az'``,
+        ``core.platform``), and the tilt turns with it.
         """
         if self.x is None:
             self.start(t, tilt, velocity)
@@ -246,12 +261,24 @@ class PositionFit:
         dt = t - self.t
         if dt > 0:
             F, Q, DF = self._transition(dt)
-            x = self.x @ F.T
-            if turn is not None:
-                angle = np.asarray(turn, float) - (self.coupling() + azimuth_drift) * dt
-                x += angle[:, None] * (self.x @ DF.T)
-            self.x = x
-            self.P = F @ self.P @ F.T + Q
+            if turn is None:
+                self.x = self.x @ F.T
+                self.P = F @ self.P @ F.T + Q
+            else:
+                # the turn over the interval, linearised in the states it depends on (the
+                # azimuth drift, and the tilt and Earth rate of the coupling), as an extended
+                # filter: each run's covariance is its own from here on
+                x = self.x
+                u = self.earth_rate()
+                angle = np.asarray(turn, float) - (self.coupling() + x[:, self.i_ez]) * dt
+                grad = x[:, 0:1] * self._J_u[1] - x[:, 1:2] * self._J_u[0]
+                grad[:, 0] += u[:, 1]
+                grad[:, 1] -= u[:, 0]
+                grad[:, self.i_ez] += 1.0
+                Fb = F + angle[:, None, None] * DF
+                J = Fb - dt * (x @ DF.T)[:, :, None] * grad[:, None, :]
+                self.x = np.einsum('bij,bj->bi', Fb, x)
+                self.P = (J @ self.P) @ np.swapaxes(J, 1, 2) + Q
             self.t = t
         z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
@@ -261,26 +288,24 @@ class PositionFit:
     @property
     def forcing(self) -> np.ndarray:
         """``f = ebar - u`` per run, (B, 2) [rad/s]."""
-        return self.x[:, :N] @ _C_F.T
+        return self.x @ self._C_F.T
 
     @property
     def forcing_cov(self) -> np.ndarray:
-        """Its covariance (2, 2), shared by the runs."""
-        return _C_F @ self.P[0, :N, :N] @ _C_F.T
+        """Its covariance, (B, 2, 2) (or (1, 2, 2) while the runs share one)."""
+        return self._C_F @ self.P @ self._C_F.T
 
     def forcings(self):
         """``(f1, f2, cov of f2 - f1)``: the previous position's forcing (refined) and this one's."""
-        S = np.zeros((2, self.n_state))
-        S[:, :N] = _C_F
-        S[:, N:] = -np.eye(2)
-        return self.x[:, N:], self.forcing, S @ self.P[0] @ S.T
+        S = self._C_F.copy()
+        S[:, N:N + 2] = -np.eye(2)
+        return self.x[:, N:N + 2], self.forcing, S @ self.P @ S.T
 
     def forcing_sum(self):
         """``(f1 + f2) / 2`` (the systematic drift) and its covariance."""
-        S = np.zeros((2, self.n_state))
-        S[:, :N] = _C_F / 2
-        S[:, N:] = np.eye(2) / 2
-        return self.x @ S.T, S @ self.P[0] @ S.T
+        S = self._C_F / 2
+        S[:, N:N + 2] = np.eye(2) / 2
+        return self.x @ S.T, S @ self.P @ S.T
 
     def steady_velocity(self, forcing: np.ndarray | None = None) -> np.ndarray:
         """The integrator outputs the loop settles to for the fitted (or a given) forcing, (B, 2) [m/s].
@@ -297,13 +322,13 @@ def heading_from_forcing(f1: np.ndarray, f2: np.ndarray, cov: np.ndarray):
 
     ``f2 - f1 = 2 u`` (position 1's Earth rate), so ``chi1 = atan2(-(f2x - f1x), f2y - f1y)``
     (the same as ``atan2(Vy1 - Vy2, Vx1 - Vx2)``); ``cov`` (2, 2) is the covariance of the
-    difference.
+    difference, (2, 2) or per run (B, 2, 2).
     """
     d = f2 - f1
     chi1 = np.arctan2(-d[:, 0], d[:, 1])
     r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
     J = np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
-    var = np.einsum('bi,ij,bj->b', J, cov, J)
+    var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(cov, (d.shape[0], 2, 2)), J)
     return chi1, var
 
 

@@ -426,7 +426,7 @@ class DoubleGyrocompass(Estimator):
             chi1, var = chi_fit, var_fit
             swing = self.swing.leakage() if tau_loop else np.zeros(self.B)
             now = self.swing.residual if tau_loop else 0.0
-            drift, dvar = fsum, np.diag(Cs)
+            drift, dvar = fsum, np.diagonal(Cs, axis1=-2, axis2=-1)
             self.terms = {'fit': np.sqrt(var_fit)}
         else:
             v1, v2 = self.w1.mean, self.w2.mean
@@ -445,7 +445,7 @@ class DoubleGyrocompass(Estimator):
             swing = np.sqrt(self.swing.mean_square) if tau_loop else np.zeros(self.B)
             now = 0.0
             drift = np.stack([(v1[:, 1] + v2[:, 1]) / (2 * R), -(v1[:, 0] + v2[:, 0]) / (2 * R)], axis=1)
-            dvar = np.diag(Cs) + (np.stack([self._v1_transient[:, 1] + b2[:, 1],
+            dvar = np.diagonal(Cs, axis1=-2, axis2=-1) + (np.stack([self._v1_transient[:, 1] + b2[:, 1],
                                                       self._v1_transient[:, 0] + b2[:, 0]], axis=1) / (2 * R)) ** 2
             self.terms = {'transient': transient, 'fit': np.sqrt(var_fit), 'noise': noise}
         self.terms.update(index=np.full(self.B, index), swing=swing, azimuth_drift=np.full(self.B, azd))
