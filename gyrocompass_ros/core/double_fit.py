@@ -157,7 +157,7 @@ class PositionFit:
         self.i_ez = n - 1               # the azimuth drift, constant (a state, as in km's two-position model)
         self._C_F = np.zeros((2, n))
         self._C_F[:, :N] = _C_F
-        # d u / d x of earth_rate(): -w f in one position, (f1 - f) / 2 after the turn
+        # d u / d x of earth_rate(): the u states in one position, (f1 - f) / 2 after the turn
         self._J_u = -self._C_F.copy()
         if previous is not None:
             self._J_u[:, N:N + 2] = np.eye(2)
@@ -172,10 +172,9 @@ class PositionFit:
         D[I_U] = 0.0                    # the swing turns the tilt (and V through k_n); u's
         self.D_tilt = D                 # turn is zero-mean and referred to at the end
         self.Rm = km.measurement_noise(p)
-        u_var = (EARTH_RATE * np.cos(p.latitude_deg * DEG)) ** 2 / 2.0
-        self._u_share = u_var / (u_var + (p.drift_prior_deg_h * DEG / 3600.0) ** 2)
         if previous is None:
-            self._J_u *= self._u_share
+            self._J_u[:] = 0.0
+            self._J_u[0, 4] = self._J_u[1, 5] = 1.0
         self._cache: dict = {}
         # steady loop states for given (u, ebar): x_loop = M x[4:10] (with etil = 0)
         All, Alc = self.A[:4, :4], self.A[:4, 4:N]
@@ -234,9 +233,12 @@ class PositionFit:
     def earth_rate(self) -> np.ndarray:
         """The Earth rate in platform axes ``(u_xi, u_eta)`` per run, as well as the fit knows it.
 
-        One position sees only ``f = ebar - u``: its best split under the priors (a uniform
-        heading, ``u`` of variance ``u_N^2 / 2`` per axis; the drift prior) is
-        ``u = -w f``.  After the turn ``f - f1 = -2 u`` (``u`` flips, the drift stays).
+        One position sees only ``f = ebar - u``: there the fit's own ``u`` states, whose
+        covariance carries how arbitrary their split from ``ebar`` is (a fixed split such as
+        ``-w f`` would hide that, and the azimuth drift would soak up its error: referred by
+        that e_z, a free platform's noise-free heading was 0.007 deg off at a sigma of
+        0.001 deg).  After the turn ``f - f1 = -2 u``
+        (``u`` flips, the drift stays).
         """
         return self.x @ self._J_u.T
 
