@@ -303,6 +303,20 @@ class PositionFit:
         S[:, N:N + 2] = -np.eye(2)
         return self.x[:, N:N + 2], self.forcing, S @ self.P @ S.T
 
+    def heading_drift_cov(self, f1, f2):
+        """``(e_z, J, C)``: the azimuth drift per run, and for the vector ``(f2 - f1, e_z)``
+        the Jacobian ``J`` (B, 3) of :func:`heading_from_forcing`'s azimuth (its third
+        entry 0, for the caller) and the joint covariance ``C`` (B, 3, 3)."""
+        S = np.zeros((3, self.n_state))
+        S[:2] = self._C_F
+        S[:2, N:N + 2] = -np.eye(2)
+        S[2, self.i_ez] = 1.0
+        C = np.broadcast_to(S @ self.P @ S.T, (self.B, 3, 3))
+        d = f2 - f1
+        J = np.zeros((self.B, 3))
+        J[:, :2] = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.sum(d ** 2, axis=1), 1e-30)[:, None]
+        return self.x[:, self.i_ez].copy(), J, C
+
     def forcing_sum(self):
         """``(f1 + f2) / 2`` (the systematic drift) and its covariance."""
         S = self._C_F / 2

@@ -301,8 +301,9 @@ class DoubleGyrocompass(Estimator):
     positions, the transient's uncertainty), half the indexing error (uniform), the swing
     residual (what the compensation leaves, or all of it for ``window``; none on a free
     platform, ``azimuth_free``, which sees none of the swing), the azimuth
-    drift (bounded by ``e_z tau`` under the azimuth loop, ``e_z`` times the time since
-    the positions' centres on a free platform) and, for ``window``, the transient the fits say is
+    drift (bounded by ``e_z tau`` under the azimuth loop; on a free platform ``e_z``
+    times the time since the positions' centres, for ``fit`` with the heading carried
+    to now by the fit's own ``e_z`` and that estimate's error in the variance) and, for ``window``, the transient the fits say is
     left in the windows.
     """
 
@@ -401,17 +402,21 @@ class DoubleGyrocompass(Estimator):
                 self._solve()                       # the position-2 fit goes on refining
 
     # ------------------------------------------------------------------ the answer
-    def _azimuth_drift_sigma(self) -> float:
-        """The azimuth drift's effect: under the loop at most ``e_z tau``; free, ``e_z`` times the age."""
-        ez = self.p.azimuth_drift_deg_h * DEG / 3600.0
-        if not self.p.azimuth_free:
-            return ez * self.p.azimuth_stabilisation_tau_s
+    def _age(self) -> float:
+        """Time since the centre of what the estimate averages (the two windows, or the two fits) [s]."""
         if self.mode == 'window':
             half = self.p.window_s / 2
             centre = 0.5 * ((self.turn_started - half) + (self.turn_ended + self.p.position2_time_s - half))
         else:
             centre = 0.5 * (self.turn_started / 2 + (self.turn_ended + self.elapsed) / 2)
-        return ez * max(self.elapsed - centre, 0.0)
+        return max(self.elapsed - centre, 0.0)
+
+    def _azimuth_drift_sigma(self) -> float:
+        """The azimuth drift's effect: under the loop at most ``e_z tau``; free, ``e_z`` times the age."""
+        ez = self.p.azimuth_drift_deg_h * DEG / 3600.0
+        if not self.p.azimuth_free:
+            return ez * self.p.azimuth_stabilisation_tau_s
+        return ez * self._age()
 
     def _solve(self):
         R = EARTH_RADIUS
@@ -420,6 +425,7 @@ class DoubleGyrocompass(Estimator):
         fsum, Cs = self.fit2.forcing_sum()
         index = self.index_sigma
         azd = self._azimuth_drift_sigma()
+        azd_var = azd ** 2                   # what the azimuth drift adds to the variance
         # a free platform sees none of the vehicle swing: no residual to compensate or leak
         tau_loop = not self.p.azimuth_free
         if self.mode == 'fit':
@@ -428,6 +434,15 @@ class DoubleGyrocompass(Estimator):
             now = self.swing.residual if tau_loop else 0.0
             drift, dvar = fsum, np.diagonal(Cs, axis1=-2, axis2=-1)
             self.terms = {'fit': np.sqrt(var_fit)}
+            if not tau_loop:
+                # a free platform has turned at e_z since the fits' centre: by the fit's own
+                # e_z, whose error (jointly with the forcings') is in the heading's variance
+                age = self._age()
+                ez, J, C = self.fit2.heading_drift_cov(f1, f2)
+                now = -age * ez
+                J[:, 2] = -age
+                var = np.einsum('bi,bij,bj->b', J, C, J)
+                azd, azd_var = age * np.sqrt(C[:, 2, 2]), 0.0
         else:
             v1, v2 = self.w1.mean, self.w2.mean
             chi1 = np.arctan2(v1[:, 1] - v2[:, 1], v1[:, 0] - v2[:, 0])
@@ -448,10 +463,10 @@ class DoubleGyrocompass(Estimator):
             dvar = np.diagonal(Cs, axis1=-2, axis2=-1) + (np.stack([self._v1_transient[:, 1] + b2[:, 1],
                                                       self._v1_transient[:, 0] + b2[:, 0]], axis=1) / (2 * R)) ** 2
             self.terms = {'transient': transient, 'fit': np.sqrt(var_fit), 'noise': noise}
-        self.terms.update(index=np.full(self.B, index), swing=swing, azimuth_drift=np.full(self.B, azd))
+        self.terms.update(index=np.full(self.B, index), swing=swing, azimuth_drift=np.broadcast_to(azd, (self.B,)).copy())
         self.platform_azimuth = wrap_pi(chi1 + np.pi + now)          # now in position 2
         self.drift = drift
-        sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd ** 2)
+        sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd_var)
         # the linearised sigma holds only while the doubt is small beside 2u: past a fifth
         # of it (a window still full of transient, a fit not yet converged) the heading is
         # published as unknown rather than with a confident sigma
