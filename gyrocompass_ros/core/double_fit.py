@@ -20,13 +20,19 @@ The platform is not still in azimuth: the azimuth loop (time constant ``tau``) m
 follow the vehicle's swing with a residual of a few hundredths of a degree.  That motion
 rotates the residual tilt (early on, 2 deg of it), and through ``k_n`` it shakes ``V`` by
 metres per second; :class:`SwingTracker` takes it from the gimbal reading (the loop
-commands the rate ``-(reading - command) / tau``, less the azimuth drift it balances,
-estimated as the rate's slow mean) and the fit rotates its tilt estimate by it.  The
-same tracker gives the platform's current swing residual, by which the heading is
-referred to the platform's azimuth *now* rather than to its mean over the fits.
+commands the rate ``w = -(reading - command) / tau``) and the fit rotates its tilt
+estimate by the platform's own azimuth rate, as the simulator does (``core.platform``:
+the tilt turns at ``chi' - az'``): ``w`` less what the loop balances, the tilt's
+coupling into the azimuth channel ``u_eta ax - u_xi ay`` (from the fit's own tilt and
+Earth-rate estimates) and the azimuth drift ``e_z`` (a state of the fit, prior as the
+two-position filter's; the slow mean of ``w`` would leak the swing).  A free platform
+(``azimuth_free``) has no loop: it turns by the coupling and the drift alone.  The same tracker gives the
+platform's current swing residual, by which the heading is referred to the platform's
+azimuth *now* rather than to its mean over the fits.
 
-The covariance of the fit does not depend on the readings (the rotation is small and
-enters the mean only), so all runs of a batch share it: ``P`` is ``(1, n, n)``.  Time is
+The turn is linearised in the states it depends on (``e_z``, the tilt and Earth rate of
+the coupling), as in an extended filter, so once the platform moves each run has its own
+covariance (``P`` is ``(B, n, n)``; ``(1, n, n)``, shared, before).  Time is
 taken from the stamps: each step propagates over the real interval since the previous
 sample (missing samples only widen the fit's covariance).
 """
@@ -51,8 +57,9 @@ _C_F[1, 5], _C_F[1, 7] = -1.0, 1.0
 class SwingTracker:
     """The platform's small azimuth motion under the azimuth loop, from the gimbal reading.
 
-    The loop turns the platform at ``w = -(reading - command) / tau`` less the azimuth
-    drift it balances; that drift (with the loop's offset) is the slow mean of ``w``
+    The loop commands the rate ``w = -(reading - command) / tau``; the platform turns at
+    ``w`` less the azimuth drift and tilt coupling the loop balances (subtracted by
+    :meth:`PositionFit.update`).  The balanced part is the slow mean of ``w``
     (first-order, ``SWING_MEAN_S``, started at 0, the drift's prior mean).  Integrating
     ``w`` less its mean gives the platform's azimuth motion; less *its* slow mean, the
     current swing residual (zero-mean over a position).
@@ -97,8 +104,9 @@ class SwingTracker:
 
         The turn is the integral of the loop's rate over the interval, by the parabola
         through the last three readings (the trapezoid's ``h^3 w'' / 12`` is 1% of the
-        swing's step); the azimuth drift the loop balances (~1e-6 rad/s) is left in it,
-        since a slow mean of ``w`` would leak more of the swing than that.
+        swing's step); what the loop balances (~1e-6 rad/s) is left in it, since a slow
+        mean of ``w`` would leak more of the swing than that (a 3 deg / 60 s swing: NEES
+        5 instead of 0.8); :meth:`PositionFit.update` takes out its model of it.
         """
         if self.tau <= 0:
             return np.zeros_like(self.theta)
@@ -124,7 +132,8 @@ class SwingTracker:
 class PositionFit:
     """The levelling loop's response fitted to one position's readings (recursive GLS).
 
-    State: the 10 of eq. 2 (``core.kalman_model``, consistent).  In one position only
+    State: the 10 of eq. 2 (``core.kalman_model``, consistent), then (after the turn)
+    the previous position's ``f1``, then the azimuth drift ``e_z``.  In one position only
     ``f = ebar - u`` is observable (rank 8); that is all double gyrocompassing needs.
 
     Parameters
@@ -134,7 +143,7 @@ class PositionFit:
     previous : PositionFit, optional
         The fit of the position before the turn.  Its forcing ``f1`` rides along as two
         constant states, jointly with the Gauss-Markov drift it ended with (carried over
-        the turn by its own dynamics): the drift is continuous across the turn, so the
+        the turn by its own dynamics) and its azimuth drift (the same gyro's): the drift is continuous across the turn, so the
         two positions' errors are correlated, and this fit knows by how much (and
         refines ``f1`` through it).
     """
@@ -143,8 +152,16 @@ class PositionFit:
         self.p = p
         self.B = batch
         self.previous = previous
-        n = N + (2 if previous is not None else 0)
+        n = N + (2 if previous is not None else 0) + 1
         self.n_state = n
+        self.i_ez = n - 1               # the azimuth drift, constant (a state, as in km's two-position model)
+        self._C_F = np.zeros((2, n))
+        self._C_F[:, :N] = _C_F
+        # d u / d x of earth_rate(): the u states in one position, (f1 - f) / 2 after the turn
+        self._J_u = -self._C_F.copy()
+        if previous is not None:
+            self._J_u[:, N:N + 2] = np.eye(2)
+            self._J_u /= 2.0
         self.A = np.zeros((n, n))
         self.A[:N, :N] = km.state_matrix(p, 'consistent')
         # the random drift is the only process noise: the azimuth is held by its loop
@@ -155,6 +172,9 @@ class PositionFit:
         D[I_U] = 0.0                    # the swing turns the tilt (and V through k_n); u's
         self.D_tilt = D                 # turn is zero-mean and referred to at the end
         self.Rm = km.measurement_noise(p)
+        if previous is None:
+            self._J_u[:] = 0.0
+            self._J_u[0, 4] = self._J_u[1, 5] = 1.0
         self._cache: dict = {}
         # steady loop states for given (u, ebar): x_loop = M x[4:10] (with etil = 0)
         All, Alc = self.A[:4, :4], self.A[:4, 4:N]
@@ -180,44 +200,87 @@ class PositionFit:
         drift = p.drift_prior_deg_h * DEG / 3600.0
         gm = p.random_drift_sigma_deg_h * DEG / 3600.0
         u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
-        sd = [10 * p.tilt_sigma_rad] * 2 + [10 * p.velocity_sigma_m_s] * 2 + [2 * u_n] * 2 \
+        sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [2 * u_n] * 2 \
             + [max(drift, 2 * u_n)] * 2 + [max(gm, 1e-12)] * 2
         self.x = np.zeros((self.B, self.n_state))
         self.x[:, 0:2] = tilt
         self.x[:, 2:4] = velocity
-        self.P = np.zeros((1, self.n_state, self.n_state))
-        self.P[0, :N, :N] = np.diag(np.square(sd))
-        if self.previous is not None:
+        ez = max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG / 3600.0
+        P0 = np.zeros((self.n_state, self.n_state))
+        P0[:N, :N] = np.diag(np.square(sd))
+        P0[self.i_ez, self.i_ez] = ez ** 2
+        if self.previous is None:
+            self.P = P0[None]
+        else:
             prev = self.previous
-            S = np.zeros((4, N))              # [etil; f] of the previous fit
-            S[0, 8] = S[1, 9] = 1.0
-            S[2:] = _C_F
-            m = prev.x[:, :N] @ S.T
-            C = S @ prev.P[0, :N, :N] @ S.T
+            S = np.zeros((5, prev.n_state))   # [etil; f; e_z] of the previous fit
+            S[0, 8] = S[1, 9] = S[4, prev.i_ez] = 1.0
+            S[2:4] = prev._C_F
+            m = prev.x @ S.T
+            C = S @ prev.P @ S.T
             phi = np.exp(-p.random_drift_mu_per_s * max(t - prev.t, 0.0))
-            G = np.diag([phi, phi, 1.0, 1.0])
+            G = np.diag([phi, phi, 1.0, 1.0, 1.0])
             m = m @ G.T
             C = G @ C @ G.T
-            C[:2, :2] += np.eye(2) * gm ** 2 * (1.0 - phi ** 2)
-            idx = [8, 9, N, N + 1]
+            C[:, :2, :2] += np.eye(2) * gm ** 2 * (1.0 - phi ** 2)
+            idx = np.array([8, 9, N, N + 1, self.i_ez])
             self.x[:, idx] = m
-            self.P[0][np.ix_(idx, idx)] = C
+            self.P = np.broadcast_to(P0, (C.shape[0],) + P0.shape).copy()
+            self.P[:, idx[:, None], idx[None, :]] = C
         self.t = self.t_start = t
         self.update(t, tilt, velocity, None)
 
+    def earth_rate(self) -> np.ndarray:
+        """The Earth rate in platform axes ``(u_xi, u_eta)`` per run, as well as the fit knows it.
+
+        One position sees only ``f = ebar - u``: there the fit's own ``u`` states, whose
+        covariance carries how arbitrary their split from ``ebar`` is (a fixed split such as
+        ``-w f`` would hide that, and the azimuth drift would soak up its error: referred by
+        that e_z, a free platform's noise-free heading was 0.007 deg off at a sigma of
+        0.001 deg).  After the turn ``f - f1 = -2 u``
+        (``u`` flips, the drift stays).
+        """
+        return self.x @ self._J_u.T
+
+    def coupling(self) -> np.ndarray:
+        """``u_eta ax - u_xi ay`` per run [rad/s]: the tilt's coupling into the azimuth channel."""
+        u = self.earth_rate()
+        return u[:, 1] * self.x[:, 0] - u[:, 0] * self.x[:, 1]
+
     def update(self, t: float, tilt, velocity, turn) -> None:
-        """Propagate to ``t`` (the platform turned by ``turn`` [rad] per run meanwhile) and fit the readings."""
+        """Propagate to ``t`` and fit the readings.
+
+        ``turn`` [rad] per run is what the azimuth loop commanded over the interval (the
+        integral of ``-(reading - command) / tau``, zero for a free platform; ``None``: no
+        azimuth motion at all).  The platform turns by that less the azimuth drift ``e_z``
+        (a state) and the tilt's coupling ``u_eta ax - u_xi ay`` that the loop balances
+        (``az' = coupling + e_z - az / tau``; the platform's rate is ``chi' - az'``,
+        ``core.platform``), and the tilt turns with it.
+        """
         if self.x is None:
             self.start(t, tilt, velocity)
             return
         dt = t - self.t
         if dt > 0:
             F, Q, DF = self._transition(dt)
-            x = self.x @ F.T
-            if turn is not None:
-                x += np.asarray(turn)[:, None] * (self.x @ DF.T)
-            self.x = x
-            self.P = F @ self.P @ F.T + Q
+            if turn is None:
+                self.x = self.x @ F.T
+                self.P = F @ self.P @ F.T + Q
+            else:
+                # the turn over the interval, linearised in the states it depends on (the
+                # azimuth drift, and the tilt and Earth rate of the coupling), as an extended
+                # filter: each run's covariance is its own from here on
+                x = self.x
+                u = self.earth_rate()
+                angle = np.asarray(turn, float) - (self.coupling() + x[:, self.i_ez]) * dt
+                grad = x[:, 0:1] * self._J_u[1] - x[:, 1:2] * self._J_u[0]
+                grad[:, 0] += u[:, 1]
+                grad[:, 1] -= u[:, 0]
+                grad[:, self.i_ez] += 1.0
+                Fb = F + angle[:, None, None] * DF
+                J = Fb - dt * (x @ DF.T)[:, :, None] * grad[:, None, :]
+                self.x = np.einsum('bij,bj->bi', Fb, x)
+                self.P = (J @ self.P) @ np.swapaxes(J, 1, 2) + Q
             self.t = t
         z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
@@ -227,26 +290,38 @@ class PositionFit:
     @property
     def forcing(self) -> np.ndarray:
         """``f = ebar - u`` per run, (B, 2) [rad/s]."""
-        return self.x[:, :N] @ _C_F.T
+        return self.x @ self._C_F.T
 
     @property
     def forcing_cov(self) -> np.ndarray:
-        """Its covariance (2, 2), shared by the runs."""
-        return _C_F @ self.P[0, :N, :N] @ _C_F.T
+        """Its covariance, (B, 2, 2) (or (1, 2, 2) while the runs share one)."""
+        return self._C_F @ self.P @ self._C_F.T
 
     def forcings(self):
         """``(f1, f2, cov of f2 - f1)``: the previous position's forcing (refined) and this one's."""
-        S = np.zeros((2, self.n_state))
-        S[:, :N] = _C_F
-        S[:, N:] = -np.eye(2)
-        return self.x[:, N:], self.forcing, S @ self.P[0] @ S.T
+        S = self._C_F.copy()
+        S[:, N:N + 2] = -np.eye(2)
+        return self.x[:, N:N + 2], self.forcing, S @ self.P @ S.T
+
+    def heading_drift_cov(self, f1, f2):
+        """``(e_z, J, C)``: the azimuth drift per run, and for the vector ``(f2 - f1, e_z)``
+        the Jacobian ``J`` (B, 3) of :func:`heading_from_forcing`'s azimuth (its third
+        entry 0, for the caller) and the joint covariance ``C`` (B, 3, 3)."""
+        S = np.zeros((3, self.n_state))
+        S[:2] = self._C_F
+        S[:2, N:N + 2] = -np.eye(2)
+        S[2, self.i_ez] = 1.0
+        C = np.broadcast_to(S @ self.P @ S.T, (self.B, 3, 3))
+        d = f2 - f1
+        J = np.zeros((self.B, 3))
+        J[:, :2] = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.sum(d ** 2, axis=1), 1e-30)[:, None]
+        return self.x[:, self.i_ez].copy(), J, C
 
     def forcing_sum(self):
         """``(f1 + f2) / 2`` (the systematic drift) and its covariance."""
-        S = np.zeros((2, self.n_state))
-        S[:, :N] = _C_F / 2
-        S[:, N:] = np.eye(2) / 2
-        return self.x @ S.T, S @ self.P[0] @ S.T
+        S = self._C_F / 2
+        S[:, N:N + 2] = np.eye(2) / 2
+        return self.x @ S.T, S @ self.P @ S.T
 
     def steady_velocity(self, forcing: np.ndarray | None = None) -> np.ndarray:
         """The integrator outputs the loop settles to for the fitted (or a given) forcing, (B, 2) [m/s].
@@ -263,13 +338,13 @@ def heading_from_forcing(f1: np.ndarray, f2: np.ndarray, cov: np.ndarray):
 
     ``f2 - f1 = 2 u`` (position 1's Earth rate), so ``chi1 = atan2(-(f2x - f1x), f2y - f1y)``
     (the same as ``atan2(Vy1 - Vy2, Vx1 - Vx2)``); ``cov`` (2, 2) is the covariance of the
-    difference.
+    difference, (2, 2) or per run (B, 2, 2).
     """
     d = f2 - f1
     chi1 = np.arctan2(-d[:, 0], d[:, 1])
     r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
     J = np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
-    var = np.einsum('bi,ij,bj->b', J, cov, J)
+    var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(cov, (d.shape[0], 2, 2)), J)
     return chi1, var
 
 
