@@ -17,7 +17,6 @@ rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 
 from gyrocompass_ros.core.estimators import wrap_pi  # noqa: E402
-from gyrocompass_ros.core.params import DEG  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -3,8 +3,8 @@
 The Monte Carlo tool draws the heading and every run's noise; here each run also gets
 its own phase of the vehicle swing (uniform), since the swing's residual on the
 platform at the moment of the answer is one of double gyrocompassing's error terms.
-Until ``PlatformParams`` has a swing phase of its own, :class:`PhasedPlatform` offsets
-each run's swing in time (a subclass of the model, nothing else changes).
+The phase is ``PlatformParams.swing_phase_deg``, drawn per run by
+:func:`~gyrocompass_ros.analysis.study.scenario`.
 """
 from __future__ import annotations
 
@@ -21,18 +21,10 @@ from . import stats
 from .montecarlo import scenario
 
 
-class PhasedPlatform(PlatformModel):
+def PhasedPlatform(runs, phase_rad) -> PlatformModel:
     """The platform model with each run's vehicle swing started at its own phase [rad]."""
-
-    def __init__(self, runs, phase_rad):
-        self.swing_phase = np.asarray(phase_rad, float)
-        super().__init__(runs)
-        if hasattr(self.runs[0], 'swing_phase_deg'):       # the schema has it: use that
-            self.swing_phase = np.zeros(self.B)
-
-    def _swing(self, t):
-        veh, veh_rate, res, res_rate = super()._swing(t + self.swing_phase / self.swing_w)
-        return veh, veh_rate, res, res_rate
+    return PlatformModel([r.replace(swing_phase_deg=float(np.degrees(ph)))
+                          for r, ph in zip(runs, np.asarray(phase_rad, float))])
 
 
 @dataclass
@@ -59,8 +51,7 @@ class Study:
 def runs_and_phases(base: PlatformParams, n: int, seed: int):
     """``n`` runs with random headings and seeds (as ``montecarlo``) and random swing phases."""
     runs = scenario(base, n, seed)
-    phases = np.random.default_rng([seed, 7]).uniform(0.0, 2.0 * np.pi, n)
-    return runs, phases
+    return runs, np.radians([r.swing_phase_deg for r in runs])
 
 
 def run_study(base: PlatformParams, estimators: dict, n: int = 1000, seed: int = 0,
@@ -78,7 +69,7 @@ def run_study(base: PlatformParams, estimators: dict, n: int = 1000, seed: int =
         for start in range(0, n, block):
             sl = slice(start, start + block)
             chunk = runs[sl]
-            trace, _ = run_alignment(PhasedPlatform(chunk, phases[sl]), make_estimator(ap, len(chunk), method),
+            trace, _ = run_alignment(PlatformModel(chunk), make_estimator(ap, len(chunk), method),
                                      duration_s, record_every=every)
             errs.append(trace.error)
             sigs.append(trace.sigma)
