@@ -39,25 +39,15 @@
     publish_clock: true                # other nodes run with use_sim_time: true
     wait_for_subscribers: 0
     qos_depth: 2000
-    # duration_s means the simulator's stop time here and the alignment's deadline in
-    # the alignment node: each is in its node's section below.
-
-platform_simulator:
-  ros__parameters:
-    # the simulator node: all it reads besides `/**` (the defaults; `--help` says more)
-    duration_s: 0.0                    # stop stepping at this simulation time [s]
     wait_settle_s: 1.0                 # with wait_for_subscribers: the wall time for which ... [s]
-
-alignment:
-  ros__parameters:
-    # the alignment node: all it reads besides `/**` (the defaults; `--help` says more)
+    # --- alignment node (the simulator ignores these; duration_s is not here: it is
+    # the simulator's stop time and the alignment's deadline, give each with -p) -----
     method: kalman_two_position        # alignment method
     kalman_variant: consistent         # single-position Kalman model: 'consistent'
     position1_time_s: 540.0            # double: time in position 1 [s]
     position2_time_s: 340.0            # double: time in position 2 after the turn ends [s]
     window_s: 30.0                     # double: averaging window at the end of each position [s]
     index_time_s: 40.0                 # kalman_two_position: time of the 180 deg turn after ... [s]
-    duration_s: 900.0                  # alignment deadline: not aligned by then is a failure [s]
     tilt_sigma_rad: 0.0                # Kalman: std of the tilt measurement it assumes [rad]
     velocity_sigma_m_s: 0.0            # Kalman: std of the velocity measurement it assumes [m/s]
     drift_prior_deg_h: 3.0             # Kalman: prior std of the systematic x/y drifts [deg/h]

@@ -2,9 +2,10 @@
 # PlatformParams defaults written out.  `/**` applies to every node, so the simulator
 # and the alignment node read the same latitude, loop gains, drift model and step.
 # Units are in the names (deg, deg/h, arcmin, ...); floats carry a decimal point
-# because ROS parameters are typed.  The sections below list everything else each node
-# reads (duration_s means the simulator's stop time in one and the alignment's deadline
-# in the other, so it never goes under `/**`); -p and the launch file override them.
+# because ROS parameters are typed.  Everything each node reads is listed (a node
+# ignores the other's), except duration_s: it is the simulator's stop time and the
+# alignment's deadline, so give each with -p (or the launch file).  Node-specific
+# sections are avoided on purpose: they would outrank -p overrides on the command line.
 /**:
   ros__parameters:
     latitude_deg: 60.0
@@ -32,27 +33,20 @@
     slew_rate_deg_s: 10.0
     step_s: 0.5                        # the paper's Kalman case uses 1.0
     seed: 1
-
-platform_simulator:
-  ros__parameters:
-    # the simulator node: all it reads besides `/**` (the defaults; `--help` says more)
+    # --- simulator node ------------------------------------------------------------
     real_time_factor: 1.0              # simulated seconds per wall-clock second
     publish_clock: true                # publish simulation time on /clock
-    duration_s: 0.0                    # stop stepping at this simulation time [s]
     wait_for_subscribers: 0            # hold at t = 0 until this many subscriptions match ...
     wait_settle_s: 1.0                 # with wait_for_subscribers: the wall time for which ... [s]
     qos_depth: 2000                    # history depth of the reliable publishers
-
-alignment:
-  ros__parameters:
-    # the alignment node: all it reads besides `/**` (the defaults; `--help` says more)
+    # --- alignment node (the simulator ignores these; duration_s is not here: it is
+    # the simulator's stop time and the alignment's deadline, give each with -p) -----
     method: kalman_two_position        # alignment method
     kalman_variant: consistent         # single-position Kalman model: 'consistent'
     position1_time_s: 540.0            # double: time in position 1 [s]
     position2_time_s: 340.0            # double: time in position 2 after the turn ends [s]
     window_s: 30.0                     # double: averaging window at the end of each position [s]
     index_time_s: 40.0                 # kalman_two_position: time of the 180 deg turn after ... [s]
-    duration_s: 900.0                  # alignment deadline: not aligned by then is a failure [s]
     tilt_sigma_rad: 0.0                # Kalman: std of the tilt measurement it assumes [rad]
     velocity_sigma_m_s: 0.0            # Kalman: std of the velocity measurement it assumes [m/s]
     drift_prior_deg_h: 3.0             # Kalman: prior std of the systematic x/y drifts [deg/h]
@@ -66,7 +60,6 @@ alignment:
     max_gap_s: 10.0                    # a gap between samples longer than this restarts the ... [s]
     double_estimate: fit               # double: each position's steady integrator output ...
     frame_id: base_link                # frame_id of alignment/heading
-    qos_depth: 2000                    # history depth of the sensor subscriptions
     stale_timeout_s: 5.0               # a sensor topic is stale after this much time of its ... [s]
     stale_wall_timeout_s: 5.0          # a sensor topic is stale after this much wall-clock ... [s]
     max_future_s: 2.0                  # on sim time, a message stamped more than this ahead ... [s]

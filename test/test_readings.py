@@ -107,7 +107,9 @@ def test_any_starting_position(gimbal_deg):
 @pytest.mark.parametrize('path', ['config/paper.yaml', 'config/default.yaml'])
 def test_params_files_list_every_parameter_each_node_reads(path):
     """One source of truth: each file sets every parameter of the simulator and the
-    alignment node (shared sensor names once, under `/**`), and each set is valid."""
+    alignment node under `/**` (shared sensor names once; no node sections, which would
+    outrank `-p` on the command line), except duration_s, which means the simulator's
+    stop time in one node and the alignment's deadline in the other; each set is valid."""
     import dataclasses
     from pathlib import Path
 
@@ -119,9 +121,13 @@ def test_params_files_list_every_parameter_each_node_reads(path):
                           ('alignment', (AlignmentParams, AlignmentNodeParams))):
         values = load_yaml(full, node)
         for schema in schemas:
-            names = {f.name for f in dataclasses.fields(schema)}
+            names = {f.name for f in dataclasses.fields(schema)} - {'duration_s'}
             assert names <= set(values), (node, sorted(names - set(values)))
             schema(**{k: values[k] for k in names})
+    import yaml
+    doc = yaml.safe_load(full.read_text())
+    assert list(doc) == ['/**'], 'node sections would outrank -p overrides'
+    assert 'duration_s' not in doc['/**']['ros__parameters']
     shared = load_yaml(full, None)
     for name in ('tilt_noise_rad', 'velocity_noise_m_s', 'random_drift_sigma_deg_h',
                  'indexing_error_arcmin', 'drift_z_deg_h', 'azimuth_free'):
