@@ -36,19 +36,19 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 #                   drift x, drift y [deg/h]); nan: never / no estimate
 STORED = {
     'paper_double': {
-        'double': (0.003834, 0.028971, 899.0, 899.0, 2.999167, 3.004075),
-        'kalman_two_position': (0.013571, 0.028039, 555.5, 553.5, 2.994857, 3.005841),
-        'kalman_consistent': (32.559564, 24.343454, math.nan, math.nan, 0.926255, -0.479054),
-        'single': (32.385103, 21.747446, math.nan, math.nan, math.nan, math.nan),
+        'double': (0.000611, 0.028996, 899.0, 899.0, 2.995824, 3.007409),
+        'kalman_two_position': (-0.018682, 0.037885, 555.5, 553.5, 2.992721, 3.004532),
+        'kalman_consistent': (32.550438, 24.333558, math.nan, math.nan, 0.927460, -0.480419),
+        'single': (32.385086, 21.747446, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
-        'kalman_two_position': (0.013084, 0.026410, 60.0, 60.0, 3.009280, 3.009490),
-        'double': (0.036727, 0.033122, 300.0, 300.0, 3.013455, 3.007432),
-        'kalman_consistent': (32.571608, 24.165596, math.nan, math.nan, 0.931352, -0.483568),
+        'kalman_two_position': (0.063257, 0.040360, 60.0, 60.5, 3.016383, 3.006778),
+        'double': (0.024377, 0.036654, 300.0, 300.0, 3.008127, 3.013206),
+        'kalman_consistent': (32.725473, 24.389488, math.nan, math.nan, 0.925599, -0.477892),
     },
     'heading250_two_position': {
-        'kalman_two_position': (0.016981, 0.031852, 61.5, 60.5, 3.016184, 3.006648),
-        'kalman_consistent': (-34.023342, 27.021816, math.nan, math.nan, -0.553553, 0.762740),
+        'kalman_two_position': (0.063737, 0.046950, 60.5, 60.0, 3.015865, 3.003014),
+        'kalman_consistent': (-33.846157, 26.594327, math.nan, math.nan, -0.563057, 0.771798),
     },
 }
 ANGLE_TOL = 2e-6        # deg and deg/h: the stored numbers have 6 decimals
@@ -106,11 +106,6 @@ def test_offline_equals_the_live_alignment_node(sample_results, bag):
     streams, results = sample_results[bag]
     method = 'double' if bag == 'paper_double' else 'kalman_two_position'
     offline, live = results[method].trace, results[analyze.LIVE_LABEL].trace
-    if method == 'double':
-        # the bag was recorded when double had only the paper's window estimate (and a
-        # sigma with a tuned transient factor): compare the heading of that estimate
-        window = analyze.run_methods(streams, P.replace(double_estimate='window'), ['double'])
-        offline = window[0].trace
     has_live = np.isfinite(live.heading[:, 0])
     has_offline = np.isfinite(offline.heading[:, 0])
     assert np.all(has_offline[has_live]) and has_live[-1]
@@ -119,8 +114,7 @@ def test_offline_equals_the_live_alignment_node(sample_results, bag):
     assert diff.max() <= LIVE_TOL_RAD, (
         f'offline differs from the live run by {np.degrees(diff.max()):.2e} deg: have the core '
         'estimators changed since the bags were recorded? (scripts/make_sample_bags.py)')
-    if method != 'double':      # double's sigma is built from the physics since the bag
-        assert offline.time_aligned == live.time_aligned
+    assert offline.time_aligned == live.time_aligned
 
 
 # ---------------------------------------------------------------- replay vs the model loop
@@ -189,7 +183,7 @@ def test_command_line_prints_the_table_and_writes_csv_and_plots(tmp_path, capsys
     error = STORED['paper_two_position']['kalman_two_position'][0]
     assert row.split()[1:4] == [f'{30.0 + error:.3f}', '30.000', f'{error:+.3f}']
     assert any(line.startswith('truth (bag mean)') for line in lines)
-    assert 'double: position 1 ends at the turn at 40.5 s' in captured.out
+    assert 'double: position 1 ends at the turn at 41.0 s' in captured.out
     assert captured.err.count('analyze: reading') == 10 and 'Traceback' not in captured.err
     series = np.genfromtxt(out / 'kalman_two_position.csv', delimiter=',', names=True, dtype=None,
                            encoding=None)
@@ -415,4 +409,4 @@ def test_live_trace_reads_the_node_s_published_sigma(sample_results):
     sigma = live.sigma[np.isfinite(live.sigma[:, 0]), 0]
     assert sigma[0] == pytest.approx(np.pi)           # unaligned: the node reports 180 deg
     assert sigma[-1] < 0.1 * DEG
-    assert live.time_aligned == pytest.approx(60.0)
+    assert live.time_aligned == pytest.approx(60.5)

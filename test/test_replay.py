@@ -39,7 +39,7 @@ from gyrocompass_ros.nodes.player import Player  # noqa: E402
 pytestmark = pytest.mark.ros
 BAGS = Path(__file__).resolve().parents[1] / 'bags'
 REPLAYED = ('/clock', '/platform/tilt', '/platform/integrator_velocity', '/platform/gimbal')
-RATE = 2.0                 # the bags were recorded at 50x: replayed at 100x
+RATE = 100.0               # the bags span the simulated time (recorded on sim time): 100x
 TOLERANCE_RAD = 1e-9
 
 
@@ -64,8 +64,7 @@ class HeadingLog(Node):
 def test_player_into_alignment_reproduces_offline_and_live(ros_context, executor, private_ns,
                                                            bag, method):
     streams = read_streams(BAGS / bag)
-    # the double bag was recorded when the node ran the paper's window mean
-    extra = {'double_estimate': 'window'} if method == 'double' else {}
+    extra = {}
     results = {r.label: r for r in analyze.run_methods(streams, AlignmentParams(**extra), [method])}
     offline, live = results[method].trace, results[analyze.LIVE_LABEL].trace
 
