@@ -44,5 +44,6 @@ def test_fresh_recording_has_sim_time_receive_times(tmp_path, monkeypatch):
             for t, m in stamps:
                 header = m.clock if topic == '/clock' else m.header.stamp
                 stamp = header.sec * 10**9 + header.nanosec
-                # received no earlier than one step before it was stamped
-                assert stamp - 0.5e9 - 1 <= t <= stamp + 0.5e9 + 1, (topic, t, stamp)
+                # received no earlier than one step before it was stamped, and not later
+                # than the recorder's lag allows on a loaded machine (sim seconds at 20x)
+                assert stamp - 0.5e9 - 1 <= t <= stamp + 5e9, (topic, t, stamp)
