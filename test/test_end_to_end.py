@@ -109,7 +109,7 @@ def test_two_position_kalman_over_dds(ros_context, executor, private_ns):
     assert alignment.estimator.turn_started is not None      # the node commanded the turn
     # OK once aligned (later WARN is allowed: 'inputs stopped' when the simulation ends)
     assert spin_until(executor, lambda: any(d.status[0].level == DiagnosticStatus.OK for d in col.diags),
-                      20.0)
+                      20.0), sorted({(d.status[0].level, d.status[0].message[:60]) for d in col.diags})[:12]
 
 
 def test_double_gyrocompassing_over_dds(ros_context, executor, private_ns):

@@ -460,8 +460,9 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
     try:
         client = node._index_client = _FakeIndexClient()
         est = node.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None)
-        clock = [40.0]
+        clock, wall = [40.0], [0.0]
         node._clock_s = lambda: clock[0]                   # /clock
+        node._wall_s = lambda: wall[0]                     # the wall clock
         node._index.update(wanted=True, wanted_at=40.0)
         node._command_index()
         assert len(client.calls) == 1
@@ -469,6 +470,9 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
         node._command_index()
         assert len(client.calls) == 1                      # ... but /clock says: not overdue
         clock[0] = 42.0
+        node._command_index()                              # at 200x: 2 s of /clock, 10 ms of wall
+        assert len(client.calls) == 1                      # ... a reply takes longer: not lost yet
+        wall[0] = 2.0
         node._command_index()                              # lost: tried again at once
         assert len(client.calls) == 2 and client.removed == [client.calls[0]]
         assert node._index['attempts'] == 2 and not node._index['given_up']

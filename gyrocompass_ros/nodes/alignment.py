@@ -237,7 +237,7 @@ restart, node options at once."""
         self.heading = math.nan                             # last published heading [rad]
         self.last_stamp_s = math.nan
         self._index = dict(wanted=False, attempts=0, future=None, retry_at=None,
-                           reply_deadline=None, wanted_at=None, given_up=False,
+                           reply_deadline=None, reply_deadline_wall=None, wanted_at=None, given_up=False,
                            status='not requested')
         self._generation = getattr(self, '_generation', 0) + 1
 
@@ -377,6 +377,11 @@ restart, node options at once."""
             self._index.update(wanted=False, attempts=0, future=None, retry_at=None,
                                wanted_at=None, given_up=False, status='not requested')
             self._generation += 1
+        ix, started = self._index, self.estimator.turn_started
+        if ix['given_up'] and started is not None and ix['wanted_at'] is not None and started >= ix['wanted_at']:
+            ix.update(given_up=False, wanted=False, future=None,
+                      status=f'commanded: turn seen from {started:.1f} s (after the calls were given up)')
+            self.get_logger().info(f'platform/index: {ix["status"]}')
         if self.estimator.wants_index():
             self._index.update(wanted=True, attempts=0, retry_at=None, status='wanted',
                                wanted_at=self.estimator.elapsed)
@@ -411,7 +416,9 @@ restart, node options at once."""
             self.get_logger().info(f'platform/index: {ix["status"]}')
             return
         if ix['future'] is not None:
-            if self._clock_s() < ix['reply_deadline']:
+            # lost only when the deadline has passed on /clock *and* on the wall clock: at
+            # 200x real time 2 s of /clock are 10 ms, less than a reply takes
+            if self._clock_s() < ix['reply_deadline'] or self._wall_s() < ix['reply_deadline_wall']:
                 return
             self._index_client.remove_pending_request(ix['future'])
             ix['future'] = None
@@ -433,6 +440,7 @@ restart, node options at once."""
                                f'(elapsed {now:.1f} s, attempt {ix["attempts"]})')
         generation = self._generation
         ix['reply_deadline'] = self._clock_s() + self.options.index_reply_timeout_s
+        ix['reply_deadline_wall'] = self._wall_s() + self.options.index_reply_timeout_s
         ix['future'] = self._index_client.call_async(Trigger.Request())
         ix['future'].add_done_callback(lambda f: self._on_index_reply(f, generation))
 
