@@ -249,7 +249,9 @@ FULL_DISK = textwrap.dedent('''
 def test_recorder_on_a_full_disk_stops_with_one_error_and_exit_1(ros_context, executor,
                                                                  private_ns, tmp_path):
     """ENOSPC while writing: one error line (then what became of the bag), exit 1, and the
-    bag is finalised or recoverable -- never a traceback."""
+    bag is finalised or recoverable -- never a traceback.  The disk holds 200 kB, several
+    chunks even when a loaded machine lets the first chunk grow (with 20 kB the first
+    chunk alone could overflow it, leaving nothing to recover)."""
     from geometry_msgs.msg import Vector3Stamped
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -264,7 +266,7 @@ def test_recorder_on_a_full_disk_stops_with_one_error_and_exit_1(ros_context, ex
     bag = tmp_path / 'bag'
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_context.get_domain_id()))
     proc = subprocess.Popen(
-        [sys.executable, '-c', FULL_DISK, '20000', '--ros-args',
+        [sys.executable, '-c', FULL_DISK, '200000', '--ros-args',
          '-r', f"__ns:={private_ns['namespace']}", '-p', f'output_dir:={bag}',
          '-p', 'topics:=[platform/tilt]', '-p', 'flush_period_s:=0.1'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
