@@ -557,8 +557,6 @@ class KalmanEstimator(Estimator):
         self.n = km.N_TWO_POSITION if two_position else km.N_STATE
         self.follow_loop = not p.azimuth_free
         self._transitions: dict = {}
-        if two_position:
-            self.D = km.rotation_derivative(p.k_n_m_s, self.n)
         self.Rm = km.measurement_noise(p)
         # the angle sensor's error in a position: uniform within the indexing error
         self.sensor_error_sigma = p.indexing_error_arcmin * ARCMIN / np.sqrt(3.0)

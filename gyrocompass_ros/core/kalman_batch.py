@@ -19,27 +19,6 @@ def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
     return x @ F.T, F @ PF + Q
 
 
-def predict_perturbed(x, P, F, terms, cols, Q):
-    """Predict with a per-run transition ``F_b = F + sum_k a_bk DF_k + sum_j c_bj e_j^T``.
-
-    ``F`` is shared ``(n, n)``; ``terms`` is a list of ``(DF_k, a_k)`` with ``DF_k``
-    shared ``(n, n)`` and ``a_k`` per run ``(B,)``; ``cols`` maps a state index ``j`` to a
-    per-run column ``c_j`` ``(B, n)`` added to ``F_b`` (a linearised dependence of the
-    next state on state ``j``); ``Q`` is ``(n, n)`` or ``(B, n, n)``.  The state moves
-    with the mean: ``x = F x + sum_k a_k DF_k x`` (the columns' states are already
-    inside the ``a_k``).
-    """
-    Fb = np.broadcast_to(F, P.shape).copy()
-    x_next = x @ F.T
-    for DF, a in terms:
-        Fb += a[:, None, None] * DF
-        x_next += a[:, None] * (x @ DF.T)
-    for j, c in cols.items():
-        Fb[:, :, j] += c
-    # a contiguous transpose makes the stacked products ~1.5x faster
-    return x_next, (Fb @ P) @ np.ascontiguousarray(np.swapaxes(Fb, 1, 2)) + Q
-
-
 def predict_each(x, P, Fb, cols, Q):
     """Predict with a transition of each run's own ``Fb`` ``(B, n, n)``.
 
