@@ -33,11 +33,9 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.event_handler import PublisherEventCallbacks
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
@@ -46,9 +44,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from gyrocompass_ros.bag import BagError, BagReader
 from gyrocompass_ros.core.params import Schema, param
 from gyrocompass_ros.nodes.recorder import message_class, number
-from gyrocompass_ros.nodes.ros_params import (StopSignals, declare_schema, init_rclpy,
-                                              spin_until_stopped, usage, wants_help,
-                                              warn_unknown_parameters)
+from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
 
 NODE_NAME = 'player'
 
@@ -258,32 +254,11 @@ recorded spacing divided by rate, with the QoS the original publishers offered
 def main(args=None) -> int:
     """Play the bag until its end (forever with ``loop``) or SIGINT/SIGTERM (exit 0);
     a refused parameter or an unreadable bag is one error line and exit status 1."""
-    if wants_help(args):
-        print(usage(NODE_NAME, Player.USAGE, Player.SCHEMAS), end='')
-        return 0
-    with StopSignals() as signals:
-        if not init_rclpy(NODE_NAME, args):
-            return 1
-        player = None
-        try:
-            player = Player()
-            warn_unknown_parameters(player)
-            executor = SingleThreadedExecutor()
-            executor.add_node(player)
-            spin_until_stopped(executor, signals.stop, done=player.finished.done)
-            if player.finished.done():
-                player.wait_for_acks()
-        except (BagError, ValueError) as exc:
-            rclpy.logging.get_logger(NODE_NAME).error(str(exc))
-            return 1
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            if player is not None:
-                player.close()
-                player.destroy_node()
-            rclpy.try_shutdown()
-    return 0
+    def acknowledged(executor, player):
+        if player.finished.done():
+            player.wait_for_acks()
+    return run_node(Player, NODE_NAME, args, done=lambda player: player.finished.done(),
+                    after_spin=acknowledged, errors=(BagError, ValueError), level='error')
 
 
 if __name__ == '__main__':

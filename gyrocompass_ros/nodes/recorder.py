@@ -36,18 +36,14 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import rclpy
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.bag.writer import COMPRESSIONS
 from gyrocompass_ros.core.params import Schema, param
-from gyrocompass_ros.nodes.ros_params import (StopSignals, declare_schema, init_rclpy,
-                                              spin_until_stopped, usage, wants_help,
-                                              warn_unknown_parameters)
+from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
 
 NODE_NAME = 'recorder'
 CONTRACT_TOPICS = (
@@ -307,31 +303,10 @@ def main(args=None) -> int:
     refused, the bag cannot be created, or writing failed (e.g. the disk is full;
     the bag is then finalised up to what fitted, or left recoverable and said so).
     """
-    if wants_help(args):
-        print(usage(NODE_NAME, Recorder.USAGE, Recorder.SCHEMAS), end='')
-        return 0
-    with StopSignals() as signals:
-        if not init_rclpy(NODE_NAME, args):
-            return 1
-        recorder = None
-        try:
-            recorder = Recorder()
-            warn_unknown_parameters(recorder)
-            executor = SingleThreadedExecutor()
-            executor.add_node(recorder)
-            spin_until_stopped(executor, signals.stop, done=lambda: recorder.error is not None)
-            _drain(executor, recorder)
-        except (BagError, ValueError) as exc:      # ParameterError is a ValueError
-            rclpy.logging.get_logger(NODE_NAME).error(str(exc))
-            return 1
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            if recorder is not None:
-                recorder.close()
-                recorder.destroy_node()
-            rclpy.try_shutdown()
-        return 1 if recorder is not None and recorder.error is not None else 0
+    # ParameterError is a ValueError
+    return run_node(Recorder, NODE_NAME, args, done=lambda recorder: recorder.error is not None,
+                    after_spin=_drain, errors=(BagError, ValueError), level='error',
+                    exit_status=lambda recorder: 1 if recorder.error is not None else 0)
 
 
 if __name__ == '__main__':

@@ -331,14 +331,18 @@ def spin_until_stopped(executor, stop, done=None, poll_s: float = SIGNAL_POLL_S)
         executor.spin_once(timeout_sec=poll_s)
 
 
-def run_node(node_class, name: str, args=None) -> int:
+def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
+             errors=(ParameterError,), level: str = 'fatal', exit_status=None) -> int:
     """``main()`` of a node built from schema parameters (ros2/demos style).
 
     ``-h``/``--help`` prints the usage from ``node_class.SCHEMAS`` and returns 0.
-    Spins ``node_class()`` until SIGINT/SIGTERM or shutdown, then destroys it and
-    shuts down: exit status 0, no traceback, whatever callback was in flight.  A
-    refused start-up parameter is one error line and exit status 1, and so is an
-    argument rcl refuses (e.g. an unreadable params file).
+    Spins ``node_class()`` until SIGINT/SIGTERM, shutdown or ``done(node)``, calls
+    ``after_spin(executor, node)`` (e.g. to drain what the subscriptions hold), then
+    closes (``node.close()`` if it has one), destroys it and shuts down: exit status 0,
+    or ``exit_status(node)``, no traceback, whatever callback was in flight.  An
+    exception of ``errors`` (a refused start-up parameter by default) is one log line
+    at ``level`` and exit status 1, and so is an argument rcl refuses (e.g. an
+    unreadable params file).
     """
     import sys
 
@@ -357,14 +361,19 @@ def run_node(node_class, name: str, args=None) -> int:
             warn_unknown_parameters(node)
             executor = SingleThreadedExecutor()
             executor.add_node(node)
-            spin_until_stopped(executor, signals.stop)
-        except ParameterError as exc:
-            rclpy.logging.get_logger(name).fatal(str(exc))
+            spin_until_stopped(executor, signals.stop,
+                               done=None if done is None else (lambda: done(node)))
+            if after_spin is not None:
+                after_spin(executor, node)
+        except errors as exc:
+            getattr(rclpy.logging.get_logger(name), level)(str(exc))
             return 1
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             if node is not None:
+                if hasattr(node, 'close'):
+                    node.close()
                 node.destroy_node()
             rclpy.try_shutdown()
-    return 0
+    return exit_status(node) if exit_status is not None and node is not None else 0
