@@ -47,7 +47,9 @@
     position1_time_s: 540.0            # double: time in position 1 [s]
     position2_time_s: 340.0            # double: time in position 2 after the turn ends [s]
     window_s: 30.0                     # double: averaging window at the end of each position [s]
-    index_time_s: 40.0                 # kalman_two_position: time of the 180 deg turn after ... [s]
+    index_time_s: 40.0                 # kalman_two_position: time of the first 180 deg turn [s]
+    index_count: 1                     # kalman_two_position: turns (more than 1: multi-position)
+    index_period_s: 180.0              # kalman_two_position: from one turn's start to the next [s]
     tilt_sigma_rad: 0.0                # Kalman: std of the tilt measurement it assumes [rad]
     velocity_sigma_m_s: 0.0            # Kalman: std of the velocity measurement it assumes [m/s]
     drift_prior_deg_h: 3.0             # Kalman: prior std of the systematic x/y drifts [deg/h]

@@ -112,6 +112,10 @@ class Estimator:
     turn_started, turn_ended : float or None
         Elapsed time [s] of the first sample of the first 180 deg turn, and of the
         first sample at rest after it.
+    last_turn_started : float or None
+        Elapsed time [s] of the start of the latest turn (the first one's until another).
+    turns : int
+        Turns completed.
     position : float
         Nominal gimbal angle of the position the platform rests in [rad] (a multiple
         of pi, unwrapped: taken from the first reading, then moved by every turn).
@@ -141,7 +145,9 @@ class Estimator:
         self.t = 0.0
         self.phase = 'levelling'
         self.index_requested = False
-        self.turn_started = None   # elapsed time of the turn start
+        self.index_requests = 0    # turns the schedule has asked for
+        self.turn_started = None   # elapsed time of the first turn's start
+        self.last_turn_started = None   # ... of the latest turn's start
         self.turn_ended = None
         self.turns = 0             # turns completed
         self.position = None       # nominal gimbal angle at rest [rad]
@@ -167,7 +173,19 @@ class Estimator:
         return self._turn_t0 is not None
 
     def wants_index(self) -> bool:
-        """True once, when the schedule wants the 180 deg turn; the caller commands it."""
+        """True once per turn, when the schedule wants a 180 deg turn; the caller commands it."""
+        return False
+
+    def _schedule_wants(self, first_s: float, count: int = 1, period_s: float = 0.0) -> bool:
+        """The next of ``count`` turns is due: the first at elapsed ``first_s``, each later one
+        ``period_s`` after the previous one started (so a late turn delays the ones after
+        it rather than crowding them), none in progress and every earlier one made."""
+        k = self.index_requests
+        due = first_s if k == 0 or self.last_turn_started is None else self.last_turn_started + period_s
+        if k < count and self.elapsed >= due and not self.turning and self.turns >= k:
+            self.index_requests += 1
+            self.index_requested = True
+            return True
         return False
 
     def _command_at(self, t: float) -> float:
@@ -216,6 +234,7 @@ class Estimator:
             self._turn_sign = float(np.sign(np.mean(rate)))
             if self.turn_started is None:
                 self.turn_started = self.elapsed
+            self.last_turn_started = self.elapsed
             self.phase = 'turning'
         c0, c1 = self._command_at(t_prev), self._command_at(t)
         ended = False
@@ -339,10 +358,7 @@ class DoubleGyrocompass(Estimator):
         self.terms = {}
 
     def wants_index(self) -> bool:
-        if not self.index_requested and self.elapsed >= self.p.position1_time_s:
-            self.index_requested = True
-            return True
-        return False
+        return self._schedule_wants(self.p.position1_time_s)
 
     def _fail(self, why: str) -> None:
         self.phase = 'failed'
@@ -501,7 +517,10 @@ class KalmanEstimator(Estimator):
     batch : int
     variant : {'consistent', 'paper'}
     two_position : bool
-        Run through a 180 deg turn at ``index_time_s`` (consistent model only).
+        Run through 180 deg turns (consistent model only): ``index_count`` of them, the
+        first at ``index_time_s``, each later one ``index_period_s`` after the one before
+        (one turn: two positions; more: multi-position, each turn's servo error a state
+        while it matters).
 
     Notes
     -----
@@ -516,7 +535,9 @@ class KalmanEstimator(Estimator):
       heading subtracts it from the reading.  When a turn begins the old position's
       error is undone (the platform is modelled as at the nominal angle) and the state
       gets a fresh prior for the new position's; the new error is spread over the
-      turn at its constant rate;
+      turn at its constant rate.  Every later turn of a multi-position schedule does
+      the same (each position has its own error, as in ``core.platform``), so two
+      states serve any number of turns;
     * the azimuth drift ``e_z``: the platform follows the azimuth loop, which turns it at
       ``-(reading - command) / tau - e_z - coupling`` (the residual of the vehicle
       swing, seen in the gimbal reading, less the drift the loop balances and the
@@ -630,10 +651,8 @@ class KalmanEstimator(Estimator):
         self._bad_since[runs] = np.nan
 
     def wants_index(self) -> bool:
-        if self.two_position and not self.index_requested and self.elapsed >= self.p.index_time_s:
-            self.index_requested = True
-            return True
-        return False
+        p = self.p
+        return self.two_position and self._schedule_wants(p.index_time_s, p.index_count, p.index_period_s)
 
     # ------------------------------------------------------------------ the filter
     def _restart(self, reason: str, runs=None, sample=None) -> None:

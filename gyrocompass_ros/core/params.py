@@ -306,8 +306,12 @@ class AlignmentParams(Schema):
     window_s: float = param(30.0, 's', 'double: averaging window at the end of each position',
                             min=0.0, min_open=True, max=86400.0)
     # Kalman schedule and tuning
-    index_time_s: float = param(40.0, 's', 'kalman_two_position: time of the 180 deg turn after start',
+    index_time_s: float = param(40.0, 's', 'kalman_two_position: time of the first 180 deg turn after start',
                                 min=0.0, max=86400.0)
+    index_count: int = param(1, '1', 'kalman_two_position: number of 180 deg turns (1: two positions; more: '
+                             'multi-position, each turn index_period_s after the one before)', min=1, max=100)
+    index_period_s: float = param(180.0, 's', 'kalman_two_position: time from one turn\'s start to the next\'s '
+                                  '(with index_count > 1)', min=1.0, max=86400.0)
     duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure (the estimate goes on)', min=0.0,
                               min_open=True, max=864000.0)
     tilt_sigma_rad: float = param(0.0, 'rad', 'Kalman: std of the tilt measurement it assumes; '
@@ -352,6 +356,17 @@ class AlignmentParams(Schema):
         """The velocity reading std the filter assumes [m/s] (its own, or the sensor's)."""
         return self.velocity_sigma_m_s or self.velocity_noise_m_s or 1e-6
 
+    @property
+    def index_times_s(self) -> list[float]:
+        """When each turn of the Kalman schedule starts if none is late, elapsed time [s]."""
+        return [self.index_time_s + k * self.index_period_s for k in range(self.index_count)]
+
     def check(self) -> None:
         if self.window_s > min(self.position1_time_s, self.position2_time_s):
             raise ParameterError('window_s', self.window_s, 'must not exceed the time in a position')
+        # a turn lasts ceil(180 / (slew h)) steps; the next may start one step after it ends
+        turn_s = max(1, math.ceil(180.0 / (self.slew_rate_deg_s * self.step_s) - 1e-9)) * self.step_s
+        if self.index_count > 1 and self.index_period_s < turn_s + self.step_s:
+            raise ParameterError('index_period_s', self.index_period_s,
+                                 f'a turn lasts {turn_s:g} s at slew_rate_deg_s = {self.slew_rate_deg_s:g}: '
+                                 f'the next cannot start before {turn_s + self.step_s:g} s')
