@@ -8,8 +8,9 @@ over the model:
    ``platform/gimbal`` (reliable, depth ``qos_depth``, as the simulator publishes);
 2. match the three by header stamp (exactly: the simulator stamps one step's readings
    alike) and feed each complete sample to the estimator, in stamp order;
-3. call ``platform/index`` (std_srvs/Trigger, asynchronously) when the estimator's
-   schedule wants the 180 deg turn (``wants_index()``); the estimator follows the turn
+3. call ``platform/index`` (std_srvs/Trigger, asynchronously) whenever the estimator's
+   schedule wants a 180 deg turn (``wants_index()``: once, or ``index_count`` times for
+   a multi-position Kalman schedule); the estimator follows each turn
    from the gimbal rate, and the vehicle heading is ``platform azimuth - gimbal angle``
    of each sample;
 4. publish, stamped with the sample's stamp, at every sample once an estimate exists:
@@ -237,7 +238,8 @@ restart, node options at once."""
         self.heading = math.nan                             # last published heading [rad]
         self.last_stamp_s = math.nan
         self._index = dict(wanted=False, attempts=0, future=None, retry_at=None,
-                           reply_deadline=None, reply_deadline_wall=None, wanted_at=None, given_up=False,
+                           reply_deadline=None, reply_deadline_wall=None, wanted_at=None, first_wanted_at=None,
+                           given_up=False,
                            status='not requested')
         self._generation = getattr(self, '_generation', 0) + 1
 
@@ -270,10 +272,10 @@ restart, node options at once."""
         """Elapsed time by which the alignment must be aligned: ``duration_s``, later by as
         much as the turn started after the schedule wanted it (the service call's latency;
         the double schedule counts position 2 from the end of the turn)."""
-        ix, started = self._index, self.estimator.turn_started
-        if ix['wanted_at'] is None or ix['given_up']:
+        ix, started = self._index, self.estimator.turn_started      # the first turn's
+        if ix['first_wanted_at'] is None or ix['given_up']:
             return self.params.duration_s
-        late = (started if started is not None else self.estimator.elapsed) - ix['wanted_at']
+        late = (started if started is not None else self.estimator.elapsed) - ix['first_wanted_at']
         return self.params.duration_s + max(late, 0.0)
 
     @property
@@ -375,9 +377,9 @@ restart, node options at once."""
             self.restarts += 1
             self.samples = 1 if self.estimator.t0 is not None else 0
             self._index.update(wanted=False, attempts=0, future=None, retry_at=None,
-                               wanted_at=None, given_up=False, status='not requested')
+                               wanted_at=None, first_wanted_at=None, given_up=False, status='not requested')
             self._generation += 1
-        ix, started = self._index, self.estimator.turn_started
+        ix, started = self._index, self.estimator.last_turn_started
         if ix['given_up'] and started is not None and ix['wanted_at'] is not None and started >= ix['wanted_at']:
             ix.update(given_up=False, wanted=False, future=None,
                       status=f'commanded: turn seen from {started:.1f} s (after the calls were given up)')
@@ -385,6 +387,8 @@ restart, node options at once."""
         if self.estimator.wants_index():
             self._index.update(wanted=True, attempts=0, retry_at=None, status='wanted',
                                wanted_at=self.estimator.elapsed)
+            if self._index['first_wanted_at'] is None:
+                self._index['first_wanted_at'] = self.estimator.elapsed
         if self._index['wanted']:
             self._command_index()
         self._publish_estimate(Time(nanoseconds=r.stamp_ns).to_msg(), r.gimbal_angle)
@@ -406,7 +410,7 @@ restart, node options at once."""
         """
         ix = self._index
         now = self.estimator.elapsed
-        started = self.estimator.turn_started
+        started = self.estimator.last_turn_started
         if (ix['attempts'] and started is not None and ix['wanted_at'] is not None
                 and started >= ix['wanted_at']):
             if ix['future'] is not None:
@@ -582,7 +586,9 @@ restart, node options at once."""
         else:
             level, message = DiagnosticStatus.WARN, f'aligning ({self.phase}), sigma {sigma_deg:.3g} deg'
         if self._index['given_up']:
-            level = DiagnosticStatus.ERROR
+            # before a result the alignment cannot go on; after it (a later turn of a
+            # multi-position schedule) the heading holds and only stops improving
+            level = max(level, DiagnosticStatus.WARN if result == 'aligned' else DiagnosticStatus.ERROR)
             message += f'; platform/index {self._index["status"]}'
         drift = est.drift[0] / DEG_PER_H
         drift_sigma = est.drift_sigma[0] / DEG_PER_H
