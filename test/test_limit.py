@@ -76,6 +76,44 @@ def test_study_limit_is_the_montecarlo_hook():
     """montecarlo --limit gyrocompass_ros.core.limit:study_limit: the limit per method."""
     from gyrocompass_ros.core.limit import study_limit
     two = study_limit({}, 'kalman_two_position', 900.0)
-    assert 0.005 < two < 0.05
+    assert 0.005 < two < 0.1
     assert study_limit({'indexing_error_arcmin': 0.0}, 'kalman_two_position', 900.0) < two
+    # the multi-position schedule's turns hold the walk of the unknown azimuth drift back
+    assert study_limit({'index_count': 5}, 'kalman_two_position', 900.0) < 0.5 * two
     assert study_limit({}, 'kalman', 900.0) is None
+
+
+def test_a_tiny_azimuth_drift_is_the_known_motion():
+    """An azimuth-drift state whose prior is ~0 changes nothing (level and settled)."""
+    q = P.replace(azimuth_drift_deg_h=1e-7, drift_z_deg_h=0.0)
+    a = limit.heading_sigma(q, [40.0, 300.0], 600.0)[1]
+    b = limit.heading_sigma(q, [40.0, 300.0], 600.0, azimuth_drift=True)[1]
+    np.testing.assert_allclose(a, b, rtol=1e-5)
+
+
+def test_an_unknown_azimuth_drift_walks_the_heading_after_the_last_turn():
+    """After the turn sigma grows with the azimuth drift's prior d at about d t (it is barely
+    observable from the Earth rate's slow rotation), never faster."""
+    t, s = limit.heading_sigma(P, [40.0], 900.0, azimuth_drift=True)
+    t0, s0 = limit.heading_sigma(P, [40.0], 900.0)
+    d = P.azimuth_drift_deg_h * DEG / 3600.0
+    k = (t >= 120.0)
+    assert np.all(np.diff(s[k]) > 0)                                   # it walks
+    walk = np.sqrt(np.maximum(s[k] ** 2 - s0[k] ** 2, 0.0))
+    assert np.all(walk <= d * t[k] * 1.01)                             # no faster than the prior's
+    assert walk[-1] > 0.5 * d * (t[k][-1] - 120.0)
+
+
+def test_a_turn_while_tilted_tells_more_at_some_headings():
+    """Linearised about the levelling from a 2 deg tilt, the turn at 40 s reveals its servo
+    error through the tilt's rotation: with the motion known its RMS over headings is below the
+    level case's; it depends on the heading (the tilt's coupling into the azimuth channel
+    does)."""
+    tilt = (2 * DEG, 2 * DEG)
+    level = limit.heading_sigma(P, [40.0], 300.0)[1][-1]
+    tilted = [limit.heading_sigma(P, [40.0], 300.0, heading_deg=h, initial_tilt_rad=tilt)[1][-1]
+              for h in (0.0, 90.0, 180.0, 270.0)]
+    assert np.sqrt(np.mean(np.square(tilted))) < level
+    assert max(tilted) - min(tilted) > 1e-3 * level
+    t, s = limit.sigma_over_headings(P, [40.0], 300.0, n_headings=4, initial_tilt_rad=tilt)
+    assert s[-1] == pytest.approx(np.sqrt(np.mean(np.square(tilted))), rel=1e-12)

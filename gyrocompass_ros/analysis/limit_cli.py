@@ -21,7 +21,7 @@ GRADE = {            # CLI option -> AlignmentParams field (the sensor grade)
     'latitude_deg': 'latitude_deg', 'random_drift_deg_h': 'random_drift_sigma_deg_h',
     'random_drift_mu_per_s': 'random_drift_mu_per_s', 'tilt_noise_rad': 'tilt_sigma_rad',
     'velocity_noise_m_s': 'velocity_sigma_m_s', 'indexing_error_arcmin': 'indexing_error_arcmin',
-    'slew_rate_deg_s': 'slew_rate_deg_s',
+    'slew_rate_deg_s': 'slew_rate_deg_s', 'azimuth_drift_deg_h': 'azimuth_drift_deg_h',
 }
 
 
@@ -34,6 +34,20 @@ def add_grade_options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument('--no-accel-bias', action='store_true', help='accelerometer biases known (not states)')
     ap.add_argument('--cumulative', action='store_true',
                     help='servo errors add up from turn to turn (default: each position at nominal + its own)')
+    ap.add_argument('--motion-known', action='store_true',
+                    help='the platform azimuth motion known (no azimuth-drift state; default: the azimuth '
+                    'drift unknown within azimuth_drift_deg_h, as the Kalman filters model it)')
+    ap.add_argument('--initial-tilt-deg', type=float, default=0.0,
+                    help='initial platform tilt (both axes) the levelling starts from; a turn made while '
+                    'it tilts reveals more (sigma then depends on the heading: the RMS over 12 is shown; '
+                    'default 0: level, which understates what early turns reveal)')
+
+
+def limit_options(args) -> dict:
+    """The keyword arguments of :func:`core.limit.heading_sigma` the options ask for."""
+    tilt = args.initial_tilt_deg * DEG
+    return dict(accel_bias=not args.no_accel_bias, cumulative=args.cumulative,
+                azimuth_drift=not args.motion_known, initial_tilt_rad=(tilt, tilt) if tilt else None)
 
 
 def params_from(args) -> AlignmentParams:
@@ -47,15 +61,15 @@ def parse_turns(text: str) -> list[float]:
     return [float(v) for v in text.split(',') if v.strip()]
 
 
-def table(p: AlignmentParams, schedules, times, accel_bias=True, cumulative=False) -> str:
+def table(p: AlignmentParams, schedules, times, **kw) -> str:
     head = f"{'turns [s]':28s}" + ''.join(f'{t:>9g}s' for t in times)
+    drift = 'known motion' if not kw.get('azimuth_drift') else f'azimuth drift {p.azimuth_drift_deg_h:g} deg/h'
     lines = [f'heading sigma [deg] of the optimal linear filter (p95 ~ {P95} sigma); '
              f"latitude {p.latitude_deg:g} deg, random drift {p.random_drift_sigma_deg_h:g} deg/h, "
-             f"indexing error {p.indexing_error_arcmin:g}'", head]
+             f"indexing error {p.indexing_error_arcmin:g}', {drift}", head]
     for sched in schedules:
         for indexing in (False, True):
-            t, s = limit.heading_sigma(p, sched, duration_s=max(times), indexing=indexing,
-                                       accel_bias=accel_bias, cumulative=cumulative)
+            t, s = limit.sigma_over_headings(p, sched, duration_s=max(times), indexing=indexing, **kw)
             name = (','.join(f'{v:g}' for v in sched) or 'none') + (' +indexing' if indexing else '')
             lines.append(f'{name:28s}' + ''.join(f'{limit.sigma_at(t, s, x) / DEG:10.4f}' for x in times))
     return '\n'.join(lines)
@@ -71,7 +85,7 @@ def main(argv=None) -> int:
         p = params_from(args)
         schedules = [parse_turns(s) for s in (args.turns or ['40', '40,200,400,600'])]
         times = parse_turns(args.times)
-        print(table(p, schedules, times, not args.no_accel_bias, args.cumulative))
+        print(table(p, schedules, times, **limit_options(args)))
     except (OSError, ParameterError, ValueError) as err:
         print(f'limit: {err}', file=sys.stderr)
         return 2

@@ -17,13 +17,20 @@ Earth rate in platform axes as the extra rotation ``(delta_k - delta_{k-1}) d ro
 d angle`` at the end of the turn, linearised about the nominal Earth rate, and the
 vehicle heading as ``- delta_k``.
 
+With ``azimuth_drift`` the azimuth gyro's uncompensated drift ``e_z`` is a state too
+(constant, the two-position filter's prior ``max(azimuth_drift_deg_h, |drift_z_deg_h|)``):
+the platform's motion besides what the gimbal shows is then unknown by ``e_z t``, which
+rotates the Earth rate in platform axes (linearised about the nominal Earth rate of
+the position, during a turn of the position it left) -- the model the Kalman
+estimators carry.  Without it that motion is taken as known.
+
 Assumptions (stated, since a limit is only as good as them): the platform's azimuth
-motion under its loop is known from the gimbal reading, so there is no azimuth-drift
-state and no random walk on the Earth rate; the priors are the Kalman estimators' (tilt
+motion under its loop is known from the gimbal reading (up to ``e_z`` with
+``azimuth_drift``), with no random walk on the Earth rate; the priors are the Kalman estimators' (tilt
 and V within ten reading sigmas, Earth-rate components ``u_N``, drifts ``drift_prior``,
 biases ``accel_bias_prior``); the platform is level at the turns (the tilt's rotation
-adds no uncertainty).  The heading sigma does not depend on the heading (the two
-channels are alike), which the tests check.
+adds no uncertainty) unless ``initial_tilt_rad`` is given.  Level and settled, the heading
+sigma does not depend on the heading (the two channels are alike), which the tests check.
 """
 from __future__ import annotations
 
@@ -84,7 +91,8 @@ def _embed(M: np.ndarray, n: int) -> np.ndarray:
 
 def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
                   indexing: bool = True, accel_bias: bool = True, heading_deg: float = 0.0,
-                  cumulative: bool = False, stop_below: float | None = None):
+                  cumulative: bool = False, stop_below: float | None = None, azimuth_drift: bool = False,
+                  initial_tilt_rad: tuple[float, float] | None = None):
     """The optimal filter's heading sigma vs time for turns starting at ``turn_times_s``.
 
     Parameters
@@ -106,6 +114,16 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         Servo errors that add up (each turn is ``180 deg + delta_k`` from where the
         platform stood, the sensor reading the nominal angle), instead of the simulated
         platform's absolute ones (each position at its nominal angle ``+ delta_k``).
+    azimuth_drift : bool
+        Carry the azimuth drift ``e_z`` as an unknown constant (the Kalman estimators'
+        model); without it the platform's azimuth motion is known.
+    initial_tilt_rad : (2,) float, optional
+        Linearise the platform's rotations (a turn's servo error, the azimuth drift)
+        about the loop's noise-free response from this initial tilt, with the
+        integrators at zero as the simulator starts: a rotation then also turns the
+        tilt (and steps ``V`` through ``k_n``), which a turn made while the platform
+        still levels reveals.  Default: about a level, settled platform (the rotation
+        shows only in the Earth rate), which understates what such a turn reveals.
     stop_below : float, optional
         Stop once the last turn is over and sigma is at or below this [rad] (sigma
         cannot grow after it); the arrays then end there.
@@ -128,14 +146,11 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     bound = p.indexing_error_arcmin * ARCMIN
     use_delta = indexing and bound > 0
     nb = km.N_BIAS_STATE if accel_bias else km.N_STATE
-    n = nb + (len(starts) if use_delta else 0)
+    i_ez = nb                                   # the azimuth drift, if carried
+    nd = nb + (1 if azimuth_drift else 0)       # the first servo error
+    n = nd + (len(starts) if use_delta else 0)
     rate = np.pi / (n_turn * h)
     Qc = _embed(km.process_noise_density(p.replace(azimuth_drift_deg_h=0.0, drift_z_deg_h=0.0), nb), n)
-    trans = {}
-    for sign in (0, 1, -1):
-        A = _embed(km.state_matrix(p, 'consistent', sign * rate, accel_bias=accel_bias, n=nb), n)
-        trans[sign] = km.discretise(A, Qc, h)
-    D_u = km.rotation_derivative(p.k_n_m_s, km.N_STATE)[4:6, 4:6]
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
 
     # schedule: which turn (if any) each step belongs to, and the position after it
@@ -150,19 +165,61 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         chi = heading_deg * DEG + np.pi * (pos % 2)
         return np.array([-u_n * np.sin(chi), u_n * np.cos(chi)])
 
-    def step(k):
+    # transitions by turn direction (0 at rest)
+    trans = {}
+    for sign in (0, 1, -1):
+        A = _embed(km.state_matrix(p, 'consistent', sign * rate, accel_bias=accel_bias, n=nb), n)
+        trans[sign] = km.discretise(A, Qc, h)
+
+    def turn_sign(k):
         i = turn_of[k]
-        if i < 0:
-            F, Q = trans[0]
-            return F, Q, None
-        F, Q = trans[1 if i % 2 == 0 else -1]
+        return 0 if i < 0 else (1 if i % 2 == 0 else -1)
+
+    # the state a rotation acts on, per step: the nominal Earth rate of the position
+    # (level, settled), or the loop's noise-free response from the initial tilt
+    D = km.rotation_derivative(p.k_n_m_s, nb)
+
+    def coupling_gradient(x):
+        """d/dx of the tilt's coupling into the azimuth channel, u_eta (ax - bx) - u_xi (ay - by)."""
+        g = np.zeros(nb)
+        bx, by = (x[10], x[11]) if accel_bias else (0.0, 0.0)
+        g[[0, 1, 4, 5]] = [x[5], -x[4], -(x[1] - by), x[0] - bx]
+        if accel_bias:
+            g[[10, 11]] = [-x[5], x[4]]
+        return g
+
+    nominal = np.zeros((n_steps + 1, nb))
+    if initial_tilt_rad is None:
+        for k in range(n_steps + 1):
+            nominal[k, 4:6] = u_nominal(position[k])
+    else:
+        x = np.zeros(nb)
+        x[0:2] = initial_tilt_rad
+        x[4:6] = u_nominal(0)
+        for k in range(n_steps + 1):
+            if k:
+                # the loop, and the coupling's rotation of the platform (as the filter models it)
+                x = trans[turn_sign(k)][0][:nb, :nb] @ x
+                x = x - h * (coupling_gradient(x) @ x / 2) * (D @ x)
+            nominal[k] = x
+    moved = nominal @ D.T        # d state / d platform rotation, per step
+
+    def step(k):
+        F, Q = trans[turn_sign(k)]
+        if azimuth_drift or initial_tilt_rad is not None:
+            # the platform turns at -(e_z + coupling) besides the known motion: linearised
+            F = F.copy()
+            if azimuth_drift:
+                F[:nb, i_ez] -= h * moved[k - 1]
+            if initial_tilt_rad is not None:
+                F[:nb, :nb] -= h * np.outer(moved[k - 1], coupling_gradient(nominal[k - 1]))
+        i = turn_of[k]
         T = None
-        if use_delta and k == starts[i] + n_turn:      # the end of turn i: its servo error
+        if i >= 0 and use_delta and k == starts[i] + n_turn:      # the end of turn i: its servo error
             T = np.eye(n)
-            du = D_u @ u_nominal(i + 1)
-            T[4:6, nb + i] += du
+            T[:nb, nd + i] += moved[k]
             if i > 0 and not cumulative:
-                T[4:6, nb + i - 1] -= du
+                T[:nb, nd + i - 1] -= moved[k]
         return F, Q, T
 
     def J(k):
@@ -172,9 +229,9 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         j[4:6] = np.array([-u[1], u[0]]) / u_n ** 2
         if use_delta and pos > 0:
             if cumulative:
-                j[nb:nb + pos] = -1.0
+                j[nd:nd + pos] = -1.0
             else:
-                j[nb + pos - 1] = -1.0
+                j[nd + pos - 1] = -1.0
         return j
 
     drift = p.drift_prior_deg_h * DEG / 3600.0
@@ -182,6 +239,8 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
     if accel_bias:
         sd += [p.accel_bias_prior_g] * 2
+    if azimuth_drift:
+        sd += [max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG / 3600.0]
     if use_delta:
         sd += [bound / np.sqrt(3.0)] * len(starts)
     P0 = np.diag(np.square(sd))
@@ -196,25 +255,67 @@ def sigma_at(t: np.ndarray, sigma: np.ndarray, t_s: float) -> float:
     return float(sigma[int(np.argmin(np.abs(t - t_s)))])
 
 
+def scenario_sigma(params: dict, turn_times_s: Sequence[float], duration_s: float = 900.0,
+                   n_headings: int = 12, **kw):
+    """The limit of a simulated scenario: what no estimator of the Kalman filters' model can beat.
+
+    ``params`` holds both schemas' names (a params file, a Monte Carlo grid point): the
+    azimuth drift unknown within the filters' prior (``azimuth_drift``), the rotations
+    linearised about the levelling from the platform's initial tilt
+    (``initial_tilt_x_deg``, ``initial_tilt_y_deg``), and, since a turn made while tilted
+    tells more at some headings than at others, the RMS of sigma over ``n_headings``
+    headings spread over the circle (the Monte Carlo draws them uniformly).
+
+    Returns ``t`` [s] and ``sigma`` [rad] as :func:`heading_sigma`.
+    """
+    from .params import AlignmentParams, PlatformParams, subset
+
+    p = subset(AlignmentParams, params)
+    pp = subset(PlatformParams, params)
+    tilt = (pp.initial_tilt_x_deg * DEG, pp.initial_tilt_y_deg * DEG)
+    return sigma_over_headings(p, turn_times_s, duration_s, n_headings, azimuth_drift=True,
+                               initial_tilt_rad=tilt, **kw)
+
+
+def sigma_over_headings(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
+                        n_headings: int = 12, **kw):
+    """RMS over ``n_headings`` headings spread over the circle of :func:`heading_sigma`'s sigma.
+
+    Level and settled (no ``initial_tilt_rad``) the sigma does not depend on the
+    heading and one is computed; ``stop_below`` is not supported.
+    """
+    if kw.get('initial_tilt_rad') is None:
+        n_headings = 1
+    var = None
+    for heading in np.arange(n_headings) * 360.0 / n_headings:
+        t, s = heading_sigma(p, turn_times_s, duration_s, heading_deg=float(heading), **kw)
+        var = s ** 2 if var is None else var + s ** 2
+    return t, np.sqrt(var / n_headings)
+
+
+def method_turns(p: AlignmentParams, method: str) -> list[float] | None:
+    """The turn schedule of ``method`` (None: it never turns, no limit below the east-drift ambiguity)."""
+    return {'kalman_two_position': p.index_times_s, 'double': [p.position1_time_s]}.get(method)
+
+
 _STUDY_CACHE: dict = {}
 
 
 def study_limit(params: dict, method: str, t_s: float) -> float | None:
     """The limit for a Monte Carlo study: ``montecarlo --limit gyrocompass_ros.core.limit:study_limit``.
 
-    For ``kalman_two_position`` (its turn at ``index_time_s``) and ``double`` (its turn
-    at ``position1_time_s``) the optimal linear filter's heading sigma [deg] at ``t_s``,
-    cached per grid point and method; None for the one-position methods (no limit
-    below the east-drift ambiguity).
+    For ``kalman_two_position`` (its schedule: ``index_count`` turns from
+    ``index_time_s``) and ``double`` (its turn at ``position1_time_s``) the scenario's
+    limit (:func:`scenario_sigma`) [deg] at ``t_s``, cached per grid point and method;
+    None for the one-position methods.
     """
     from .params import AlignmentParams, subset
 
-    p = subset(AlignmentParams, params)
-    turn = {'kalman_two_position': p.index_time_s, 'double': p.position1_time_s}.get(method)
-    if turn is None:
+    turns = method_turns(subset(AlignmentParams, params), method)
+    if turns is None:
         return None
-    key = (p, method)
+    key = (tuple(sorted(params.items())), method)
     if key not in _STUDY_CACHE:
-        _STUDY_CACHE[key] = heading_sigma(p, [turn])
-    t, sigma = _STUDY_CACHE[key][:2]
+        _STUDY_CACHE[key] = scenario_sigma(params, turns, max(900.0, t_s))
+    t, sigma = _STUDY_CACHE[key]
     return float(np.degrees(sigma_at(t, sigma, t_s)))
