@@ -365,6 +365,36 @@ def test_refused_index_is_retried_then_given_up(rig, executor):
     assert diag_values(d)['index'].startswith('given up after 2 attempts')
 
 
+
+def test_multi_position_schedule_commands_every_turn(rig, executor):
+    """index_count turns, each index_period_s after the one before: the node calls
+    platform/index for each, the estimator sees each, and each lowers the published sigma."""
+    node, feeder = rig({'method': 'kalman_two_position', 'index_time_s': 20.0, 'index_count': 3,
+                        'index_period_s': 60.0})
+    feed(executor, node, feeder, int(200.0 / H) + 1)
+    assert feeder.index_calls == 3 and node.estimator.turns == 3
+    assert node.aligned and node.diagnostic_status().level == DiagnosticStatus.OK
+    sigma = {seconds(m.header.stamp): math.sqrt(m.orientation_covariance[8]) for m in feeder.headings}
+    for turn in (80.0, 140.0):                                  # the later turns, by stamp
+        assert sigma[turn + 50.0] < sigma[turn - 0.5], (turn, sigma[turn - 0.5], sigma[turn + 50.0])
+    assert diag_values(wait_diag(executor, feeder, lambda m: True))['index'].startswith('commanded')
+
+
+def test_a_later_turn_refused_after_the_result_is_a_warning(rig, executor):
+    """The heading is aligned after the first turn: a platform that refuses the next one
+    leaves it valid (WARN naming platform/index), not lost (ERROR)."""
+    node, feeder = rig({'method': 'kalman_two_position', 'index_time_s': 20.0, 'index_count': 2,
+                        'index_period_s': 60.0, 'index_retry_s': 1.0, 'index_attempts': 2})
+    feed(executor, node, feeder, int(75.0 / H))
+    assert node.aligned and feeder.index_calls == 1
+    feeder.index_ok = False
+    feed(executor, node, feeder, int(20.0 / H))
+    assert spin_until(executor, lambda: node._index['given_up'], 20.0)
+    assert feeder.index_calls == 3
+    d = wait_diag(executor, feeder, lambda m: 'platform/index' in m.status[0].message)
+    assert d.status[0].level == DiagnosticStatus.WARN
+    assert node.result == 'aligned'
+
 # ---------------------------------------------------------------------------------- parameters
 @pytest.mark.parametrize('name,value', [('latitude_deg', 89.0), ('method', 'unknown'),
                                         ('kalman_variant', 'other'), ('stale_timeout_s', 0.0),

@@ -148,6 +148,7 @@ class Estimator:
         self.index_requests = 0    # turns the schedule has asked for
         self.turn_started = None   # elapsed time of the first turn's start
         self.last_turn_started = None   # ... of the latest turn's start
+        self._last_turn_start = None    # elapsed time the latest turn began (its previous sample)
         self.turn_ended = None
         self.turns = 0             # turns completed
         self.position = None       # nominal gimbal angle at rest [rad]
@@ -181,7 +182,7 @@ class Estimator:
         ``period_s`` after the previous one started (so a late turn delays the ones after
         it rather than crowding them), none in progress and every earlier one made."""
         k = self.index_requests
-        due = first_s if k == 0 or self.last_turn_started is None else self.last_turn_started + period_s
+        due = first_s if k == 0 or self._last_turn_start is None else self._last_turn_start + period_s
         if k < count and self.elapsed >= due and not self.turning and self.turns >= k:
             self.index_requests += 1
             self.index_requested = True
@@ -235,6 +236,7 @@ class Estimator:
             if self.turn_started is None:
                 self.turn_started = self.elapsed
             self.last_turn_started = self.elapsed
+            self._last_turn_start = t_start - self.t0
             self.phase = 'turning'
         c0, c1 = self._command_at(t_prev), self._command_at(t)
         ended = False
