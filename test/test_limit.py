@@ -117,3 +117,13 @@ def test_a_turn_while_tilted_tells_more_at_some_headings():
     assert max(tilted) - min(tilted) > 1e-3 * level
     t, s = limit.sigma_over_headings(P, [40.0], 300.0, n_headings=4, initial_tilt_rad=tilt)
     assert s[-1] == pytest.approx(np.sqrt(np.mean(np.square(tilted))), rel=1e-12)
+
+
+def test_an_unknown_start_error_adds_its_variance_before_the_first_turn():
+    """Before any turn the start position's error enters only the heading: its variance adds
+    (bound^2 / 3, uniform); after the turn it is partly seen, and never helps."""
+    a = limit.heading_sigma(P, [300.0], 600.0)[1]
+    b = limit.heading_sigma(P, [300.0], 600.0, start_error=True)[1]
+    var = (P.indexing_error_arcmin * DEG / 60) ** 2 / 3
+    np.testing.assert_allclose(b[:600] ** 2, a[:600] ** 2 + var, rtol=1e-9)
+    assert np.all(b >= a * (1 - 1e-12))

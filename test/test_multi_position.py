@@ -46,13 +46,17 @@ def test_later_turns_stop_the_walk_of_the_azimuth_drift(study):
     assert study['two'].at(120.0)['rms_deg'] == pytest.approx(study['multi'].at(120.0)['rms_deg'], rel=1e-9)
 
 
-def test_rms_is_close_to_the_scenarios_limit(study):
-    """Within 1.6x of the optimal linear filter for the same model (the azimuth drift unknown,
-    the turn made while the platform levels), from 5 min on; never below it by much."""
-    t, s = limit.scenario_sigma({'index_count': 5, 'index_period_s': 180.0}, MULTI.index_times_s, 900.0)
-    for at in (300.0, 600.0, 900.0):
-        ratio = study['multi'].at(at)['rms_deg'] / (limit.sigma_at(t, s, at) / DEG)
-        assert 0.8 <= ratio <= 1.6, (at, ratio)
+@pytest.mark.parametrize('label', ['two', 'multi'])
+def test_rms_is_within_1_3_of_the_scenarios_limit(study, label):
+    """The optimal linear filter of the Kalman filters' model (the azimuth drift and the start
+    position's error unknown, the turns made while the platform levels) is within 1.3x of
+    the achieved RMS; below it by at most what the simulator's exact start position gives."""
+    p = MULTI if label == 'multi' else AlignmentParams()
+    overrides = {'index_count': p.index_count, 'index_period_s': p.index_period_s}
+    t, s = limit.scenario_sigma(overrides, p.index_times_s, 900.0)
+    for at in (120.0, 300.0, 600.0, 900.0):
+        ratio = study[label].at(at)['rms_deg'] / (limit.sigma_at(t, s, at) / DEG)
+        assert 0.75 <= ratio <= 1.3, (at, ratio)
 
 
 def test_each_turn_comes_a_period_after_the_last_one_started():

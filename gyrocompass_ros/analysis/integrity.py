@@ -35,7 +35,9 @@ class Case:
     """One row of the matrix: a name, parameter changes and an input fault.
 
     ``fault`` is one of '', 'gap1', 'gap3', 'gap10', 'drop5', 'outlier', 'duplicate',
-    'frame', 'start_turned', 'restart_after_turn', 'huge'.
+    'frame', 'start_turned', 'restart_after_turn', 'huge', 'gap_turn_start', 'gap_turn',
+    'gap_long', and for a second turn at 220 s (``index_count`` >= 2, ``index_period_s``
+    180) 'gap_turn2_start', 'gap_turn2'.
     """
     name: str
     platform: dict = field(default_factory=dict)
@@ -50,6 +52,7 @@ class Case:
                 AlignmentParams().replace(**{**shared, **self.alignment}))
 
 
+MULTI = {'index_count': 5, 'index_period_s': 180.0}     # turns at 40, 220, 400, 580, 760 s
 CASES = [
     Case('paper case'),
     Case('latitude 80', {'latitude_deg': 80.0}),
@@ -88,6 +91,10 @@ CASES = [
     Case('wrong frame', fault='frame'),
     Case('start turned', fault='start_turned'),
     Case('restart after the turn', fault='restart_after_turn'),
+    Case('multi-position (5 turns, 180 s apart)', alignment=MULTI),
+    Case('multi-position: gap at the second turn start', alignment=MULTI, fault='gap_turn2_start'),
+    Case('multi-position: second turn unseen in a gap', alignment={**MULTI, 'max_gap_s': 30.0},
+         fault='gap_turn2'),
 ]
 
 
@@ -118,7 +125,8 @@ def _messages(s, k: int, fault: str, rng):
             (fault == 'gap10' and at <= k < at + 10) or (fault == 'drop5' and rng.random() < 0.05):
         return msgs[:1]                           # the partners never come: unmatched
     if (fault == 'gap_turn_start' and 81 <= k < 85) or (fault == 'gap_turn' and 78 <= k < 120) or \
-            (fault == 'gap_long' and 300 <= k < 330):
+            (fault == 'gap_long' and 300 <= k < 330) or (fault == 'gap_turn2_start' and 441 <= k < 445) or \
+            (fault == 'gap_turn2' and 438 <= k < 480):
         return []
     if fault == 'outlier' and k % 97 == 50:
         bad = s.tilt + 5e-4                       # 500 sigma of the tilt noise
@@ -132,9 +140,16 @@ def _messages(s, k: int, fault: str, rng):
     return msgs
 
 
-def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int = 11) -> CaseResult:
-    """Run one case over ``n_runs`` random headings; count what a consumer would see."""
+def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int = 11,
+             schedule: dict | None = None) -> CaseResult:
+    """Run one case over ``n_runs`` random headings; count what a consumer would see.
+
+    ``schedule`` overrides the case's Kalman schedule (e.g. :data:`MULTI` runs the matrix
+    multi-position); a case that sets its own keeps it.
+    """
     base, ap = case.params()
+    if schedule:
+        ap = ap.replace(**{k: v for k, v in schedule.items() if k not in case.alignment})
     runs = scenario(base, n_runs, seed=seed)
     model = PlatformModel(runs)
     est = make_estimator(ap, n_runs, 'kalman_two_position')
@@ -161,7 +176,8 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
             gate.reset()
             restart_at = None
             aligned_once[:] = False
-        if est.wants_index() or (case.fault == 'gap_turn' and k == 80):   # a turn it never sees
+        unseen = (case.fault == 'gap_turn' and k == 80) or (case.fault == 'gap_turn2' and k == 440)
+        if est.wants_index() or unseen:                                  # unseen: a turn it never sees
             model.command_index()
         # as a node per run publishes: the unaligned sigma until the run is aligned
         if restart_at is None and case.fault == 'restart_after_turn' and est.t0 is None:

@@ -92,7 +92,7 @@ def _embed(M: np.ndarray, n: int) -> np.ndarray:
 def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
                   indexing: bool = True, accel_bias: bool = True, heading_deg: float = 0.0,
                   cumulative: bool = False, stop_below: float | None = None, azimuth_drift: bool = False,
-                  initial_tilt_rad: tuple[float, float] | None = None):
+                  initial_tilt_rad: tuple[float, float] | None = None, start_error: bool = False):
     """The optimal filter's heading sigma vs time for turns starting at ``turn_times_s``.
 
     Parameters
@@ -124,6 +124,10 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         tilt (and steps ``V`` through ``k_n``), which a turn made while the platform
         still levels reveals.  Default: about a level, settled platform (the rotation
         shows only in the Earth rate), which understates what such a turn reveals.
+    start_error : bool
+        The position the alignment starts in has an unknown error of its own, like every
+        later one (the Kalman filters' model: they cannot know whether the platform was
+        indexed before they started); default: the simulator's, which starts exact.
     stop_below : float, optional
         Stop once the last turn is over and sigma is at or below this [rad] (sigma
         cannot grow after it); the arrays then end there.
@@ -148,7 +152,12 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     nb = km.N_BIAS_STATE if accel_bias else km.N_STATE
     i_ez = nb                                   # the azimuth drift, if carried
     nd = nb + (1 if azimuth_drift else 0)       # the first servo error
-    n = nd + (len(starts) if use_delta else 0)
+    s0 = 1 if start_error and use_delta else 0  # the start position's error, if unknown
+    n = nd + (s0 + len(starts) if use_delta else 0)
+
+    def delta_of(pos):
+        """The state of the servo error of position ``pos`` (0: the start; ``i + 1``: after turn ``i``)."""
+        return nd + s0 + pos - 1
     rate = np.pi / (n_turn * h)
     Qc = _embed(km.process_noise_density(p.replace(azimuth_drift_deg_h=0.0, drift_z_deg_h=0.0), nb), n)
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
@@ -217,9 +226,9 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         T = None
         if i >= 0 and use_delta and k == starts[i] + n_turn:      # the end of turn i: its servo error
             T = np.eye(n)
-            T[:nb, nd + i] += moved[k]
-            if i > 0 and not cumulative:
-                T[:nb, nd + i - 1] -= moved[k]
+            T[:nb, delta_of(i + 1)] += moved[k]
+            if (i > 0 or s0) and not cumulative:
+                T[:nb, delta_of(i)] -= moved[k]
         return F, Q, T
 
     def J(k):
@@ -227,11 +236,11 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         u = u_nominal(pos)
         j = np.zeros(n)
         j[4:6] = np.array([-u[1], u[0]]) / u_n ** 2
-        if use_delta and pos > 0:
+        if use_delta and (pos > 0 or s0):
             if cumulative:
-                j[nd:nd + pos] = -1.0
+                j[nd:delta_of(pos) + 1] = -1.0
             else:
-                j[nd + pos - 1] = -1.0
+                j[delta_of(pos)] = -1.0
         return j
 
     drift = p.drift_prior_deg_h * DEG / 3600.0
@@ -242,7 +251,7 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     if azimuth_drift:
         sd += [max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG / 3600.0]
     if use_delta:
-        sd += [bound / np.sqrt(3.0)] * len(starts)
+        sd += [bound / np.sqrt(3.0)] * (s0 + len(starts))
     P0 = np.diag(np.square(sd))
     after = (starts[-1] + n_turn) if starts else 0
     stop = None if stop_below is None else (lambda k, s: k >= after and s <= stop_below)
@@ -262,7 +271,8 @@ def scenario_sigma(params: dict, turn_times_s: Sequence[float], duration_s: floa
     ``params`` holds both schemas' names (a params file, a Monte Carlo grid point): the
     azimuth drift unknown within the filters' prior (``azimuth_drift``), the rotations
     linearised about the levelling from the platform's initial tilt
-    (``initial_tilt_x_deg``, ``initial_tilt_y_deg``), and, since a turn made while tilted
+    (``initial_tilt_x_deg``, ``initial_tilt_y_deg``), the start position's error unknown
+    like every later one's (``start_error``), and, since a turn made while tilted
     tells more at some headings than at others, the RMS of sigma over ``n_headings``
     headings spread over the circle (the Monte Carlo draws them uniformly).
 
@@ -274,7 +284,7 @@ def scenario_sigma(params: dict, turn_times_s: Sequence[float], duration_s: floa
     pp = subset(PlatformParams, params)
     tilt = (pp.initial_tilt_x_deg * DEG, pp.initial_tilt_y_deg * DEG)
     return sigma_over_headings(p, turn_times_s, duration_s, n_headings, azimuth_drift=True,
-                               initial_tilt_rad=tilt, **kw)
+                               initial_tilt_rad=tilt, start_error=True, **kw)
 
 
 def sigma_over_headings(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
