@@ -853,15 +853,20 @@ class KalmanEstimator(Estimator):
     def _publish_estimate(self):
         x = self.x
         u_xi, u_eta = x[:, 4], x[:, 5]
-        # the angle sensor reads the nominal angle: heading = azimuth - reading - delta
-        delta = x[:, km.I_DELTA] if self.two_position else 0.0
+        # the angle sensor reads the nominal angle: heading = azimuth - reading - delta; in
+        # a turn the sensor's error goes from the old position's to the new one's at the
+        # turn's rate, as the platform does (the reading follows the nominal ramp)
+        J = np.zeros((self.B, self.n))
+        delta = 0.0
+        if self.two_position:
+            done = min(abs(self.command - self.position) / np.pi, 1.0) if self.turning else 1.0
+            delta = done * x[:, km.I_DELTA] + (1.0 - done) * x[:, km.I_DELTA_OLD]
+            J[:, km.I_DELTA] = -done
+            J[:, km.I_DELTA_OLD] = -(1.0 - done)
         self.platform_azimuth = np.arctan2(-u_xi, u_eta) - delta
         r2 = np.maximum(u_xi ** 2 + u_eta ** 2, (1e-3 * self.u_N) ** 2)   # no estimate yet: sigma huge
-        J = np.zeros((self.B, self.n))
         J[:, 4] = -u_eta / r2
         J[:, 5] = u_xi / r2
-        if self.two_position:
-            J[:, km.I_DELTA] = -1.0
         var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(self.P, (self.B, self.n, self.n)), J)
         # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
         # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
