@@ -221,9 +221,9 @@ def main(argv=None) -> int:
     parser.add_argument('--out', type=Path, default=ROOT / 'bags', help='directory of the bags')
     parser.add_argument('--only', action='append', choices=[s.name for s in SCENARIOS],
                         help='only this scenario (repeatable)')
-    parser.add_argument('--real-time-factor', type=float, default=50.0,
-                        help='simulator speed (the turn command takes a step or two at 50x; '
-                        'the recorder keeps up with ~2500 msg/s)')
+    parser.add_argument('--real-time-factor', type=float, default=10.0,
+                        help='simulator speed (the turn command takes a step or two at 10x; at 50x on a '
+                        'loaded machine the reply took 12 s of sim time, and the turn moved with it)')
     parser.add_argument('--domain-id', type=int, default=1 + os.getpid() % 36,
                         help='ROS_DOMAIN_ID of the first scenario, the next ones count up '
                         '(default: 1..36 from the pid; the tests use 40 and up)')

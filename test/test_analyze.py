@@ -42,9 +42,9 @@ STORED = {
         'single': (32.385086, 21.747446, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
-        'kalman_two_position': (0.063257, 0.040360, 60.0, 60.5, 3.016383, 3.006778),
-        'double': (0.024377, 0.036654, 300.0, 300.0, 3.008127, 3.013206),
-        'kalman_consistent': (32.725473, 24.389488, math.nan, math.nan, 0.925599, -0.477892),
+        'kalman_two_position': (0.062755, 0.040354, 58.5, 60.0, 3.016683, 3.006330),
+        'double': (0.022283, 0.036747, 300.0, 300.0, 3.008500, 3.012553),
+        'kalman_consistent': (32.755769, 24.414911, math.nan, math.nan, 0.924788, -0.477107),
     },
     'heading250_two_position': {
         'kalman_two_position': (0.063737, 0.046950, 60.5, 60.0, 3.015865, 3.003014),
@@ -183,7 +183,7 @@ def test_command_line_prints_the_table_and_writes_csv_and_plots(tmp_path, capsys
     error = STORED['paper_two_position']['kalman_two_position'][0]
     assert row.split()[1:4] == [f'{30.0 + error:.3f}', '30.000', f'{error:+.3f}']
     assert any(line.startswith('truth (bag mean)') for line in lines)
-    assert 'double: position 1 ends at the turn at 41.0 s' in captured.out
+    assert 'double: position 1 ends at the turn at 40.5 s' in captured.out
     assert captured.err.count('analyze: reading') == 10 and 'Traceback' not in captured.err
     series = np.genfromtxt(out / 'kalman_two_position.csv', delimiter=',', names=True, dtype=None,
                            encoding=None)
@@ -409,4 +409,4 @@ def test_live_trace_reads_the_node_s_published_sigma(sample_results):
     sigma = live.sigma[np.isfinite(live.sigma[:, 0]), 0]
     assert sigma[0] == pytest.approx(np.pi)           # unaligned: the node reports 180 deg
     assert sigma[-1] < 0.1 * DEG
-    assert live.time_aligned == pytest.approx(60.5)
+    assert live.time_aligned == pytest.approx(60.0)

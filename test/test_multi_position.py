@@ -97,3 +97,12 @@ def test_every_turn_improves_the_heading_sigma():
         before = tr.sigma[np.argmin(np.abs(tr.t - (t_turn - 1.0))), 0]
         after = tr.sigma[np.argmin(np.abs(tr.t - (t_turn + 60.0))), 0]
         assert after < before, (t_turn, before / DEG, after / DEG)
+
+
+def test_the_multi_position_params_file_is_this_schedule():
+    from pathlib import Path
+    from gyrocompass_ros.core.params import load_yaml, subset
+    values = load_yaml(Path(__file__).resolve().parents[1] / 'config' / 'multi_position.yaml', 'alignment')
+    p = subset(AlignmentParams, values)
+    assert p.index_times_s == MULTI.index_times_s == [40.0, 220.0, 400.0, 580.0, 760.0]
+    assert set(values) == {'method', 'index_time_s', 'index_count', 'index_period_s'}
