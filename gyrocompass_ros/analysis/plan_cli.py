@@ -12,7 +12,7 @@ stays there to the horizon), the parameters that give it, and its expected p95 v
 
 Assumptions: the limit is the optimal linear filter's sigma (``core.limit``: the
 consistent model, every turn's servo error uniform within the indexing error, the
-azimuth drift unknown within ``azimuth_drift_deg_h`` unless ``--motion-known``, a level
+azimuth drift and the start position's error unknown unless ``--motion-known``, a level
 platform unless ``--initial-tilt-deg``); the expected p95 of |error| is 1.96 sigma,
 exact for a Gaussian error and conservative when the uniform servo error dominates (its
 p95 is 1.65 sigma); a real estimator reaches the limit only if it is matched to the
@@ -141,8 +141,8 @@ def main(argv=None) -> int:
         p = params_from(args)
         kw = limit_options(args)
         target = args.accuracy_deg * DEG
-        drift = ('the motion known' if args.motion_known else
-                 f'the azimuth drift unknown within {p.azimuth_drift_deg_h:g} deg/h')
+        drift = ('the motion known, an exact start' if args.motion_known else
+                 f'the azimuth drift unknown within {p.azimuth_drift_deg_h:g} deg/h, the start position\'s error too')
         print(f"plan: p95 <= {args.accuracy_deg:g} deg held to {args.horizon_s:g} s; latitude {p.latitude_deg:g} deg, "
               f"random drift {p.random_drift_sigma_deg_h:g} deg/h (mu {p.random_drift_mu_per_s:g} 1/s), reading "
               f"noise {p.tilt_sigma:g} rad / {p.velocity_sigma:g} m/s, indexing error {p.indexing_error_arcmin:g}', "
