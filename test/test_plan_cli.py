@@ -38,7 +38,8 @@ def test_plan_finds_a_schedule_that_reaches_the_accuracy(capsys):
     turns = [float(v) for v in m.group(1).split(',')]
     t_reach = float(m.group(2))
     t, s = limit.heading_sigma(AlignmentParams(), turns, 200.0, azimuth_drift=True, start_error=True)
-    assert np.all(1.96 * s[t >= t_reach] <= 0.06 * DEG * (1 + 1e-9))      # reached, and held to the horizon
+    k = int(np.argmin(np.abs(t - t_reach)))
+    assert 1.96 * s[k] <= 0.06 * DEG * (1 + 1e-9) and np.all(1.96 * s[:k] > 0.06 * DEG)   # first reached then
     # the schedule is one the filter runs: the parameters that give it are printed
     m = re.search(r'set: method kalman_two_position, index_time_s ([\d.]+), index_count (\d+)'
                   r'(?:, index_period_s ([\d.]+))?', out)

@@ -7,8 +7,9 @@
 For the parameters (a params file, then the sensor grade given as options), searches
 the schedules the Kalman filter runs -- up to ``--max-turns`` 180 deg turns, the first
 at ``index_time_s`` and each later one ``index_period_s`` after the one before -- on a
-``--grid-s`` grid, and prints the one whose limit reaches the accuracy first (and
-stays there to the horizon), the parameters that give it, and its expected p95 vs time.
+``--grid-s`` grid, and prints the one whose limit reaches the accuracy first, whether it
+holds to ``--horizon-s`` (with the azimuth drift unknown the heading walks after the last
+turn; later turns hold it), the parameters that give it, and its expected p95 vs time.
 
 Assumptions: the limit is the optimal linear filter's sigma (``core.limit``: the
 consistent model, every turn's servo error uniform within the indexing error, the
@@ -33,22 +34,25 @@ from ..core.params import DEG, ParameterError
 from .limit_cli import P95, add_grade_options, limit_options, params_from
 
 
-def reach_time(p, turns, target_rad, horizon_s, **kw) -> tuple[float, float]:
-    """First time from which 1.96 sigma stays within ``target_rad`` (inf: not by ``horizon_s``),
-    and sigma at the end of the analysis.
-
-    With the motion known sigma cannot grow after the last turn, so the analysis stops
-    once it is reached; with the azimuth drift unknown it walks, and runs to the horizon.
-    """
+def reach_time(p, turns, target_rad, horizon_s, hold_s=60.0, **kw) -> tuple[float, float, float]:
+    """When 1.96 sigma first reaches ``target_rad`` and stays there ``hold_s`` (or to the
+    horizon; inf: not by ``horizon_s``), sigma at the end of the analysis, and when it
+    exceeds the target again after that (inf: not by the horizon; with the azimuth drift
+    unknown sigma walks after the last turn)."""
     if kw.get('azimuth_drift') or kw.get('initial_tilt_rad') is not None:
         t, s = limit.sigma_over_headings(p, turns, horizon_s, n_headings=4, **kw)
     else:
-        t, s = limit.heading_sigma(p, turns, duration_s=horizon_s, stop_below=target_rad / P95, **kw)
+        t, s = limit.heading_sigma(p, turns, duration_s=horizon_s, **kw)
     ok = P95 * s <= target_rad
-    if not ok[-1]:
-        return np.inf, float(s[-1])
-    bad = np.flatnonzero(~ok)
-    return (float(t[bad[-1] + 1]) if bad.size else float(t[0])), float(s[-1])
+    n = max(1, int(round(hold_s / p.step_s)))
+    bad = np.concatenate([[0], np.cumsum(~ok)])
+    # from step i, the next n steps (or those left) are all within the target
+    held = [i for i in range(len(ok)) if ok[i] and bad[min(i + n, len(ok))] == bad[i]]
+    if not held:
+        return np.inf, float(s[-1]), np.inf
+    first = held[0]
+    lost = np.flatnonzero(~ok[first:])
+    return float(t[first]), float(s[-1]), (float(t[first + lost[0]]) if lost.size else np.inf)
 
 
 def periodic(first_s: float, count: int, period_s: float) -> list[float]:
@@ -57,17 +61,18 @@ def periodic(first_s: float, count: int, period_s: float) -> list[float]:
 
 
 def search(p, target_rad, max_turns=4, grid_s=20.0, horizon_s=900.0, earliest_s=10.0, sweeps=2, report=None,
-           **kw):
-    """Best schedule the filter can run, with 1..max_turns turns: ``[(turns, reach time, final sigma)]``.
+           hold_s=60.0, **kw):
+    """Best schedule the filter can run, with 1..max_turns turns:
+    ``[(turns, reach time, final sigma, time it is lost again)]``.
 
     The schedules are those of the node's parameters: a first turn at ``index_time_s``,
     each later one ``index_period_s`` after the one before.  For each number of turns:
     from the turns back to back at ``earliest_s``, the first turn's time and then the
     period are scanned over their ranges on the ``grid_s`` grid (then 1/5 of it around
-    the best), ``sweeps`` times.  A schedule that reaches the target scores its reach
-    time; one that does not, the horizon scaled by how far its final p95 is from the
-    target (so the search still heads for the most accurate schedule).  ``report(turns,
-    reach time, final sigma)`` is called as each number of turns is done.
+    the best), ``sweeps`` times.  A schedule that reaches the target scores the time it
+    first does; one that does not, the horizon scaled by how far its final p95 is from
+    the target (so the search still heads for the most accurate schedule).
+    ``report(*row)`` is called as each number of turns is done.
     """
     turn_s = limit.turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s
     gap = turn_s + p.step_s
@@ -79,11 +84,11 @@ def search(p, target_rad, max_turns=4, grid_s=20.0, horizon_s=900.0, earliest_s=
     def evaluate(first, count, period):
         key = (first, count, period)
         if key not in cache:
-            cache[key] = reach_time(p, periodic(first, count, period), target_rad, horizon_s, **kw)
+            cache[key] = reach_time(p, periodic(first, count, period), target_rad, horizon_s, hold_s, **kw)
         return cache[key]
 
     def score(first, count, period):
-        t, s = evaluate(first, count, period)
+        t, s, _ = evaluate(first, count, period)
         return t if np.isfinite(t) else horizon_s * (1.0 + P95 * s / target_rad)
 
     def scan(lo, hi, best, at):
@@ -101,21 +106,13 @@ def search(p, target_rad, max_turns=4, grid_s=20.0, horizon_s=900.0, earliest_s=
     for k in range(1, max_turns + 1):
         if earliest_s + (k - 1) * gap + turn_s > horizon_s:
             break
-        # two starts: the turns back to back from the earliest, and spread to the horizon
-        # (an unknown azimuth drift walks the heading after the last turn, so holding an
-        # accuracy to the horizon may need turns all the way)
-        spread = (horizon_s - turn_s - earliest_s) / k
-        found = []
-        for first, period in ((snap(earliest_s), snap(gap)), (snap(earliest_s), snap(max(spread, gap)))):
-            period = period if k > 1 else 0.0
-            for _ in range(sweeps):
-                last_first = horizon_s - turn_s - (k - 1) * max(period, gap)
-                first = scan(earliest_s, last_first, first, lambda v: (v, k, period))
-                if k > 1:
-                    longest = (horizon_s - turn_s - first) / (k - 1)
-                    period = scan(gap, longest, period, lambda v: (first, k, v))
-            found.append((score(first, k, period), first, period))
-        _, first, period = min(found)
+        first, period = snap(earliest_s), (snap(gap) if k > 1 else 0.0)     # back to back
+        for _ in range(sweeps):
+            last_first = horizon_s - turn_s - (k - 1) * max(period, gap)
+            first = scan(earliest_s, last_first, first, lambda v: (v, k, period))
+            if k > 1:
+                longest = (horizon_s - turn_s - first) / (k - 1)
+                period = scan(gap, longest, period, lambda v: (first, k, v))
         out.append((periodic(first, k, period), *evaluate(first, k, period)))
         if report is not None:
             report(*out[-1])
@@ -131,6 +128,8 @@ def main(argv=None) -> int:
     ap.add_argument('--grid-s', type=float, default=20.0, help='turn-time grid of the search [s]')
     ap.add_argument('--horizon-s', type=float, default=900.0, help='longest alignment considered [s]')
     ap.add_argument('--earliest-s', type=float, default=10.0, help='earliest first turn [s]')
+    ap.add_argument('--hold-s', type=float, default=60.0,
+                    help='the accuracy counts as reached once it holds this long (or to the horizon) [s]')
     ap.add_argument('--times', default='60,120,300,600,900', help='times of the p95 table [s]')
     add_grade_options(ap)
     args = ap.parse_args(argv)
@@ -143,22 +142,25 @@ def main(argv=None) -> int:
         target = args.accuracy_deg * DEG
         drift = ('the motion known, an exact start' if args.motion_known else
                  f'the azimuth drift unknown within {p.azimuth_drift_deg_h:g} deg/h, the start position\'s error too')
-        print(f"plan: p95 <= {args.accuracy_deg:g} deg held to {args.horizon_s:g} s; latitude {p.latitude_deg:g} deg, "
+        print(f"plan: p95 <= {args.accuracy_deg:g} deg for {args.hold_s:g} s within {args.horizon_s:g} s; latitude {p.latitude_deg:g} deg, "
               f"random drift {p.random_drift_sigma_deg_h:g} deg/h (mu {p.random_drift_mu_per_s:g} 1/s), reading "
               f"noise {p.tilt_sigma:g} rad / {p.velocity_sigma:g} m/s, indexing error {p.indexing_error_arcmin:g}', "
               f"{drift} (expected p95 = {P95} sigma of the optimal linear filter)", flush=True)
 
-        def report(turns, t, s_end):
+        def report(turns, t, s_end, lost):
             reach = f'reached at {t:.1f} s' if np.isfinite(t) else \
                 f'not reached: p95 {P95 * s_end / DEG:.4f} deg at {args.horizon_s:g} s'
+            if np.isfinite(t):
+                reach += (f', held to {args.horizon_s:g} s' if not np.isfinite(lost) else
+                          f', above it again from {lost:.1f} s')
             print(f"  {len(turns)} turn(s) at {', '.join(f'{v:g}' for v in turns)} s: {reach}", flush=True)
 
         found = search(p, target, args.max_turns, args.grid_s, args.horizon_s, args.earliest_s, report=report,
-                       **kw)
+                       hold_s=args.hold_s, **kw)
     except (OSError, ParameterError, ValueError) as err:
         print(f'plan: {err}', file=sys.stderr)
         return 2
-    ok = [(t, turns) for turns, t, _ in found if np.isfinite(t)]
+    ok = [(t, turns) for turns, t, *_ in found if np.isfinite(t)]
     times = [float(v) for v in args.times.split(',') if v.strip()]
     if ok:
         t_best, turns = min(ok, key=lambda v: (v[0], len(v[1])))
