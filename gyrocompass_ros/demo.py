@@ -50,11 +50,17 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 
+from gyrocompass_ros.contract import (ALIGNMENT_STATUS, ALIGNMENT_TOPICS, CLOCK_TOPIC,
+                                      DIAGNOSTICS_TOPIC, DRIFT_TOPIC, GIMBAL_TOPIC,
+                                      HEADING_DEG_TOPIC, HEADING_TOPIC, SIMULATOR_TOPICS, TILT_TOPIC,
+                                      TRUTH_DRIFT_TOPIC, TRUTH_HEADING_TOPIC, VELOCITY_TOPIC,
+                                      joint_values, stamp_s)
 from gyrocompass_ros.core.params import ARCMIN, ParameterError
 from gyrocompass_ros.core.platform import wrap_pi
 from gyrocompass_ros.core.rep103 import quaternion_to_heading
-from gyrocompass_ros.nodes.alignment import OUTPUT_TOPICS, AlignmentNode, heading_qos
-from gyrocompass_ros.nodes.platform_simulator import TOPICS, PlatformSimulator, sensor_qos
+from gyrocompass_ros.nodes.alignment import AlignmentNode
+from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator
+from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 
 METHODS = ('double', 'kalman_two_position', 'kalman')
 BOUND_DEG = 0.1                 # the paper's accuracy goal
@@ -116,10 +122,6 @@ def start_recorder(context: Context, path: Path):
     ])
 
 
-def _seconds(stamp) -> float:
-    return stamp.sec + stamp.nanosec * 1e-9
-
-
 def _imu_heading(msg: Imu) -> float:
     q = msg.orientation
     return float(quaternion_to_heading((q.x, q.y, q.z, q.w)))
@@ -146,61 +148,62 @@ class RunMonitor(Node):
 
     def __init__(self, context: Context, depth: int):
         super().__init__('run_monitor', context=context)
-        self.records = {topic: Record() for topic in (*TOPICS, 'alignment/heading')}
+        self.records = {topic: Record() for topic in (*SIMULATOR_TOPICS, HEADING_TOPIC)}
         self.diagnostics: list[tuple[float, int, dict]] = []
-        self.counts = {topic: 0 for topic in ('alignment/heading_deg', 'alignment/gyro_drift')}
+        self.counts = {topic: 0 for topic in (HEADING_DEG_TOPIC, DRIFT_TOPIC)}
         qos = sensor_qos(depth)
         latched = heading_qos()
         deep_latched = QoSProfile(depth=depth, reliability=latched.reliability,
                                   durability=latched.durability)
-        self.create_subscription(ClockMsg, '/clock',
-                                 lambda m: self.records['/clock'].add(_seconds(m.clock)), qos)
-        self.create_subscription(Vector3Stamped, 'platform/tilt',
-                                 lambda m: self._store_vector('platform/tilt', m), qos)
-        self.create_subscription(JointState, 'platform/gimbal', self._on_gimbal, qos)
-        self.create_subscription(Imu, 'sim/truth/heading', self._on_truth, qos)
-        self.create_subscription(Vector3Stamped, 'sim/truth/gyro_drift',
-                                 lambda m: self._store_vector('sim/truth/gyro_drift', m), qos)
-        self.create_subscription(Imu, 'alignment/heading', self._on_heading, deep_latched)
-        self.create_subscription(Float64, 'alignment/heading_deg',
-                                 lambda m: self._count('alignment/heading_deg'), deep_latched)
-        self.create_subscription(Vector3Stamped, 'alignment/gyro_drift',
-                                 lambda m: self._count('alignment/gyro_drift'), qos)
-        self.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, qos)
+        self.create_subscription(ClockMsg, CLOCK_TOPIC,
+                                 lambda m: self.records[CLOCK_TOPIC].add(stamp_s(m.clock)), qos)
+        self.create_subscription(Vector3Stamped, TILT_TOPIC,
+                                 lambda m: self._store_vector(TILT_TOPIC, m), qos)
+        self.create_subscription(JointState, GIMBAL_TOPIC, self._on_gimbal, qos)
+        self.create_subscription(Imu, TRUTH_HEADING_TOPIC, self._on_truth, qos)
+        self.create_subscription(Vector3Stamped, TRUTH_DRIFT_TOPIC,
+                                 lambda m: self._store_vector(TRUTH_DRIFT_TOPIC, m), qos)
+        self.create_subscription(Imu, HEADING_TOPIC, self._on_heading, deep_latched)
+        self.create_subscription(Float64, HEADING_DEG_TOPIC,
+                                 lambda m: self._count(HEADING_DEG_TOPIC), deep_latched)
+        self.create_subscription(Vector3Stamped, DRIFT_TOPIC,
+                                 lambda m: self._count(DRIFT_TOPIC), qos)
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics, qos)
         # last, so the simulator (waiting for this one) starts with all topics matched
-        self.create_subscription(Vector3Stamped, 'platform/integrator_velocity',
-                                 lambda m: self._store_vector('platform/integrator_velocity', m), qos)
+        self.create_subscription(Vector3Stamped, VELOCITY_TOPIC,
+                                 lambda m: self._store_vector(VELOCITY_TOPIC, m), qos)
 
     def _count(self, topic: str) -> None:
         self.counts[topic] += 1
 
     def _store_vector(self, topic: str, msg: Vector3Stamped) -> None:
         v = msg.vector
-        self.records[topic].add(_seconds(msg.header.stamp), v.x, v.y, v.z)
+        self.records[topic].add(stamp_s(msg.header.stamp), v.x, v.y, v.z)
 
     def _on_gimbal(self, msg: JointState) -> None:
-        self.records['platform/gimbal'].add(_seconds(msg.header.stamp), msg.position[0],
-                                            msg.velocity[0])
+        values = joint_values(msg)
+        if values is not None:
+            self.records[GIMBAL_TOPIC].add(stamp_s(msg.header.stamp), *values)
 
     def _on_truth(self, msg: Imu) -> None:
-        self.records['sim/truth/heading'].add(_seconds(msg.header.stamp), _imu_heading(msg))
+        self.records[TRUTH_HEADING_TOPIC].add(stamp_s(msg.header.stamp), _imu_heading(msg))
 
     def _on_heading(self, msg: Imu) -> None:
-        self.records['alignment/heading'].add(_seconds(msg.header.stamp), _imu_heading(msg),
-                                              math.sqrt(msg.orientation_covariance[8]))
+        self.records[HEADING_TOPIC].add(stamp_s(msg.header.stamp), _imu_heading(msg),
+                                        math.sqrt(msg.orientation_covariance[8]))
 
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
-            if status.name == 'alignment':
+            if status.name == ALIGNMENT_STATUS:
                 level = status.level[0] if isinstance(status.level, bytes) else int(status.level)
-                self.diagnostics.append((_seconds(msg.header.stamp), level,
+                self.diagnostics.append((stamp_s(msg.header.stamp), level,
                                          {kv.key: kv.value for kv in status.values}))
 
     def received(self) -> dict[str, int]:
         """Messages received per topic (simulator and alignment outputs)."""
         out = {topic: len(r.stamps) for topic, r in self.records.items()}
         out.update(self.counts)
-        out['/diagnostics'] = len(self.diagnostics)
+        out[DIAGNOSTICS_TOPIC] = len(self.diagnostics)
         return out
 
     def diagnostics_at(self, t: float) -> dict:
@@ -260,9 +263,9 @@ def run(executor: SingleThreadedExecutor, simulator: PlatformSimulator, alignmen
         received = monitor.received()
         return (simulator.finished
                 and all(received[t] >= n for t, n in simulator.published.items())
-                and alignment.samples + alignment.unmatched >= simulator.published['platform/tilt']
+                and alignment.samples + alignment.unmatched >= simulator.published[TILT_TOPIC]
                 and all(received[t] >= n for t, n in alignment.published.items()
-                        if t != '/diagnostics'))
+                        if t != DIAGNOSTICS_TOPIC))
 
     while not complete() and time.monotonic() - start < timeout_s:
         executor.spin_once(timeout_sec=0.05)
@@ -294,8 +297,8 @@ class RunResult:
 
 def heading_errors(monitor: RunMonitor) -> tuple[np.ndarray, np.ndarray]:
     """Stamps of the truth and the alignment's error there [deg] (nan: no estimate)."""
-    truth = monitor.records['sim/truth/heading'].values
-    estimate = monitor.records['alignment/heading'].values
+    truth = monitor.records[TRUTH_HEADING_TOPIC].values
+    estimate = monitor.records[HEADING_TOPIC].values
     t = np.array(sorted(truth))
     err = np.array([math.degrees(float(wrap_pi(estimate[s][0] - truth[s][0])))
                     if s in estimate else math.nan for s in t])
@@ -317,15 +320,15 @@ def lost_messages(simulator: PlatformSimulator, alignment: AlignmentNode,
     received = monitor.received()
     lost = {topic: n - received[topic] for topic, n in simulator.published.items()}
     lost.update({topic: n - received[topic] for topic, n in alignment.published.items()
-                 if topic != '/diagnostics'})
-    lost['samples fed'] = simulator.published['platform/tilt'] - alignment.samples
+                 if topic != DIAGNOSTICS_TOPIC})
+    lost['samples fed'] = simulator.published[TILT_TOPIC] - alignment.samples
     return lost
 
 
 def summarize(method: str, simulator: PlatformSimulator, alignment: AlignmentNode,
               monitor: RunMonitor, wall_s: float, holds: int = 0) -> RunResult:
     t, err = heading_errors(monitor)
-    estimate = monitor.records['alignment/heading'].values
+    estimate = monitor.records[HEADING_TOPIC].values
     t_end = float(t[-1]) if len(t) else math.nan
     heading = math.degrees(estimate[t_end][0]) % 360.0 if t_end in estimate else math.nan
     diag = monitor.diagnostics[-1][2] if monitor.diagnostics else {}
@@ -345,21 +348,21 @@ def run_table(monitor: RunMonitor, every_s: float) -> list[dict[str, float]]:
     """One row every ``every_s`` of simulation time (and the last sample): readings,
     single gyrocompassing, and the alignment's phase, heading, error and sigma."""
     rec = monitor.records
-    stamps = sorted(rec['platform/integrator_velocity'].values)
+    stamps = sorted(rec[VELOCITY_TOPIC].values)
     rows = []
     for t in stamps:
         if abs(t / every_s - round(t / every_s)) > 1e-9 and t != stamps[-1]:
             continue
         try:
-            ax, ay, _ = rec['platform/tilt'].values[t]
-            vx, vy, _ = rec['platform/integrator_velocity'].values[t]
-            gimbal, _ = rec['platform/gimbal'].values[t]
-            (truth,) = rec['sim/truth/heading'].values[t]
+            ax, ay, _ = rec[TILT_TOPIC].values[t]
+            vx, vy, _ = rec[VELOCITY_TOPIC].values[t]
+            gimbal, _ = rec[GIMBAL_TOPIC].values[t]
+            (truth,) = rec[TRUTH_HEADING_TOPIC].values[t]
         except KeyError:               # a message of this instant was lost
             continue
         chi = math.atan2(vy, vx)
         heading = chi - gimbal
-        est, sigma = rec['alignment/heading'].values.get(t, (math.nan, math.nan))
+        est, sigma = rec[HEADING_TOPIC].values.get(t, (math.nan, math.nan))
         diag = monitor.diagnostics_at(t)
         rows.append(dict(t=t, ax=ax / ARCMIN, ay=ay / ARCMIN, vx=vx, vy=vy,
                          gimbal=math.degrees(gimbal), chi=math.degrees(chi) % 360.0,
@@ -395,13 +398,13 @@ def print_messages(simulator: PlatformSimulator, alignment: AlignmentNode,
     """Per topic: published, received by the monitor, lost (run 1)."""
     received = monitor.received()
     print(f"{'topic':<30} {'published':>9} {'received':>9} {'lost':>5}")
-    rows = [(t, simulator.published[t]) for t in TOPICS]
-    rows += [(t, alignment.published[t]) for t in OUTPUT_TOPICS if t != '/diagnostics']
+    rows = [(t, simulator.published[t]) for t in SIMULATOR_TOPICS]
+    rows += [(t, alignment.published[t]) for t in ALIGNMENT_TOPICS if t != DIAGNOSTICS_TOPIC]
     for topic, sent in rows:
         print(f'{topic:<30} {sent:9d} {received[topic]:9d} {sent - received[topic]:5d}')
     fed = alignment.samples
-    print(f"{'alignment: samples fed':<30} {simulator.published['platform/tilt']:9d} {fed:9d} "
-          f"{simulator.published['platform/tilt'] - fed:5d}   (rejected messages "
+    samples = simulator.published[TILT_TOPIC]
+    print(f"{'alignment: samples fed':<30} {samples:9d} {fed:9d} {samples - fed:5d}   (rejected messages "
           f'{alignment.rejected_samples}, unmatched samples {alignment.unmatched})')
 
 

@@ -97,8 +97,7 @@ class Monitor:
         from rclpy.node import Node
         from sensor_msgs.msg import Imu
 
-        from gyrocompass_ros.nodes.alignment import heading_qos
-        from gyrocompass_ros.nodes.platform_simulator import sensor_qos
+        from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 
         self.node = Node('sample_bag_monitor', context=context)
         self.heading_stamp_s = -1.0

@@ -35,8 +35,8 @@ def main(argv=None) -> int:
     from sensor_msgs.msg import Imu, JointState
 
     from gyrocompass_ros.core.rep103 import quaternion_to_heading
-    from gyrocompass_ros.nodes.alignment import heading_qos
-    from gyrocompass_ros.nodes.platform_simulator import sensor_qos
+    from gyrocompass_ros.contract import stamp_ns
+    from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 
     rclpy.init()
     node = Node('two_hosts_monitor')
@@ -44,9 +44,6 @@ def main(argv=None) -> int:
     truth: dict[int, float] = {}
     headings: dict[int, tuple[float, float]] = {}     # stamp -> (heading, sigma)
     state = dict(turn_made=None, heading=None, sigma=None, stamp=-1.0, diag={})
-
-    def stamp_ns(stamp):
-        return stamp.sec * 1_000_000_000 + stamp.nanosec
 
     def heading_of(msg):
         q = msg.orientation

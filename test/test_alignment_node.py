@@ -32,9 +32,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from gyrocompass_ros.core.params import DEG, ParameterError, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
-from gyrocompass_ros.nodes.alignment import (AlignmentNode, heading_deg, heading_msg,  # noqa: E402
-                                             heading_qos)
-from gyrocompass_ros.nodes.platform_simulator import sensor_qos  # noqa: E402
+from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_deg, heading_msg  # noqa: E402
+from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[1]

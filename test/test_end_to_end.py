@@ -25,8 +25,9 @@ from sensor_msgs.msg import Imu  # noqa: E402
 
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
 from gyrocompass_ros.demo import PaceGovernor  # noqa: E402
-from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_qos  # noqa: E402
-from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator, sensor_qos  # noqa: E402
+from gyrocompass_ros.nodes.alignment import AlignmentNode  # noqa: E402
+from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator  # noqa: E402
+from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
 RATE = 200.0       # real-time factor (the governor holds the simulator back on a busy machine)

@@ -33,7 +33,8 @@ from gyrocompass_ros.analysis.bag_replay import read_streams  # noqa: E402
 from gyrocompass_ros.bag import BagReader  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
-from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_qos  # noqa: E402
+from gyrocompass_ros.nodes.alignment import AlignmentNode  # noqa: E402
+from gyrocompass_ros.nodes.qos import heading_qos  # noqa: E402
 from gyrocompass_ros.nodes.player import Player  # noqa: E402
 
 pytestmark = pytest.mark.ros

@@ -23,8 +23,8 @@ from std_srvs.srv import Trigger  # noqa: E402
 from gyrocompass_ros.core.params import (ARCMIN, DEG, DEG_PER_H, ParameterError,  # noqa: E402
                                          PlatformParams, load_yaml, subset)
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
-from gyrocompass_ros.nodes.platform_simulator import (PlatformSimulator,  # noqa: E402
-                                                      SimulatorNodeParams, sensor_qos)
+from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator, SimulatorNodeParams  # noqa: E402
+from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[1]

@@ -18,7 +18,7 @@ pytestmark = pytest.mark.ros
 from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
-from gyrocompass_ros.nodes.platform_simulator import sensor_qos  # noqa: E402
+from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
 from test_simulator_node import MSG_TYPES  # noqa: E402
 
 

@@ -24,24 +24,26 @@ from typing import Callable
 import numpy as np
 
 from ..bag import BagError, BagReader
+from ..contract import (DRIFT_TOPIC, GIMBAL_TOPIC, HEADING_TOPIC, TILT_TOPIC, TRUTH_DRIFT_TOPIC,
+                        TRUTH_HEADING_TOPIC, VELOCITY_TOPIC, joint_values, stamp_ns)
 from ..core.estimators import Estimator, is_turning, wrap_pi
 from ..core.params import DEG, AlignmentParams, ParameterError
 from ..core.procedure import Trace
-from ..core.readings import InputGate, gimbal_values
+from ..core.readings import InputGate
 from ..core.rep103 import quaternion_to_heading
 
 # role -> (topic name suffix, message type); topics match with or without a namespace
 SENSORS = {
-    'tilt': ('platform/tilt', 'geometry_msgs/msg/Vector3Stamped'),
-    'velocity': ('platform/integrator_velocity', 'geometry_msgs/msg/Vector3Stamped'),
-    'gimbal': ('platform/gimbal', 'sensor_msgs/msg/JointState'),
+    'tilt': (TILT_TOPIC, 'geometry_msgs/msg/Vector3Stamped'),
+    'velocity': (VELOCITY_TOPIC, 'geometry_msgs/msg/Vector3Stamped'),
+    'gimbal': (GIMBAL_TOPIC, 'sensor_msgs/msg/JointState'),
 }
 # optional: the simulator's truth, and the alignment node's output of the live run
 OPTIONAL = {
-    'truth_heading': ('sim/truth/heading', 'sensor_msgs/msg/Imu'),
-    'truth_drift': ('sim/truth/gyro_drift', 'geometry_msgs/msg/Vector3Stamped'),
-    'live_heading': ('alignment/heading', 'sensor_msgs/msg/Imu'),
-    'live_drift': ('alignment/gyro_drift', 'geometry_msgs/msg/Vector3Stamped'),
+    'truth_heading': (TRUTH_HEADING_TOPIC, 'sensor_msgs/msg/Imu'),
+    'truth_drift': (TRUTH_DRIFT_TOPIC, 'geometry_msgs/msg/Vector3Stamped'),
+    'live_heading': (HEADING_TOPIC, 'sensor_msgs/msg/Imu'),
+    'live_drift': (DRIFT_TOPIC, 'geometry_msgs/msg/Vector3Stamped'),
 }
 STEP_TOLERANCE = 0.01       # relative mismatch allowed between the bag's spacing and step_s
 
@@ -166,10 +168,6 @@ def find_topics(available: dict, namespace: str | None = None) -> dict:
     return found
 
 
-def _stamp(msg) -> int:
-    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-
-
 def _values(role: str, msg):
     """The numbers a role keeps of one decoded message (None if it has none).
 
@@ -186,7 +184,7 @@ def _values(role: str, msg):
         q = msg.orientation
         heading = float(quaternion_to_heading((q.x, q.y, q.z, q.w)))
         return (heading,) if role == 'truth_heading' else (heading, math.sqrt(msg.orientation_covariance[8]))
-    return gimbal_values(msg.name, msg.position, msg.velocity)
+    return joint_values(msg)
 
 
 def read_streams(path, namespace: str | None = None,
@@ -235,7 +233,7 @@ def read_streams(path, namespace: str | None = None,
         messages = reader.decoded_messages(role_of)
         for n, (topic, _, _, msg) in enumerate(messages, 1):
             role = role_of[topic]
-            stamp = _stamp(msg)
+            stamp = stamp_ns(msg.header.stamp)
             if role in ended or stamp < last[role] or (role not in SENSORS and stamp == last[role]):
                 ended.add(role)                # the first run of this topic is over
                 ignored += 1

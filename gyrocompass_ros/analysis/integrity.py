@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..contract import PLATFORM_FRAME, VEHICLE_FRAME
 from ..core.estimators import make_estimator, wrap_pi
 from ..core.params import DEG, AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel
-from ..core.readings import GIMBAL, PLATFORM_FRAME, TILT, VELOCITY, InputGate
+from ..core.readings import GIMBAL, TILT, VELOCITY, InputGate
 from . import stats
 from .montecarlo import scenario
 
@@ -128,7 +129,7 @@ def _messages(s, k: int, fault: str, rng):
     if fault == 'duplicate' and k % 50 == 10:
         msgs.insert(1, (TILT, stamp, PLATFORM_FRAME, s.tilt + 1e-4))
     if fault == 'frame' and k % 20 == 5:
-        msgs[1] = (VELOCITY, stamp, 'base_link', s.velocity + 10.0)
+        msgs[1] = (VELOCITY, stamp, VEHICLE_FRAME, s.velocity + 10.0)
     return msgs
 
 

@@ -34,16 +34,13 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
-from typing import Sequence
-
 import numpy as np
 
+from ..contract import PLATFORM_FRAME
 from .params import DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams, PlatformParams
 
 TILT, VELOCITY, GIMBAL = 'tilt', 'velocity', 'gimbal'
 ROLES = (TILT, VELOCITY, GIMBAL)
-GIMBAL_JOINT = 'azimuth'
-PLATFORM_FRAME = 'platform'
 MAX_PENDING = 256          # incomplete samples kept while waiting for their partners
 REASONS = ('nonfinite', 'implausible', 'frame', 'malformed', 'duplicate', 'out_of_order', 'future')
 
@@ -73,21 +70,6 @@ class Readings:
     def feed(self, estimator) -> None:
         """Give these readings to an estimator."""
         estimator.update(self.t, self.tilt, self.velocity, self.gimbal_angle, self.gimbal_rate)
-
-
-def gimbal_values(names: Sequence[str], position: Sequence[float], velocity: Sequence[float],
-                  joint: str = GIMBAL_JOINT):
-    """``(angle, rate)`` of ``joint`` in a JointState's arrays, or None if it has none.
-
-    A message without names carries its only joint.
-    """
-    names = list(names)
-    if names and joint not in names:
-        return None
-    i = names.index(joint) if names else 0
-    if i >= len(position) or i >= len(velocity):
-        return None
-    return float(position[i]), float(velocity[i])
 
 
 @dataclass(frozen=True)

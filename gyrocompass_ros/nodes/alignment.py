@@ -47,29 +47,30 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
 
+from gyrocompass_ros.contract import (ALIGNMENT_STATUS, ALIGNMENT_TOPICS, DIAGNOSTICS_TOPIC,
+                                      DRIFT_TOPIC, GIMBAL_JOINT, GIMBAL_TOPIC, HEADING_DEG_TOPIC,
+                                      HEADING_TOPIC, INDEX_SERVICE, PLATFORM_FRAME, QOS_DEPTH,
+                                      RESTART_SERVICE, SENSOR_TOPICS, TILT_TOPIC, VEHICLE_FRAME,
+                                      VELOCITY_TOPIC, joint_values, stamp_ns)
 from gyrocompass_ros.core.estimators import UNALIGNED_SIGMA, make_estimator
 from gyrocompass_ros.core.params import DEG_PER_H, AlignmentParams, Schema, param
 from gyrocompass_ros.core.readings import GIMBAL as GIMBAL_ROLE
 from gyrocompass_ros.core.readings import TILT as TILT_ROLE
 from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
-from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings, gimbal_values
+from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
-from gyrocompass_ros.nodes.platform_simulator import (GIMBAL_JOINT, PLATFORM_FRAME, QOS_DEPTH,
-                                                      sensor_qos)
+from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 
 NODE_NAME = 'alignment'
-STATUS_NAME = 'alignment'
-TILT, VELOCITY, GIMBAL = 'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal'
-SENSOR_TOPICS = (TILT, VELOCITY, GIMBAL)
-OUTPUT_TOPICS = ('alignment/heading', 'alignment/heading_deg', 'alignment/gyro_drift',
-                 '/diagnostics')
+STATUS_NAME = ALIGNMENT_STATUS
+TILT, VELOCITY, GIMBAL = TILT_TOPIC, VELOCITY_TOPIC, GIMBAL_TOPIC
+OUTPUT_TOPICS = ALIGNMENT_TOPICS
 ROLE = {TILT: TILT_ROLE, VELOCITY: VELOCITY_ROLE, GIMBAL: GIMBAL_ROLE}
 DEGRADED_HOLD_S = 30.0     # stamp time a gap or rejection keeps the status at WARN
 WALL_TICK_S = 1.0          # wall period of the stale check while the clock stands still
@@ -79,7 +80,7 @@ MIN_VARIANCE = 1e-12       # rad^2; a covariance entry is never zero
 @dataclass(frozen=True)
 class AlignmentNodeParams(Schema):
     """Parameters of the alignment node itself (frames, timeouts, reporting)."""
-    frame_id: str = param('base_link', '', 'frame_id of alignment/heading (the vehicle)',
+    frame_id: str = param(VEHICLE_FRAME, '', 'frame_id of alignment/heading (the vehicle)',
                           read_only=True)
     qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the sensor subscriptions (as the '
                            'simulator publishes)', min=1, max=1000000, read_only=True)
@@ -109,18 +110,6 @@ class AlignmentNodeParams(Schema):
                                 min=1, max=100)
     sensor_frame_id: str = param(PLATFORM_FRAME, '', 'frame_id the tilt and velocity messages must '
                                  'carry (others are rejected)', read_only=True)
-
-
-def heading_qos() -> QoSProfile:
-    """QoS of the heading topics: reliable, TRANSIENT_LOCAL, depth 1 (the latest estimate)."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def stamp_ns(stamp) -> int:
-    """A ``builtin_interfaces/Time`` in integer nanoseconds (exact, for matching)."""
-    return stamp.sec * 1_000_000_000 + stamp.nanosec
 
 
 def heading_deg(heading_rad: float) -> float:
@@ -201,12 +190,12 @@ restart, node options at once."""
         self._clear()
 
         latched = heading_qos()
-        self._heading_pub = self.create_publisher(Imu, 'alignment/heading', latched)
-        self._heading_deg_pub = self.create_publisher(Float64, 'alignment/heading_deg', latched)
-        self._drift_pub = self.create_publisher(Vector3Stamped, 'alignment/gyro_drift', 10)
-        self._diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self._index_client = self.create_client(Trigger, 'platform/index')
-        self.create_service(Trigger, 'alignment/restart', self._on_restart)
+        self._heading_pub = self.create_publisher(Imu, HEADING_TOPIC, latched)
+        self._heading_deg_pub = self.create_publisher(Float64, HEADING_DEG_TOPIC, latched)
+        self._drift_pub = self.create_publisher(Vector3Stamped, DRIFT_TOPIC, 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC, 10)
+        self._index_client = self.create_client(Trigger, INDEX_SERVICE)
+        self.create_service(Trigger, RESTART_SERVICE, self._on_restart)
 
         qos = sensor_qos(self.options.qos_depth)
         self.create_subscription(Vector3Stamped, TILT, self._on_tilt, qos)
@@ -318,7 +307,7 @@ restart, node options at once."""
         self._receive(VELOCITY, msg.header, (msg.vector.x, msg.vector.y))
 
     def _on_gimbal(self, msg: JointState) -> None:
-        values = gimbal_values(msg.name, msg.position, msg.velocity, GIMBAL_JOINT)
+        values = joint_values(msg, GIMBAL_JOINT)
         if values is None:
             self.received[GIMBAL] += 1
             self.gate.rejected['malformed'] += 1
@@ -490,8 +479,8 @@ restart, node options at once."""
             self._heading_pub.publish(heading_msg(stamp, self.options.frame_id, heading,
                                                   sigma ** 2, rp))
             self._heading_deg_pub.publish(Float64(data=heading_deg(heading)))
-            self.published['alignment/heading'] += 1
-            self.published['alignment/heading_deg'] += 1
+            self.published[HEADING_TOPIC] += 1
+            self.published[HEADING_DEG_TOPIC] += 1
         drift = est.drift[0]
         if np.all(np.isfinite(drift)):
             msg = Vector3Stamped()
@@ -501,7 +490,7 @@ restart, node options at once."""
             # only (the azimuth drift is held by the azimuth loop); 0 would claim it is zero
             msg.vector.x, msg.vector.y, msg.vector.z = float(drift[0]), float(drift[1]), math.nan
             self._drift_pub.publish(msg)
-            self.published['alignment/gyro_drift'] += 1
+            self.published[DRIFT_TOPIC] += 1
 
     def _on_phase_change(self, phase: str, result: str) -> None:
         """Log a change of phase or result (from ``phase``, ``result``) and report it at once."""
@@ -634,7 +623,7 @@ restart, node options at once."""
         msg = DiagnosticArray(status=[self.diagnostic_status()])
         msg.header.stamp = self.get_clock().now().to_msg()
         self._diag_pub.publish(msg)
-        self.published['/diagnostics'] += 1
+        self.published[DIAGNOSTICS_TOPIC] += 1
         self._last_diag_wall = self._wall_s()
 
     def _on_diag_timer(self) -> None:

@@ -22,28 +22,25 @@ from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from gyrocompass_ros.contract import (CLOCK_TOPIC, GIMBAL_JOINT, GIMBAL_TOPIC, INDEX_SERVICE,
+                                      PLATFORM_FRAME, QOS_DEPTH, RESET_SERVICE,
+                                      TILT_TOPIC, TRUTH_DRIFT_TOPIC, TRUTH_HEADING_TOPIC,
+                                      VEHICLE_FRAME, VELOCITY_TOPIC)
 from gyrocompass_ros.core.params import PlatformParams, Schema, param
 from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
+from gyrocompass_ros.nodes.qos import sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 
 NODE_NAME = 'platform_simulator'
-PLATFORM_FRAME = 'platform'
-VEHICLE_FRAME = 'base_link'
-GIMBAL_JOINT = 'azimuth'
 TRUTH_VARIANCE = 1e-12          # rad^2 on the truth orientation (it is exact)
 TICK_S = 0.01                   # wall period of the pacing timer
 LOG_PERIOD_S = 30.0             # wall period of the real-time-factor log line
-QOS_DEPTH = 2000                # > 1800 steps: a 15-min paper run fits in the history
-
-TOPICS = ('/clock', 'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
-          'sim/truth/heading', 'sim/truth/gyro_drift')
 
 
 @dataclass(frozen=True)
@@ -65,12 +62,6 @@ class SimulatorNodeParams(Schema):
     qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the reliable publishers; a subscriber may '
                            'fall this many steps behind without loss (use the same depth)',
                            min=1, max=1000000, read_only=True)
-
-
-def sensor_qos(depth: int = QOS_DEPTH) -> QoSProfile:
-    """The QoS of the simulator's topics (reliable, keep last ``depth``); use it to subscribe."""
-    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth,
-                      reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Pacer:
@@ -142,16 +133,16 @@ at once."""
         qos = sensor_qos(self.options.qos_depth)
         self._matched: dict[str, int] = {}     # DDS-matched subscriptions per publisher
         self._publishers_by_topic = {}
-        self._clock_pub = (self._publisher(ClockMsg, '/clock', qos)
+        self._clock_pub = (self._publisher(ClockMsg, CLOCK_TOPIC, qos)
                            if self.options.publish_clock else None)
-        self._tilt_pub = self._publisher(Vector3Stamped, 'platform/tilt', qos)
-        self._velocity_pub = self._publisher(Vector3Stamped, 'platform/integrator_velocity', qos)
-        self._gimbal_pub = self._publisher(JointState, 'platform/gimbal', qos)
-        self._heading_pub = self._publisher(Imu, 'sim/truth/heading', qos)
-        self._drift_pub = self._publisher(Vector3Stamped, 'sim/truth/gyro_drift', qos)
+        self._tilt_pub = self._publisher(Vector3Stamped, TILT_TOPIC, qos)
+        self._velocity_pub = self._publisher(Vector3Stamped, VELOCITY_TOPIC, qos)
+        self._gimbal_pub = self._publisher(JointState, GIMBAL_TOPIC, qos)
+        self._heading_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
+        self._drift_pub = self._publisher(Vector3Stamped, TRUTH_DRIFT_TOPIC, qos)
         self._all_matched_since: float | None = None
-        self.create_service(Trigger, 'platform/index', self._on_index)
-        self.create_service(Trigger, 'sim/reset', self._on_reset)
+        self.create_service(Trigger, INDEX_SERVICE, self._on_index)
+        self.create_service(Trigger, RESET_SERVICE, self._on_reset)
 
         self.published: Counter[str] = Counter()
         self.model = PlatformModel(self.physics)
@@ -185,7 +176,7 @@ at once."""
         ``platform/integrator_velocity`` and, on every published topic, every
         subscription the graph shows is matched (so a recorder that subscribed to all
         topics gets the first sample of each, not only of the velocity topic)."""
-        if self._matched['platform/integrator_velocity'] < self.options.wait_for_subscribers:
+        if self._matched[VELOCITY_TOPIC] < self.options.wait_for_subscribers:
             return False
         return all(self._matched[topic] >= pub.get_subscription_count()
                    for topic, pub in self._publishers_by_topic.items())
@@ -256,18 +247,18 @@ at once."""
         self._last_t = s.t
         if self._clock_pub is not None:
             self._clock_pub.publish(ClockMsg(clock=stamp))
-            self.published['/clock'] += 1
-        self._send(self._tilt_pub, 'platform/tilt',
+            self.published[CLOCK_TOPIC] += 1
+        self._send(self._tilt_pub, TILT_TOPIC,
                    _vector3(stamp, PLATFORM_FRAME, s.tilt[0, 0], s.tilt[0, 1], 0.0))
-        self._send(self._velocity_pub, 'platform/integrator_velocity',
+        self._send(self._velocity_pub, VELOCITY_TOPIC,
                    _vector3(stamp, PLATFORM_FRAME, s.velocity[0, 0], s.velocity[0, 1], 0.0))
         gimbal = JointState(name=[GIMBAL_JOINT], position=[float(s.gimbal_angle[0])],
                             velocity=[float(s.gimbal_rate[0])])
         gimbal.header.stamp = stamp
-        self._send(self._gimbal_pub, 'platform/gimbal', gimbal)
-        self._send(self._heading_pub, 'sim/truth/heading',
+        self._send(self._gimbal_pub, GIMBAL_TOPIC, gimbal)
+        self._send(self._heading_pub, TRUTH_HEADING_TOPIC,
                    truth_heading_msg(stamp, float(s.vehicle_heading[0])))
-        self._send(self._drift_pub, 'sim/truth/gyro_drift', _vector3(stamp, PLATFORM_FRAME, *s.drift[0]))
+        self._send(self._drift_pub, TRUTH_DRIFT_TOPIC, _vector3(stamp, PLATFORM_FRAME, *s.drift[0]))
 
     def _send(self, publisher, topic: str, msg) -> None:
         publisher.publish(msg)

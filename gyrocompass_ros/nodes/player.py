@@ -42,6 +42,7 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
 
 from gyrocompass_ros.bag import BagError, BagReader
+from gyrocompass_ros.contract import CLOCK_TOPIC
 from gyrocompass_ros.core.params import Schema, param
 from gyrocompass_ros.nodes.recorder import message_class, number
 from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
@@ -70,7 +71,6 @@ class PlayerParams(Schema):
 
 TICK_S = 0.001
 VOLATILE_DEPTH = 1000
-CLOCK_TOPIC = '/clock'
 CLOCK_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
 

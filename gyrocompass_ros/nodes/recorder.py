@@ -42,17 +42,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.bag.writer import COMPRESSIONS
+from gyrocompass_ros.contract import CONTRACT_TOPICS
 from gyrocompass_ros.core.params import Schema, param
 from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
 
 NODE_NAME = 'recorder'
-CONTRACT_TOPICS = (
-    '/clock',
-    'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
-    'sim/truth/heading', 'sim/truth/gyro_drift',
-    'alignment/heading', 'alignment/heading_deg', 'alignment/gyro_drift',
-    '/diagnostics',
-)
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
 DRAIN_TIMEOUT_S = 1.0    # ... which never lasts longer than this
 
