@@ -29,10 +29,11 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from gyrocompass_ros.core.angles import heading_deg  # noqa: E402
 from gyrocompass_ros.core.params import DEG, ParameterError, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
-from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_deg, heading_msg  # noqa: E402
+from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_msg  # noqa: E402
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
@@ -357,7 +358,7 @@ def test_refused_index_is_retried_then_given_up(rig, executor):
     node, feeder = rig({'method': 'kalman_two_position', 'index_time_s': 2.0,
                         'index_retry_s': 1.0, 'index_attempts': 2}, index_ok=False)
     feed(executor, node, feeder, 20)
-    assert spin_until(executor, lambda: node._index['given_up'], 20.0)
+    assert spin_until(executor, lambda: node.index.given_up, 20.0)
     assert feeder.index_calls == 2
     d = wait_diag(executor, feeder, lambda m: m.status[0].level == DiagnosticStatus.ERROR)
     assert 'platform/index' in d.status[0].message

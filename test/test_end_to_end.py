@@ -91,8 +91,8 @@ def run(ros_context, executor, private_ns, method, sim_duration_s):
                 and sim_duration_s in collector.estimate)
     assert spin_until(executor, done, 30.0 + 3.0 * sim_duration_s / RATE), (
         f'incomplete: t = {sim.t}, fed {alignment.samples} of {n}, rejected {dict(alignment.rejected)}, '
-        f'{alignment.diagnostic_status().message}, index {alignment._index["status"]}')
-    print(f'{method}: index {alignment._index["status"]}, held back {governor.holds} times')
+        f'{alignment.diagnostic_status().message}, index {alignment.index.status}')
+    print(f'{method}: index {alignment.index.status}, held back {governor.holds} times')
     assert alignment.rejected_samples == 0 and alignment.unmatched == 0
     return alignment, collector
 

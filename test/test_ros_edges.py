@@ -466,7 +466,7 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
         clock, wall = [40.0], [0.0]
         node._clock_s = lambda: clock[0]                   # /clock
         node._wall_s = lambda: wall[0]                     # the wall clock
-        node._index.update(wanted=True, wanted_at=40.0)
+        node.index.wanted, node.index.wanted_at = True, 40.0
         node._command_index()
         assert len(client.calls) == 1
         est.elapsed = 60.0                                 # a burst of late samples ...
@@ -478,14 +478,14 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
         wall[0] = 2.0
         node._command_index()                              # lost: tried again at once
         assert len(client.calls) == 2 and client.removed == [client.calls[0]]
-        assert node._index['attempts'] == 2 and not node._index['given_up']
+        assert node.index.attempts == 2 and not node.index.given_up
         client.calls[0].set_result(Trigger.Response(success=False, message='late'))
         node._on_index_reply(client.calls[0], node._generation)   # the abandoned one
-        assert node._index['future'] is client.calls[1]
+        assert node.index.call is client.calls[1]
         reply = Trigger.Response(success=True, message='turning')
         client.calls[1].set_result(reply)
         node._on_index_reply(client.calls[1], node._generation)
-        assert not node._index['wanted'] and node._index['status'] == 'commanded: turning'
+        assert not node.index.wanted and node.index.status == 'commanded: turning'
     finally:
         node.destroy_node()
 
@@ -499,12 +499,12 @@ def test_a_turn_seen_after_the_request_counts_as_commanded(ros_context):
         client = node._index_client = _FakeIndexClient()
         est = node.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
                                                    last_turn_started=None)
-        node._index.update(wanted=True, wanted_at=40.0)
+        node.index.wanted, node.index.wanted_at = True, 40.0
         node._command_index()
         est.elapsed, est.turn_started = 41.0, 40.5           # the reply was lost, the turn runs
         est.last_turn_started = est.turn_started
         node._command_index()
-        assert len(client.calls) == 1 and not node._index['wanted']
-        assert node._index['status'].startswith('commanded')
+        assert len(client.calls) == 1 and not node.index.wanted
+        assert node.index.status.startswith('commanded')
     finally:
         node.destroy_node()

@@ -10,7 +10,8 @@ over the model:
    alike) and feed each complete sample to the estimator, in stamp order;
 3. call ``platform/index`` (std_srvs/Trigger, asynchronously) whenever the estimator's
    schedule wants a 180 deg turn (``wants_index()``: once, or ``index_count`` times for
-   a multi-position Kalman schedule); the estimator follows each turn
+   a multi-position Kalman schedule; the rules, retries and deadlines are
+   :class:`~gyrocompass_ros.core.index_command.IndexCommand`'s); the estimator follows each turn
    from the gimbal rate, and the vehicle heading is ``platform azimuth - gimbal angle``
    of each sample;
 4. publish, stamped with the sample's stamp, at every sample once an estimate exists:
@@ -40,6 +41,7 @@ import math
 import sys
 from collections import Counter
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -57,8 +59,11 @@ from gyrocompass_ros.contract import (ALIGNMENT_STATUS, ALIGNMENT_TOPICS, DIAGNO
                                       HEADING_TOPIC, INDEX_SERVICE, PLATFORM_FRAME, QOS_DEPTH,
                                       RESTART_SERVICE, SENSOR_TOPICS, TILT_TOPIC, VEHICLE_FRAME,
                                       VELOCITY_TOPIC, joint_values, stamp_ns)
+from gyrocompass_ros.core.alignment_status import AlignmentSnapshot, alignment_status
+from gyrocompass_ros.core.angles import heading_deg
 from gyrocompass_ros.core.estimators import UNALIGNED_SIGMA, make_estimator
-from gyrocompass_ros.core.params import DEG_PER_H, AlignmentParams, Schema, param
+from gyrocompass_ros.core.index_command import IndexCommand, Log
+from gyrocompass_ros.core.params import AlignmentParams, Schema, param
 from gyrocompass_ros.core.readings import GIMBAL as GIMBAL_ROLE
 from gyrocompass_ros.core.readings import TILT as TILT_ROLE
 from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
@@ -110,12 +115,6 @@ class AlignmentNodeParams(Schema):
                                 min=1, max=100)
     sensor_frame_id: str = param(PLATFORM_FRAME, '', 'frame_id the tilt and velocity messages must '
                                  'carry (others are rejected)', read_only=True)
-
-
-def heading_deg(heading_rad: float) -> float:
-    """Degrees clockwise from true north in [0, 360) (rounding never gives 360)."""
-    deg = math.degrees(heading_rad) % 360.0
-    return 0.0 if deg >= 360.0 else deg
 
 
 def heading_msg(stamp, frame_id: str, heading_rad: float, yaw_variance: float,
@@ -187,6 +186,8 @@ restart, node options at once."""
         self._alive_wall = dict.fromkeys(SENSOR_TOPICS, self._wall_s())
         self._stale: set[str] = set()
         self._last_diag_wall = -math.inf
+        self.index = IndexCommand(self.options.index_attempts, self.options.index_retry_s,
+                                  self.options.index_reply_timeout_s)
         self._clear()
 
         latched = heading_qos()
@@ -226,10 +227,7 @@ restart, node options at once."""
         self.samples = 0
         self.heading = math.nan                             # last published heading [rad]
         self.last_stamp_s = math.nan
-        self._index = dict(wanted=False, attempts=0, future=None, retry_at=None,
-                           reply_deadline=None, reply_deadline_wall=None, wanted_at=None, first_wanted_at=None,
-                           given_up=False,
-                           status='not requested')
+        self.index.reset()
         self._generation = getattr(self, '_generation', 0) + 1
 
     def _wall_s(self) -> float:
@@ -261,11 +259,9 @@ restart, node options at once."""
         """Elapsed time by which the alignment must be aligned: ``duration_s``, later by as
         much as the turn started after the schedule wanted it (the service call's latency;
         the double schedule counts position 2 from the end of the turn)."""
-        ix, started = self._index, self.estimator.turn_started      # the first turn's
-        if ix['first_wanted_at'] is None or ix['given_up']:
-            return self.params.duration_s
-        late = (started if started is not None else self.estimator.elapsed) - ix['first_wanted_at']
-        return self.params.duration_s + max(late, 0.0)
+        # the first turn's start (turn_started), not the latest's
+        return self.params.duration_s + self.index.late_s(self.estimator.turn_started,
+                                                          self.estimator.elapsed)
 
     @property
     def rejected(self) -> Counter:
@@ -365,20 +361,12 @@ restart, node options at once."""
         if self.estimator.restarts != restarts:
             self.restarts += 1
             self.samples = 1 if self.estimator.t0 is not None else 0
-            self._index.update(wanted=False, attempts=0, future=None, retry_at=None,
-                               wanted_at=None, first_wanted_at=None, given_up=False, status='not requested')
+            self.index.reset()
             self._generation += 1
-        ix, started = self._index, self.estimator.last_turn_started
-        if ix['given_up'] and started is not None and ix['wanted_at'] is not None and started >= ix['wanted_at']:
-            ix.update(given_up=False, wanted=False, future=None,
-                      status=f'commanded: turn seen from {started:.1f} s (after the calls were given up)')
-            self.get_logger().info(f'platform/index: {ix["status"]}')
+        self._log_index(self.index.seen_after_giving_up(self.estimator.last_turn_started))
         if self.estimator.wants_index():
-            self._index.update(wanted=True, attempts=0, retry_at=None, status='wanted',
-                               wanted_at=self.estimator.elapsed)
-            if self._index['first_wanted_at'] is None:
-                self._index['first_wanted_at'] = self.estimator.elapsed
-        if self._index['wanted']:
+            self.index.want(self.estimator.elapsed)
+        if self.index.wanted:
             self._command_index()
         self._publish_estimate(Time(nanoseconds=r.stamp_ns).to_msg(), r.gimbal_angle)
         if (self.phase, self.result) != before:
@@ -388,80 +376,50 @@ restart, node options at once."""
     def _command_index(self) -> None:
         """Call ``platform/index`` unless a call is out or a retry is not yet due.
 
-        Retries are timed by the estimator's elapsed (sample) time.  The reply deadline
-        is timed by the node clock (``/clock`` on sim time): over a lossy link the
-        samples arrive late and then in bursts, so sample time can run through many
-        deadlines in a few milliseconds while the service call is still in flight.  A
-        call without a reply ``index_reply_timeout_s`` after it was sent is abandoned and
-        counts as a failed attempt that is retried at once; a turn the gimbal shows after
-        the request counts as commanded even if its reply was lost (a retry would only
-        be refused as "still turning").
+        The rules are :class:`~gyrocompass_ros.core.index_command.IndexCommand`'s: retries
+        are timed by the estimator's elapsed (sample) time, the reply deadline by the node
+        clock (``/clock`` on sim time) and the wall clock; a call without a reply
+        ``index_reply_timeout_s`` after it was sent is abandoned and retried at once; a turn
+        the gimbal shows after the request counts as commanded even if its reply was lost.
         """
-        ix = self._index
+        ix = self.index
         now = self.estimator.elapsed
-        started = self.estimator.last_turn_started
-        if (ix['attempts'] and started is not None and ix['wanted_at'] is not None
-                and started >= ix['wanted_at']):
-            if ix['future'] is not None:
-                self._index_client.remove_pending_request(ix['future'])
-            ix.update(wanted=False, future=None,
-                      status=f'commanded: turn seen from {started:.1f} s (reply not received)')
-            self.get_logger().info(f'platform/index: {ix["status"]}')
+        step = ix.due(now, self.estimator.last_turn_started, self._clock_s(), self._wall_s())
+        if step.abandon is not None:
+            self._index_client.remove_pending_request(step.abandon)
+        self._log_index(step.logs)
+        if not step.send:
             return
-        if ix['future'] is not None:
-            # lost only when the deadline has passed on /clock *and* on the wall clock: at
-            # 200x real time 2 s of /clock are 10 ms, less than a reply takes
-            if self._clock_s() < ix['reply_deadline'] or self._wall_s() < ix['reply_deadline_wall']:
-                return
-            self._index_client.remove_pending_request(ix['future'])
-            ix['future'] = None
-            ix['retry_at'] = now
-            self._index_failed(f'no reply within {self.options.index_reply_timeout_s:g} s '
-                               f'(attempt {ix["attempts"]})', retry_in=0.0)
-        if ix['retry_at'] is not None and now < ix['retry_at']:
-            return
-        if ix['attempts'] >= self.options.index_attempts or not ix['wanted']:
-            return
-        ix['attempts'] += 1
         if not self._index_client.service_is_ready():
-            ix['retry_at'] = now + self.options.index_retry_s
-            ix['status'] = f'platform/index not available (attempt {ix["attempts"]})'
-            self._index_failed(ix['status'])
+            self._log_index(ix.on_unavailable(now))
             return
-        ix['status'] = f'requested at {self.last_stamp_s:.1f} s'
-        self.get_logger().info(f'commanding the 180 deg turn at t = {self.last_stamp_s:.1f} s '
-                               f'(elapsed {now:.1f} s, attempt {ix["attempts"]})')
         generation = self._generation
-        ix['reply_deadline'] = self._clock_s() + self.options.index_reply_timeout_s
-        ix['reply_deadline_wall'] = self._wall_s() + self.options.index_reply_timeout_s
-        ix['future'] = self._index_client.call_async(Trigger.Request())
-        ix['future'].add_done_callback(lambda f: self._on_index_reply(f, generation))
+        clock_s, wall_s = self._clock_s(), self._wall_s()
+        future = self._index_client.call_async(Trigger.Request())
+        self._log_index(ix.on_sent(future, self.last_stamp_s, now, clock_s, wall_s))
+        future.add_done_callback(lambda f: self._on_index_reply(f, generation))
 
     def _on_index_reply(self, future, generation: int) -> None:
-        if generation != self._generation or future is not self._index['future']:
+        if generation != self._generation or future is not self.index.call:
             return      # an answer to a call before the restart, or one given up as lost
-        ix = self._index
-        ix['future'] = None
         reply = future.result()
-        if reply is not None and reply.success:
-            ix.update(wanted=False, status=f'commanded: {reply.message}')
-            self.get_logger().info(f'platform/index: {reply.message}')
-        else:
-            ix['retry_at'] = self.estimator.elapsed + self.options.index_retry_s
-            ix['status'] = f'refused: {reply.message if reply is not None else "no reply"}'
-            self._index_failed(ix['status'])
+        self._log_index(self.index.on_reply(future, reply is not None and reply.success,
+                                            reply.message if reply is not None else None,
+                                            self.estimator.elapsed))
 
-    def _index_failed(self, status: str, retry_in: float | None = None) -> None:
-        ix = self._index
-        retry_in = self.options.index_retry_s if retry_in is None else retry_in
-        if ix['attempts'] >= self.options.index_attempts:
-            ix.update(wanted=False, given_up=True)
-            ix['status'] = f'given up after {ix["attempts"]} attempts, last {status}'
-            self.get_logger().error(f'platform/index {ix["status"]}; the alignment cannot turn')
+    def _log_index(self, logs: Sequence[Log]) -> None:
+        """Log the state machine's lines; a give-up (the error line) is reported at once."""
+        log = self.get_logger()
+        for line in logs:
+            # one call site per severity: rclpy refuses two severities from one line
+            if line.level == 'error':
+                log.error(line.message)
+            elif line.level == 'warning':
+                log.warning(line.message)
+            else:
+                log.info(line.message)
+        if any(line.level == 'error' for line in logs):
             self._publish_diagnostics()
-        else:
-            ix['status'] = status
-            self.get_logger().warning(f'platform/index {status}; trying again in {retry_in:g} s')
 
     # ------------------------------------------------------------------ output
     def _publish_estimate(self, stamp, gimbal: np.ndarray) -> None:
@@ -542,80 +500,27 @@ restart, node options at once."""
         self._stale = stale
         return True
 
-    def diagnostic_status(self) -> DiagnosticStatus:
-        """The ``alignment`` status: level, one-line message and the key/values."""
+    def snapshot(self) -> AlignmentSnapshot:
+        """What the status is made of, now."""
         est = self.estimator
-        stale = sorted(self._stale)
-        sigma_deg = min(math.degrees(float(est.azimuth_sigma[0])), 180.0)
-        result = self.result
-        lost = self.samples and not np.isfinite(est.azimuth_sigma[0])
-        if lost:
-            level, message = DiagnosticStatus.ERROR, 'estimate lost (not finite)'
-        elif stale and result != 'aligned':
-            level, message = DiagnosticStatus.ERROR, f'stale: {", ".join(stale)}'
-        elif stale:
-            level, message = DiagnosticStatus.WARN, (
-                f'inputs stopped ({", ".join(stale)}); last heading {heading_deg(self.heading):.3f} deg, '
-                f'sigma {sigma_deg:.3f} deg')
-        elif result == 'failed':
-            level, message = DiagnosticStatus.ERROR, (
-                f'not aligned within {self.deadline_s:g} s '
-                f'(sigma {sigma_deg:.3g} deg)')
-        elif self.inconsistent:
-            level, message = DiagnosticStatus.WARN, (
-                f'inconsistent: innovations fail their chi-square test, sigma inflated to '
-                f'{sigma_deg:.3g} deg')
-        elif result == 'aligned' and self.degraded:
-            level, message = DiagnosticStatus.WARN, (
-                f'aligned, inputs degraded ({self.gate.gaps} gaps, {self.rejected_samples} rejected): '
-                f'heading {heading_deg(self.heading):.3f} deg, sigma {sigma_deg:.3f} deg')
-        elif result == 'aligned':
-            level, message = DiagnosticStatus.OK, (
-                f'aligned: heading {heading_deg(self.heading):.3f} deg, sigma {sigma_deg:.3f} deg')
-        else:
-            level, message = DiagnosticStatus.WARN, f'aligning ({self.phase}), sigma {sigma_deg:.3g} deg'
-        if self._index['given_up']:
-            # before a result the alignment cannot go on; after it (a later turn of a
-            # multi-position schedule) the heading holds and only stops improving
-            level = max(level, DiagnosticStatus.WARN if result == 'aligned' else DiagnosticStatus.ERROR)
-            message += f'; platform/index {self._index["status"]}'
-        drift = est.drift[0] / DEG_PER_H
-        drift_sigma = est.drift_sigma[0] / DEG_PER_H
-        values = {
-            'phase': self.phase,
-            'method': self.params.method,
-            'variant': (self.params.kalman_variant if self.params.method == 'kalman'
-                        else 'consistent' if self.params.method == 'kalman_two_position' else ''),
-            'heading_deg': f'{heading_deg(self.heading):.4f}' if math.isfinite(self.heading) else 'nan',
-            'heading_sigma_deg': f'{sigma_deg:.4f}',
-            'elapsed_s': f'{est.elapsed:.1f}',
-            'time_aligned_s': f'{est.time_aligned:.1f}' if self.aligned else '',
-            'result': result,
-            'stamp_s': f'{self.last_stamp_s:.1f}' if self.samples else '',
-            'samples': str(self.samples),
-            'rejected_samples': str(self.rejected_samples),
-            'rejected_nonfinite': str(self.rejected['nonfinite']),
-            'rejected_malformed': str(self.rejected['malformed']),
-            'rejected_out_of_order': str(self.rejected['out_of_order']),
-            'rejected_future': str(self.rejected['future']),
-            'rejected_implausible': str(self.rejected['implausible']),
-            'rejected_frame': str(self.rejected['frame']),
-            'rejected_duplicate': str(self.rejected['duplicate']),
-            'rejected_innovation': str(self.rejected['innovation']),
-            'gaps': str(self.gate.gaps),
-            'missing_samples': str(self.gate.missing),
-            'consistent': 'no' if self.inconsistent else 'yes',
-            'estimator_restarts': str(self.estimator.restarts),
-            'last_restart': self.last_restart,
-            'unmatched_samples': str(self.unmatched),
-            'stale_topics': ', '.join(stale),
-            'index': self._index['status'],
-            'restarts': str(self.restarts),
-            'drift_x_deg_h': f'{drift[0]:.4f}',
-            'drift_y_deg_h': f'{drift[1]:.4f}',
-            'drift_sigma_deg_h': f'{max(drift_sigma):.4f}',
-        }
-        return DiagnosticStatus(level=level, name=STATUS_NAME, message=message,
+        return AlignmentSnapshot(
+            method=self.params.method, kalman_variant=self.params.kalman_variant,
+            phase=self.phase, result=self.result, deadline_s=self.deadline_s,
+            samples=self.samples, stamp_s=self.last_stamp_s, heading=self.heading,
+            sigma=est.azimuth_sigma[0], elapsed=est.elapsed, time_aligned=est.time_aligned,
+            drift=est.drift[0], drift_sigma=est.drift_sigma[0], rejected=self.rejected,
+            rejected_samples=self.rejected_samples, gaps=self.gate.gaps, missing=self.gate.missing,
+            inconsistent=self.inconsistent, degraded=self.degraded,
+            estimator_restarts=est.restarts, last_restart=self.last_restart,
+            unmatched=self.unmatched, stale=sorted(self._stale),
+            index_given_up=self.index.given_up, index_status=self.index.status,
+            restarts=self.restarts)
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """The ``alignment`` status: level, one-line message and the key/values
+        (:func:`~gyrocompass_ros.core.alignment_status.alignment_status`)."""
+        level, message, values = alignment_status(self.snapshot())
+        return DiagnosticStatus(level=bytes([level]), name=STATUS_NAME, message=message,
                                 hardware_id=self.get_fully_qualified_name(),
                                 values=[KeyValue(key=k, value=v) for k, v in values.items()])
 
@@ -672,6 +577,8 @@ restart, node options at once."""
         if any(p.name in AlignmentNodeParams.field_map() for p in parameters):
             period = self.options.diagnostics_period_s
             self.options = read_schema(self, AlignmentNodeParams)
+            self.index.configure(self.options.index_attempts, self.options.index_retry_s,
+                                 self.options.index_reply_timeout_s)
             if self.options.diagnostics_period_s != period:
                 self.destroy_timer(self._diag_timer)
                 self._diag_timer = self.create_timer(self.options.diagnostics_period_s,
