@@ -32,7 +32,7 @@ setup(
             'montecarlo = gyrocompass_ros.analysis.montecarlo:main',
             'limit = gyrocompass_ros.analysis.limit_cli:main',
             'plan = gyrocompass_ros.analysis.plan_cli:main',
-            'gyrocompass_demo = gyrocompass_ros.demo:main',
+            'gyrocompass_demo = gyrocompass_ros.main_job.cli:main',
             'recover = gyrocompass_ros.bag.recover_cli:main',
         ],
     },

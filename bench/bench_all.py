@@ -24,17 +24,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_core  # noqa: E402  (sibling script)
 
-from gyrocompass_ros import demo  # noqa: E402
+from gyrocompass_ros.main_job import runner  # noqa: E402
 from gyrocompass_ros.analysis import analyze  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def bench_dds(factor: float) -> None:
-    options = demo.DemoOptions(real_time_factor=factor, methods=('kalman_two_position',), record_dir=None)
-    context = demo.make_context()
+    options = runner.DemoOptions(real_time_factor=factor, methods=('kalman_two_position',), record_dir=None)
+    context = runner.make_context()
     try:
-        result, nodes = demo.run_method(context, options, 'kalman_two_position', None)
+        result, nodes = runner.run_method(context, options, 'kalman_two_position', None)
         for node in nodes:
             if node is not None:
                 node.destroy_node()

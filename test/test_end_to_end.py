@@ -24,7 +24,7 @@ from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
-from gyrocompass_ros.demo import PaceGovernor  # noqa: E402
+from gyrocompass_ros.main_job.runner import PaceGovernor  # noqa: E402
 from gyrocompass_ros.nodes.alignment import AlignmentNode  # noqa: E402
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator  # noqa: E402
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
