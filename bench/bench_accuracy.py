@@ -25,7 +25,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gyrocompass_ros.analysis import stats  # noqa: E402
 from gyrocompass_ros.analysis.accuracy import run_study  # noqa: E402
 from gyrocompass_ros.core import limit  # noqa: E402
-from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams  # noqa: E402
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
+from gyrocompass_ros.core.units import DEG  # noqa: E402
 
 TIMES = (120.0, 300.0, 900.0)
 P95 = 1.96

@@ -30,9 +30,11 @@ from std_msgs.msg import Float64  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from gyrocompass_ros.core.angles import heading_deg  # noqa: E402
-from gyrocompass_ros.core.params import DEG, ParameterError, PlatformParams  # noqa: E402
+from gyrocompass_ros.core.params import PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
+from gyrocompass_ros.core.schema import ParameterError  # noqa: E402
+from gyrocompass_ros.core.units import DEG  # noqa: E402
 from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_msg  # noqa: E402
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from gyrocompass_ros.core.alignment_status import (ERROR, OK, WARN, AlignmentSnapshot,
                                                    alignment_status, variant_name)
-from gyrocompass_ros.core.params import DEG, DEG_PER_H
+from gyrocompass_ros.core.units import DEG, DEG_PER_H
 
 ALIGNED = AlignmentSnapshot(
     method='kalman_two_position', kalman_variant='consistent', phase='aligned', result='aligned',

@@ -22,10 +22,11 @@ from gyrocompass_ros.analysis.bag_replay import (BagStreams, bag_schedule, live_
                                                  run_over_samples, turns)
 from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.core.estimators import make_estimator
-from gyrocompass_ros.core.params import DEG, METHODS, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.params import METHODS, AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import run_alignment
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
+from gyrocompass_ros.core.units import DEG
 
 REPO = Path(__file__).resolve().parents[1]
 BAGS = REPO / 'bags'

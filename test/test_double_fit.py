@@ -10,10 +10,12 @@ import pytest
 from gyrocompass_ros.analysis import stats
 from gyrocompass_ros.analysis.accuracy import PhasedPlatform, double_study
 from gyrocompass_ros.core.double_fit import PositionFit, SwingTracker
-from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
-from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.angles import wrap_pi
+from gyrocompass_ros.core.estimators import make_estimator
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import run_alignment
+from gyrocompass_ros.core.units import DEG
 
 N_RUNS = 200
 

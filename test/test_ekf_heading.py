@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gyrocompass_ros.core.params import PlatformParams, load_yaml
+from gyrocompass_ros.core.params import PlatformParams
+from gyrocompass_ros.core.schema import load_yaml
 
 REPO = Path(__file__).resolve().parents[1]
 EKF = REPO / 'config' / 'ekf_heading.yaml'

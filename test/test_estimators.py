@@ -3,10 +3,12 @@ import numpy as np
 import pytest
 
 from gyrocompass_ros.core import kalman_model as km
-from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
-from gyrocompass_ros.core.params import DEG, EARTH_RATE, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.angles import wrap_pi
+from gyrocompass_ros.core.estimators import make_estimator
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import run_alignment
+from gyrocompass_ros.core.units import DEG, EARTH_RATE
 
 HEADINGS = (0.0, 30.0, 135.0, 250.0)
 

@@ -16,7 +16,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 
-from gyrocompass_ros.core.estimators import wrap_pi  # noqa: E402
+from gyrocompass_ros.core.angles import wrap_pi  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from gyrocompass_ros.core import limit
-from gyrocompass_ros.core.params import DEG, EARTH_RATE, AlignmentParams
+from gyrocompass_ros.core.params import AlignmentParams
+from gyrocompass_ros.core.units import DEG, EARTH_RATE
 
 P = AlignmentParams()
 

@@ -10,9 +10,10 @@ from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine
 from gyrocompass_ros.analysis.reduce import ErrorStats
 from gyrocompass_ros.analysis.study import StudySpec, run_study, scenario
 from gyrocompass_ros.core.estimators import make_estimator
-from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import run_alignment
+from gyrocompass_ros.core.units import DEG
 
 SHORT = {'position1_time_s': 40.0, 'position2_time_s': 40.0, 'window_s': 10.0}
 OUTPUTS = ('summary.json', 'table.csv', 'timeseries.csv', 'runs.csv', 'study.json')

@@ -1,11 +1,13 @@
 """The paper's Kalman variant, in the world of its own A and in the physical one."""
 import numpy as np
 
-from gyrocompass_ros.core.estimators import KalmanEstimator, wrap_pi
+from gyrocompass_ros.core.angles import wrap_pi
+from gyrocompass_ros.core.estimators import KalmanEstimator
 from gyrocompass_ros.core.kalman_model import LinearWorld
-from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import feed
+from gyrocompass_ros.core.units import DEG
 
 HEADINGS = np.array([0.0, 30.0, 135.0, 250.0]) * DEG
 DRIFT = np.array([3.0, -3.0]) * DEG / 3600.0       # the paper's Kalman case: ebar_y = -ebar_x

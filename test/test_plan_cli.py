@@ -3,7 +3,8 @@ import re
 
 from gyrocompass_ros.analysis import limit_cli, plan_cli
 from gyrocompass_ros.core import limit
-from gyrocompass_ros.core.params import DEG, AlignmentParams
+from gyrocompass_ros.core.params import AlignmentParams
+from gyrocompass_ros.core.units import DEG
 
 
 def test_limit_prints_sigma_with_and_without_indexing(capsys):

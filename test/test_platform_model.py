@@ -2,9 +2,11 @@
 import numpy as np
 import pytest
 
-from gyrocompass_ros.core.params import (DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, ParameterError,
-                                         PlatformParams)
-from gyrocompass_ros.core.platform import PlatformModel, correction_rate, turn_steps, wrap_pi
+from gyrocompass_ros.core.angles import wrap_pi
+from gyrocompass_ros.core.params import PlatformParams
+from gyrocompass_ros.core.platform import PlatformModel, correction_rate, turn_steps
+from gyrocompass_ros.core.schema import ParameterError
+from gyrocompass_ros.core.units import DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 QUIET = dict(random_drift_sigma_deg_h=0.0, tilt_noise_rad=0.0, velocity_noise_m_s=0.0,
              gimbal_noise_arcmin=0.0, swing_amplitude_deg=0.0, accel_bias_g=0.0)

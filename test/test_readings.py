@@ -3,10 +3,12 @@ passes: checks by reason, matching by stamp, gaps; time from stamps; NaN restart
 import numpy as np
 import pytest
 
-from gyrocompass_ros.core.estimators import make_estimator, wrap_pi
-from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.angles import wrap_pi
+from gyrocompass_ros.core.estimators import make_estimator
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.readings import GIMBAL, TILT, VELOCITY, InputGate, Plausibility
+from gyrocompass_ros.core.units import DEG
 
 P = AlignmentParams()
 NS = 1_000_000_000
@@ -113,7 +115,7 @@ def test_params_files_list_every_parameter_each_node_reads(path):
     import dataclasses
     from pathlib import Path
 
-    from gyrocompass_ros.core.params import load_yaml
+    from gyrocompass_ros.core.schema import load_yaml
     from gyrocompass_ros.nodes.alignment import AlignmentNodeParams
     from gyrocompass_ros.nodes.platform_simulator import SimulatorNodeParams
     full = Path(__file__).resolve().parents[1] / path

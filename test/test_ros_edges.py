@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 from gyrocompass_ros.bag import BagError, BagReader, BagWriter, recover_bag
-from gyrocompass_ros.core.params import METHODS, AlignmentParams, ParameterError, PlatformParams
+from gyrocompass_ros.core.params import METHODS, AlignmentParams, PlatformParams
+from gyrocompass_ros.core.schema import ParameterError
 
 REPO = Path(__file__).resolve().parents[1]
 NODES = ('platform_simulator', 'alignment', 'recorder', 'player')

@@ -20,9 +20,10 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from gyrocompass_ros.core.params import (ARCMIN, DEG, DEG_PER_H, ParameterError,  # noqa: E402
-                                         PlatformParams, load_yaml, subset)
+from gyrocompass_ros.core.params import PlatformParams  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
+from gyrocompass_ros.core.schema import ParameterError, load_yaml  # noqa: E402
+from gyrocompass_ros.core.units import ARCMIN, DEG, DEG_PER_H  # noqa: E402
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator, SimulatorNodeParams  # noqa: E402
 from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
 
@@ -263,5 +264,5 @@ def test_paper_yaml_is_the_schema_defaults(ros_context):
     assert sim.physics == PlatformParams()
     sim.destroy_node()
     default = load_yaml(REPO / 'config' / 'default.yaml', 'platform_simulator')
-    assert subset(PlatformParams, default).latitude_deg == 45.0
-    assert subset(SimulatorNodeParams, default).real_time_factor == 1.0
+    assert PlatformParams.from_mapping(default, unknown='ignore').latitude_deg == 45.0
+    assert SimulatorNodeParams.from_mapping(default, unknown='ignore').real_time_factor == 1.0

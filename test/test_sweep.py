@@ -5,7 +5,7 @@ import pytest
 
 from gyrocompass_ros.analysis import montecarlo
 from gyrocompass_ros.analysis.sweep import SweepError, expand_grid, parse_sweep
-from gyrocompass_ros.core.params import AlignmentParams, PlatformParams, subset
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 
 
 def test_lists_and_inclusive_ranges():
@@ -23,8 +23,9 @@ def test_grid_is_the_product_and_shared_names_set_both_schemas():
         (0.0, 20.0), (0.0, 40.0), (0.0, 60.0), (45.0, 20.0), (45.0, 40.0), (45.0, 60.0)]
     assert all(p['drift_x_deg_h'] == 1.0 for p in points)
     p = points[4]
-    assert subset(PlatformParams, p).latitude_deg == subset(AlignmentParams, p).latitude_deg == 45.0
-    assert subset(AlignmentParams, p).index_time_s == 40.0
+    assert (PlatformParams.from_mapping(p, unknown='ignore').latitude_deg
+            == AlignmentParams.from_mapping(p, unknown='ignore').latitude_deg == 45.0)
+    assert AlignmentParams.from_mapping(p, unknown='ignore').index_time_s == 40.0
 
 
 @pytest.mark.parametrize('spec, words', [

@@ -14,9 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.estimators import make_estimator
-from ..core.params import DEG, AlignmentParams, PlatformParams
+from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel
 from ..core.procedure import run_alignment
+from ..core.units import DEG
 from . import stats
 from .montecarlo import scenario
 

@@ -35,8 +35,10 @@ import numpy as np
 
 from ..bag import BagError
 from ..core.estimators import make_estimator
-from ..core.params import DEG, KALMAN_VARIANTS, METHODS, AlignmentParams, load_yaml, subset
+from ..core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
 from ..core.procedure import Trace
+from ..core.schema import load_yaml
+from ..core.units import DEG
 from .bag_replay import STEP_TOLERANCE, BagStreams, Schedule, bag_schedule, live_trace, \
     read_streams, run_over_samples, turns
 
@@ -321,7 +323,7 @@ def load_params(args) -> AlignmentParams:
     values = load_yaml(args.params_file, 'alignment') if args.params_file else {}
     if args.kalman_variant:
         values = {**values, 'kalman_variant': args.kalman_variant}
-    return subset(AlignmentParams, values)
+    return AlignmentParams.from_mapping(values, unknown='ignore')
 
 
 def one_line(exc: Exception) -> str:

@@ -21,10 +21,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..contract import PLATFORM_FRAME, VEHICLE_FRAME
-from ..core.estimators import make_estimator, wrap_pi
-from ..core.params import DEG, AlignmentParams, PlatformParams
+from ..core.angles import wrap_pi
+from ..core.estimators import make_estimator
+from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel
 from ..core.readings import GIMBAL, TILT, VELOCITY, InputGate
+from ..core.units import DEG
 from . import stats
 from .montecarlo import scenario
 

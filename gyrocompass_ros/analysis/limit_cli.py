@@ -14,7 +14,9 @@ import sys
 
 
 from ..core import limit
-from ..core.params import DEG, AlignmentParams, ParameterError, load_yaml, subset
+from ..core.params import AlignmentParams
+from ..core.schema import ParameterError, load_yaml
+from ..core.units import DEG
 
 P95 = 1.96          # p95 of |error| for a Gaussian error of sigma 1
 GRADE = {            # CLI option -> AlignmentParams field (the sensor grade)
@@ -38,7 +40,7 @@ def add_grade_options(ap: argparse.ArgumentParser) -> None:
 
 def params_from(args) -> AlignmentParams:
     values = load_yaml(args.params_file) if args.params_file else {}
-    p = subset(AlignmentParams, values)
+    p = AlignmentParams.from_mapping(values, unknown='ignore')
     changes = {field: getattr(args, opt) for opt, field in GRADE.items() if getattr(args, opt) is not None}
     return p.replace(**changes)
 

@@ -20,7 +20,8 @@ import importlib
 import sys
 from pathlib import Path
 
-from ..core.params import METHODS, ParameterError, load_yaml
+from ..core.params import METHODS
+from ..core.schema import ParameterError, load_yaml
 from .engines import EngineError, make_engine
 from .study import (DEFAULT_REPORT_TIMES, StudyError, StudySpec, run_study, scenario,  # noqa: F401
                     schedule_groups)

@@ -11,7 +11,8 @@ import argparse
 import sys
 
 from ..core import kalman_model as km
-from ..core.params import AlignmentParams, ParameterError, load_yaml, subset
+from ..core.params import AlignmentParams
+from ..core.schema import ParameterError, load_yaml
 
 CASES = ('paper', 'consistent', 'two_position')
 
@@ -35,7 +36,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         values = load_yaml(args.params_file, 'alignment') if args.params_file else {}
-        p = subset(AlignmentParams, values)
+        p = AlignmentParams.from_mapping(values, unknown='ignore')
     except (OSError, ParameterError) as err:
         print(f'observability: {err}', file=sys.stderr)
         return 2

@@ -26,7 +26,8 @@ import sys
 import numpy as np
 
 from ..core import limit
-from ..core.params import DEG, ParameterError
+from ..core.schema import ParameterError
+from ..core.units import DEG
 from .limit_cli import P95, add_grade_options, params_from
 
 

@@ -14,11 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.estimators import KalmanEstimator, make_estimator, wrap_pi
+from ..core.angles import wrap_pi
+from ..core.estimators import KalmanEstimator, make_estimator
 from ..core.kalman_model import LinearWorld
-from ..core.params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams, PlatformParams
+from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel, correction_rate
 from ..core.procedure import run_alignment
+from ..core.units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE
 
 
 def _plt():

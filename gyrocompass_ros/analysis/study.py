@@ -38,9 +38,10 @@ from typing import Callable, Optional
 import numpy as np
 
 from ..core.estimators import make_estimator
-from ..core.params import DEG, AlignmentParams, PlatformParams, subset
+from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel
 from ..core.procedure import run_alignment
+from ..core.units import DEG
 from . import sweep as sweep_mod
 from .reduce import ErrorStats, time_to_index
 
@@ -103,8 +104,8 @@ def run_chunk(task: dict) -> dict:
     """
     t0, c0 = time.perf_counter(), time.process_time()
     params = task['params']
-    base = subset(PlatformParams, params)
-    ap = subset(AlignmentParams, params)
+    base = PlatformParams.from_mapping(params, unknown='ignore')
+    ap = AlignmentParams.from_mapping(params, unknown='ignore')
     runs = scenario(base, task['count'], task['seed'], ap if task['draw_biases'] else None, task['start'])
     traces, _ = run_alignment(PlatformModel(runs), [make_estimator(ap, len(runs), m) for m in task['methods']],
                               task['duration_s'], record_every=task['every'])

@@ -15,7 +15,8 @@ from __future__ import annotations
 import itertools
 from typing import Any, Mapping, Sequence
 
-from ..core.params import AlignmentParams, ParameterError, PlatformParams, subset
+from ..core.params import AlignmentParams, PlatformParams
+from ..core.schema import ParameterError
 
 DRAWN_PER_RUN = ('vehicle_heading_deg', 'swing_phase_deg', 'seed')
 NOT_SWEPT = DRAWN_PER_RUN + ('method',)
@@ -110,8 +111,8 @@ def expand_grid(specs: Sequence[str], base: Mapping[str, Any] | None = None) -> 
         values = dict(base)
         values.update(zip(names, combo))
         try:
-            subset(PlatformParams, values)
-            subset(AlignmentParams, values)
+            PlatformParams.from_mapping(values, unknown='ignore')
+            AlignmentParams.from_mapping(values, unknown='ignore')
         except ParameterError as err:
             where = ' '.join(f'{n}={v}' for n, v in zip(names, combo))
             raise SweepError(f'--sweep {where}: {err}') from None

@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .angles import heading_deg
-from .params import DEG_PER_H
+from .units import DEG_PER_H
 
 OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
 

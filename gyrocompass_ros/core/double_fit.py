@@ -42,8 +42,9 @@ import numpy as np
 
 from . import kalman_batch as kb
 from . import kalman_model as km
-from .params import DEG, EARTH_RATE, AlignmentParams
-from .platform import wrap_pi
+from .params import AlignmentParams
+from .angles import wrap_pi
+from .units import DEG, EARTH_RATE
 
 N = km.N_STATE
 I_U = slice(4, 6)

@@ -33,8 +33,9 @@ import numpy as np
 
 from . import kalman_batch as kb
 from . import kalman_model as km
-from .params import ARCMIN, DEG, EARTH_RATE, AlignmentParams
+from .params import AlignmentParams
 from .platform import turn_steps
+from .units import ARCMIN, DEG, EARTH_RATE
 
 
 def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R: np.ndarray,
@@ -207,9 +208,9 @@ def study_limit(params: dict, method: str, t_s: float) -> float | None:
     cached per grid point and method; None for the one-position methods (no limit
     below the east-drift ambiguity).
     """
-    from .params import AlignmentParams, subset
+    from .params import AlignmentParams
 
-    p = subset(AlignmentParams, params)
+    p = AlignmentParams.from_mapping(params, unknown='ignore')
     turn = {'kalman_two_position': p.index_time_s, 'double': p.position1_time_s}.get(method)
     if turn is None:
         return None

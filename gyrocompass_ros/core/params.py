@@ -1,10 +1,8 @@
-"""The parameter schema: one source of names, units, defaults and validation.
+"""The parameter schemas of the platform and of the alignment.
 
-Every tunable of the project is a field of a frozen dataclass here.  Field metadata
-(built with :func:`param`) carries the unit, a one-line description, the admissible
-range and whether the value may change while a node runs.  The nodes declare their ROS
-parameters from these fields (``gyrocompass_ros.nodes.ros_params``), the YAML files in
-``config/`` use the same names, and the offline tools build the same objects from YAML.
+The machinery (:func:`~gyrocompass_ros.core.schema.param`,
+:class:`~gyrocompass_ros.core.schema.Schema`, YAML loading) is in
+:mod:`gyrocompass_ros.core.schema`, the units in :mod:`gyrocompass_ros.core.units`.
 
 Angles are in degrees and drifts in deg/h where that is what people write; the names
 say so (``latitude_deg``, ``drift_x_deg_h``).  Everything on the wire and inside the
@@ -12,145 +10,14 @@ models is SI; the ``*_rad``/``*_rad_s`` properties convert.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
-from typing import Any, Mapping
+from dataclasses import dataclass
 
-import yaml
-
-DEG = math.pi / 180.0
-ARCMIN = DEG / 60.0
-DEG_PER_H = DEG / 3600.0
-EARTH_RATE = 7.2921151e-5      # rad/s
-EARTH_RADIUS = 6371000.0       # m (mean radius; the paper does not state its R)
-GRAVITY = 9.80665              # m/s^2
-
-
-class ParameterError(ValueError):
-    """A parameter value is refused; the message names the parameter."""
-
-    def __init__(self, name: str, value: Any, reason: str):
-        self.name = name
-        self.value = value
-        self.reason = reason
-        super().__init__(f"parameter '{name}' = {value!r} refused: {reason}")
-
-
-def param(default, unit: str, description: str, *, min=None, max=None,
-          min_open=False, max_open=False, read_only=False, choices=None):
-    """A schema field with its unit, description, range and mutability.
-
-    ``min``/``max`` bound the value (closed unless ``*_open``); ``choices`` lists the
-    admissible strings; ``read_only`` marks values that cannot change mid-run.
-    """
-    return field(default=default, metadata=dict(
-        unit=unit, description=description, min=min, max=max, min_open=min_open,
-        max_open=max_open, read_only=read_only, choices=choices))
-
-
-def check_value(f: dataclasses.Field, value) -> None:
-    """Raise ParameterError if ``value`` is outside field ``f``'s range or choices."""
-    m = f.metadata
-    if m.get('choices') is not None:
-        if value not in m['choices']:
-            raise ParameterError(f.name, value, f"must be one of {', '.join(m['choices'])}")
-        return
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return
-    if isinstance(value, float) and not math.isfinite(value):
-        raise ParameterError(f.name, value, 'must be finite')
-    lo, hi = m.get('min'), m.get('max')
-    if lo is not None and (value < lo or (m.get('min_open') and value == lo)):
-        raise ParameterError(f.name, value, f"must be {'>' if m.get('min_open') else '>='} {lo}")
-    if hi is not None and (value > hi or (m.get('max_open') and value == hi)):
-        raise ParameterError(f.name, value, f"must be {'<' if m.get('max_open') else '<='} {hi}")
-
-
-def _coerce(f: dataclasses.Field, value):
-    """``value`` as the field's type, or ParameterError.
-
-    An int is a float; a string that spells a number is one too, because YAML 1.1
-    reads ``2e5`` (no decimal point) as a string.  Nothing else is converted.
-    """
-    kind = {'float': float, 'int': int, 'str': str, 'bool': bool}.get(f.type, f.type)
-    if kind is bool:
-        if not isinstance(value, bool):
-            raise ParameterError(f.name, value, 'must be true or false')
-        return value
-    if kind is float:
-        if isinstance(value, bool):
-            raise ParameterError(f.name, value, 'must be a number')
-        if isinstance(value, (int, float)):
-            return float(value)
-        if isinstance(value, str):
-            try:
-                return float(value)
-            except ValueError:
-                pass
-        raise ParameterError(f.name, value, 'must be a number')
-    if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
-        raise ParameterError(f.name, value, 'must be an integer')
-    if kind is str and not isinstance(value, str):
-        raise ParameterError(f.name, value, 'must be a string')
-    return value
-
-
-class Schema:
-    """Mixin for schema dataclasses: validation on construction, YAML and dict helpers."""
-
-    def __post_init__(self):
-        for f in dataclasses.fields(self):
-            object.__setattr__(self, f.name, _coerce(f, getattr(self, f.name)))
-            check_value(f, getattr(self, f.name))
-        self.check()
-
-    def check(self) -> None:
-        """Cross-field checks; subclasses override."""
-
-    @classmethod
-    def field_map(cls) -> dict[str, dataclasses.Field]:
-        return {f.name: f for f in dataclasses.fields(cls)}
-
-    @classmethod
-    def from_dict(cls, values: Mapping[str, Any]):
-        """Build from a mapping; unknown names are refused (typos must not pass silently)."""
-        known = cls.field_map()
-        unknown = sorted(set(values) - set(known))
-        if unknown:
-            raise ParameterError(unknown[0], values[unknown[0]],
-                                 f'unknown parameter for {cls.__name__}')
-        return cls(**dict(values))
-
-    def replace(self, **changes):
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-
-def load_yaml(path, node_name: str | None = None) -> dict[str, Any]:
-    """Parameters from a ROS 2 params file (``node: {ros__parameters: {...}}``) as a flat dict.
-
-    ``/**`` applies to every node; a section named ``node_name`` overrides it.  A flat
-    mapping (no ``ros__parameters``) is accepted too.
-    """
-    with open(path) as fh:
-        doc = yaml.safe_load(fh) or {}
-    if not any(isinstance(v, dict) and 'ros__parameters' in v for v in doc.values()):
-        return dict(doc)
-    merged: dict[str, Any] = {}
-    for key in ('/**', node_name):
-        section = doc.get(key) if key else None
-        if section:
-            merged.update(section.get('ros__parameters', {}))
-    return merged
-
-
-def subset(cls, values: Mapping[str, Any]):
-    """Build schema ``cls`` from the entries of ``values`` that name its fields."""
-    known = cls.field_map()
-    return cls(**{k: v for k, v in values.items() if k in known})
+from .schema import ParameterError, Schema, param
+from .units import DEG, DEG_PER_H
+# TODO(lead): estimators.py, kalman_model.py (and this module's old importers) take the
+# units from here; import them from .units once the speed branch has merged, then drop this.
+from .units import ARCMIN, EARTH_RADIUS, EARTH_RATE, GRAVITY  # noqa: F401
 
 
 # Fields that both the platform and the estimators know (the platform's design data).

@@ -61,7 +61,9 @@ from typing import Sequence
 
 import numpy as np
 
-from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY, PlatformParams
+from .angles import wrap_pi  # noqa: F401  TODO(lead): estimators.py imports it from here
+from .params import PlatformParams
+from .units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 # normals drawn per run and step: 3 drift, 2 tilt, 2 velocity, 1 gimbal
 _N_NOISE = 8
@@ -491,8 +493,3 @@ def correction_rate(velocity: np.ndarray, radius: float = EARTH_RADIUS) -> np.nd
     """Horizontal correction rates (Vx/R, -Vy/R) applied to the gyros [1/s]."""
     v = np.asarray(velocity)
     return np.stack([v[..., 0] / radius, -v[..., 1] / radius], axis=-1)
-
-
-def wrap_pi(angle):
-    """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi

@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .estimators import Estimator, wrap_pi
+from .angles import wrap_pi
+from .estimators import Estimator
 from .platform import PlatformModel, Sample
 
 

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..contract import PLATFORM_FRAME
-from .params import DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams, PlatformParams
+from .params import AlignmentParams, PlatformParams
+from .units import DEG, EARTH_RADIUS, EARTH_RATE
 
 TILT, VELOCITY, GIMBAL = 'tilt', 'velocity', 'gimbal'
 ROLES = (TILT, VELOCITY, GIMBAL)

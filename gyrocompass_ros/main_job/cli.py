@@ -14,7 +14,7 @@ from pathlib import Path
 import rclpy
 from rclpy.utilities import get_rmw_implementation_identifier
 
-from gyrocompass_ros.core.params import ParameterError
+from gyrocompass_ros.core.schema import ParameterError
 
 from .report import print_messages, print_summary, print_table, run_table
 from .runner import DemoOptions, make_context, run_method

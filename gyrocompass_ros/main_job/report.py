@@ -11,8 +11,8 @@ from rclpy.utilities import get_rmw_implementation_identifier
 from gyrocompass_ros.contract import (ALIGNMENT_TOPICS, DIAGNOSTICS_TOPIC, GIMBAL_TOPIC,
                                       HEADING_TOPIC, SIMULATOR_TOPICS, TILT_TOPIC,
                                       TRUTH_HEADING_TOPIC, VELOCITY_TOPIC)
-from gyrocompass_ros.core.params import ARCMIN
-from gyrocompass_ros.core.platform import wrap_pi
+from gyrocompass_ros.core.angles import wrap_pi
+from gyrocompass_ros.core.units import ARCMIN
 from gyrocompass_ros.nodes.alignment import AlignmentNode
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator
 

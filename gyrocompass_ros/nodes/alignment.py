@@ -63,12 +63,13 @@ from gyrocompass_ros.core.alignment_status import AlignmentSnapshot, alignment_s
 from gyrocompass_ros.core.angles import heading_deg
 from gyrocompass_ros.core.estimators import UNALIGNED_SIGMA, make_estimator
 from gyrocompass_ros.core.index_command import IndexCommand, Log
-from gyrocompass_ros.core.params import AlignmentParams, Schema, param
+from gyrocompass_ros.core.params import AlignmentParams
 from gyrocompass_ros.core.readings import GIMBAL as GIMBAL_ROLE
 from gyrocompass_ros.core.readings import TILT as TILT_ROLE
 from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
 from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
+from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 

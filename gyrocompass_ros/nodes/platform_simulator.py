@@ -31,9 +31,10 @@ from gyrocompass_ros.contract import (CLOCK_TOPIC, GIMBAL_JOINT, GIMBAL_TOPIC, I
                                       PLATFORM_FRAME, QOS_DEPTH, RESET_SERVICE,
                                       TILT_TOPIC, TRUTH_DRIFT_TOPIC, TRUTH_HEADING_TOPIC,
                                       VEHICLE_FRAME, VELOCITY_TOPIC)
-from gyrocompass_ros.core.params import PlatformParams, Schema, param
+from gyrocompass_ros.core.params import PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
+from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.qos import sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 

@@ -43,7 +43,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from gyrocompass_ros.bag import BagError, BagReader
 from gyrocompass_ros.contract import CLOCK_TOPIC
-from gyrocompass_ros.core.params import Schema, param
+from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.recorder import message_class, number
 from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
 

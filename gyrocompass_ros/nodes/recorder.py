@@ -43,7 +43,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.bag.writer import COMPRESSIONS
 from gyrocompass_ros.contract import CONTRACT_TOPICS
-from gyrocompass_ros.core.params import Schema, param
+from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
 
 NODE_NAME = 'recorder'

@@ -29,7 +29,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from gyrocompass_ros.core.params import ParameterError, check_value
+from gyrocompass_ros.core.schema import ParameterError, check_value
 
 S = TypeVar('S')
 
