@@ -40,21 +40,25 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     base = AlignmentParams()
     methods = {
-        'double window': (base.replace(method='double', double_estimate='window'), 'double', [base.position1_time_s]),
-        'double fit': (base.replace(method='double', double_estimate='fit'), 'double', [base.position1_time_s]),
+        'double window': (base.replace(method='double', double_estimate='window'), 'double',
+                          [base.position1_time_s]),
+        'double fit': (base.replace(method='double', double_estimate='fit'), 'double',
+                       [base.position1_time_s]),
         'kalman_two_position': (base, 'kalman_two_position', [base.index_time_s]),
     }
     t0 = time.perf_counter()
     res = run_study(PlatformParams(), {k: v[:2] for k, v in methods.items()}, n=args.runs, seed=args.seed,
                     duration_s=900.0, every=10)
-    print(f'{args.runs} runs per method (random heading, noise, indexing error, swing phase; seed {args.seed}), '
+    print(f'{args.runs} runs per method (random heading, noise, indexing error, swing phase; '
+          f'seed {args.seed}), '
           f'{time.perf_counter() - t0:.1f} s')
     limits = {}
     for label, (_, _, turns) in methods.items():
         limits[label] = {ix: limit.heading_sigma(base, turns, 900.0, indexing=ix) for ix in (True, False)}
     lo, hi = stats.nees_bounds(args.runs)
     print(f"\n{'method':22s} {'t [s]':>6s} {'p95 [deg]':>10s} {'RMS [deg]':>10s} {'NEES':>6s} "
-          f"{'limit sigma':>12s} {'p95/1.96sig':>12s} {'RMS/sig':>8s}   (limit: its schedule, with indexing error; "
+          f"{'limit sigma':>12s} {'p95/1.96sig':>12s} {'RMS/sig':>8s}   "
+          f'(limit: its schedule, with indexing error; '
           f'NEES bounds [{lo:.2f}, {hi:.2f}])')
     for label, st in res.items():
         tl, sl = limits[label][True]
@@ -103,8 +107,8 @@ def plot(res, limits, path: Path) -> Path:
     ax.set_xlim(0, 900)
     ax.set_xlabel('time [s]')
     ax.set_ylabel('|heading error| [deg]')
-    ax.set_title(f'Heading error over {res[next(iter(res))].error.shape[1]} random headings and swing phases, '
-                 'paper case')
+    runs = res[next(iter(res))].error.shape[1]
+    ax.set_title(f'Heading error over {runs} random headings and swing phases, paper case')
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(fontsize=7, loc='upper center', ncol=2)
     fig.tight_layout()

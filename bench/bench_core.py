@@ -94,7 +94,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     print('== one Kalman step (predict + update)')
     print(f'  filterpy KalmanFilter, 10 states, one run          {bench_filterpy_step() * 1e6:8.1f} us')
-    print(f'  kalman_batch, 10 states, per run of {args.runs:5d}           {bench_kb_step(args.runs) * 1e6:8.2f} us')
+    print(f'  kalman_batch, 10 states, per run of {args.runs:5d}           '
+          f'{bench_kb_step(args.runs) * 1e6:8.2f} us')
     for method in ('kalman', 'kalman_two_position'):
         print(f'  estimator {method:20s} per run of {args.runs:5d}  '
               f'{bench_batched_step(args.runs, method) * 1e6:8.2f} us   (one run: '

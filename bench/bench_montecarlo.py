@@ -101,7 +101,8 @@ def bench_numba_bought(runs: int = 250) -> None:
                 cpu[on] += (time.process_time() - t0) / 2
     finally:
         use(True)
-    print(f'  one chunk of {runs} runs x 4 methods, CPU: compiled {cpu[True]:.2f} s, numpy {cpu[False]:.2f} s '
+    print(f'  one chunk of {runs} runs x 4 methods, CPU: compiled {cpu[True]:.2f} s, '
+          f'numpy {cpu[False]:.2f} s '
           f'({cpu[False] / cpu[True]:.2f}x); per 1000 runs x 4 methods {cpu[True] * 1000 / runs:.1f} s vs '
           f'{cpu[False] * 1000 / runs:.1f} s of CPU')
 
@@ -157,15 +158,19 @@ def main(argv=None) -> int:
     skip = set(args.skip.split(','))
     if 'steps' not in skip:
         print('== one Kalman step (predict + update, 10 states) per run')
-        print(f'  filterpy KalmanFilter, one run                 {bench_core.bench_filterpy_step() * 1e6:8.2f} us')
+        print(f'  filterpy KalmanFilter, one run                 '
+              f'{bench_core.bench_filterpy_step() * 1e6:8.2f} us')
         print(f'  plain per-run numpy loop (100 runs)            {bench_plain_loop() * 1e6:8.2f} us')
-        print(f'  kalman_batch, {args.runs} runs at once              {bench_kb_step(args.runs) * 1e6:8.2f} us')
+        print(f'  kalman_batch, {args.runs} runs at once              '
+              f'{bench_kb_step(args.runs) * 1e6:8.2f} us')
         for method in ('kalman', 'kalman_two_position'):
             print(f'  estimator {method:20s} {args.runs} runs  '
                   f'{bench_core.bench_batched_step(args.runs, method) * 1e6:8.2f} us')
         print('== one platform step + sample per run, 250 runs at once')
-        print(f'  compiled (numba)                               {bench_platform_step(250, True) * 1e6:8.2f} us')
-        print(f'  numpy reference                                {bench_platform_step(250, False) * 1e6:8.2f} us')
+        print(f'  compiled (numba)                               '
+              f'{bench_platform_step(250, True) * 1e6:8.2f} us')
+        print(f'  numpy reference                                '
+              f'{bench_platform_step(250, False) * 1e6:8.2f} us')
         print('== what numba bought (platform step/sample, Kalman update)')
         bench_numba_bought()
     if 'cores' not in skip:
@@ -179,7 +184,8 @@ def main(argv=None) -> int:
                   f'(CPU in chunks {sum(s["timing"]["cpu_s"].values()):.1f} s); '
                   f'two-position p95 at 2 min {tp["p95_deg"]:.4f} deg')
     if 'dask' not in skip:
-        print(f'== runs per second, {args.runs} runs x 4 methods: LocalCluster (2 workers) vs local engine (2)')
+        print(f'== runs per second, {args.runs} runs x 4 methods: LocalCluster (2 workers) '
+              f'vs local engine (2)')
         wall_l, _ = study(args.runs, LocalEngine(2), seed=1)
         wall_d, _ = study(args.runs, DaskEngine('local:2'), seed=1)
         print(f'  local engine   {args.runs / wall_l:6.1f} runs/s ({wall_l:.1f} s)')

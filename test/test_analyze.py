@@ -88,7 +88,7 @@ def test_sample_bags_hold_the_recorded_scenarios(sample_results):
         assert len(streams) == int(duration / 0.5) + 1 and streams.unmatched == 0
         [(first, stop)] = turns(streams, P)
         start = streams.elapsed[first - 1]
-        want = 540.0 if bag == "paper_double" else 40.0
+        want = 540.0 if bag == 'paper_double' else 40.0
         assert want <= start <= want + 2.0
         assert streams.elapsed[stop - 1] - start == pytest.approx(18.0)     # 180 deg at 10 deg/s
         assert streams.truth_heading is not None and streams.live_heading is not None
@@ -203,8 +203,8 @@ def test_analysis_of_the_15_min_bag_runs_every_method():
     estimate (how long it takes is bench/bench_all.py's business, not a test's)."""
     streams = read_streams(BAGS / 'paper_double')
     results = analyze.run_methods(streams, P, METHODS)
-    assert {r.label for r in results} >= {"double", "kalman_consistent", "kalman_two_position", "single"}
-    assert all(math.isfinite(r.final()["heading_deg"]) for r in results)
+    assert {r.label for r in results} >= {'double', 'kalman_consistent', 'kalman_two_position', 'single'}
+    assert all(math.isfinite(r.final()['heading_deg']) for r in results)
 
 
 # ---------------------------------------------------------------- bags written here
@@ -393,7 +393,7 @@ def test_a_refused_params_file_is_one_line(tmp_path, capsys):
     params.write_text('/**:\n  ros__parameters:\n    latitude_deg: 95.0\n')
     assert analyze.main([str(BAGS / 'paper_two_position'), '--params-file', str(params)]) == 1
     [line] = capsys.readouterr().err.strip().splitlines()
-    assert "latitude_deg" in line and line.startswith('analyze: ')
+    assert 'latitude_deg' in line and line.startswith('analyze: ')
 
 
 def test_a_step_other_than_the_bag_s_is_refused(tmp_path, capsys):

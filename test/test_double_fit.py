@@ -83,7 +83,8 @@ def test_noise_free_double_follows_the_platforms_own_azimuth_motion(free):
     runs = [PlatformParams(tilt_noise_rad=0.0, velocity_noise_m_s=0.0, swing_amplitude_deg=0.0,
                            gimbal_noise_arcmin=0.0, accel_bias_g=0.0, drift_z_deg_h=0.0,
                            vehicle_heading_deg=h, **quiet) for h in (0.0, 70.0, 160.0, 250.0, 330.0)]
-    trace, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(method='double', **quiet), 5),
+    trace, _ = run_alignment(PlatformModel(runs),
+                             make_estimator(AlignmentParams(method='double', **quiet), 5),
                              900.0, record_every=20)
     assert np.all(np.abs(trace.error[-1]) <= 1e-3 * DEG), trace.error[-1] / DEG
 

@@ -25,7 +25,8 @@ def test_predict_update_match_filterpy():
         xi, Pi = fp_predict(x[i], P[i], F, Q)
         xi, Pi = fp_update(xi, Pi, z[i], R, H)
         np.testing.assert_allclose(xb[i], xi, rtol=1e-9, atol=1e-15)
-        np.testing.assert_allclose(Pb[i], Pi, rtol=0, atol=1e-7 * np.abs(Pi).max())   # standard vs Joseph form: rounding
+        # standard vs Joseph form: rounding
+        np.testing.assert_allclose(Pb[i], Pi, rtol=0, atol=1e-7 * np.abs(Pi).max())
 
 
 def test_gated_update_is_the_direct_update_when_nothing_is_gated_and_skips_what_is():

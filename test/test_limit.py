@@ -62,7 +62,8 @@ def test_more_turns_never_hurt_without_indexing_error():
 
 def test_indexing_error_costs_and_scales():
     """Each turn's servo error adds uncertainty: more with a larger bound."""
-    s = [limit.heading_sigma(P.replace(indexing_error_arcmin=a), [40.0])[1][-1] for a in (0.0, 1.0, 3.5, 10.0)]
+    s = [limit.heading_sigma(P.replace(indexing_error_arcmin=a), [40.0])[1][-1]
+         for a in (0.0, 1.0, 3.5, 10.0)]
     assert np.all(np.diff(s) > 0)
     no = limit.heading_sigma(P, [40.0], indexing=False)[1][-1]
     assert s[0] == pytest.approx(no)

@@ -96,8 +96,10 @@ def test_reducer_state_size_does_not_grow_with_the_run_count():
 def test_study_in_chunks_equals_one_batch_on_the_same_seeds(tmp_path):
     spec = dict(runs=12, methods=('kalman_two_position', 'double', 'kalman'), duration_s=120.0, seed=4,
                 every=20, params=SHORT)
-    one = run_study(StudySpec(chunk=12, **spec), tmp_path / 'one', LocalEngine(1), progress=False, plots=False)
-    parts = run_study(StudySpec(chunk=5, **spec), tmp_path / 'parts', LocalEngine(1), progress=False, plots=False)
+    one = run_study(StudySpec(chunk=12, **spec), tmp_path / 'one', LocalEngine(1), progress=False,
+                    plots=False)
+    parts = run_study(StudySpec(chunk=5, **spec), tmp_path / 'parts', LocalEngine(1), progress=False,
+                      plots=False)
     # the same runs (seeds from the run index alone), so the same per-run results ...
     assert (tmp_path / 'one' / 'runs.csv').read_text() == (tmp_path / 'parts' / 'runs.csv').read_text()
     # ... and the same statistics (counts exact, sums to rounding)
@@ -107,7 +109,8 @@ def test_study_in_chunks_equals_one_batch_on_the_same_seeds(tmp_path):
         for t, x in a['at'].items():
             for key, v in x.items():
                 w = b['at'][t][key]
-                assert v == w if v is None or isinstance(v, bool) else v == pytest.approx(w, rel=1e-12), (m, t, key)
+                assert (v == w if v is None or isinstance(v, bool)
+                        else v == pytest.approx(w, rel=1e-12)), (m, t, key)
 
 
 def _outputs(path):
@@ -117,7 +120,7 @@ def _outputs(path):
 def test_resumed_study_equals_an_uninterrupted_one(tmp_path):
     spec = StudySpec(runs=9, methods=('kalman_two_position', 'single'), duration_s=90.0, seed=8, chunk=3,
                      every=30, params=SHORT)
-    full = run_study(spec, tmp_path / 'full', LocalEngine(1), progress=False, plots=False)
+    run_study(spec, tmp_path / 'full', LocalEngine(1), progress=False, plots=False)
     part = run_study(spec, tmp_path / 'resumed', LocalEngine(1), progress=False, plots=False, stop_after=2)
     assert part == {'complete': False, 'chunks_done': 2, 'chunks': 6}
     assert len(list((tmp_path / 'resumed' / 'chunks').glob('*.npz'))) == 2
@@ -126,7 +129,8 @@ def test_resumed_study_equals_an_uninterrupted_one(tmp_path):
     assert _outputs(tmp_path / 'full') == _outputs(tmp_path / 'resumed')
     # a different study in the same directory is refused, not mixed in
     with pytest.raises(montecarlo.StudyError, match=r'different study \(seed differ'):
-        run_study(StudySpec(**{**spec.__dict__, 'seed': 9}), tmp_path / 'resumed', LocalEngine(1), progress=False)
+        run_study(StudySpec(**{**spec.__dict__, 'seed': 9}), tmp_path / 'resumed', LocalEngine(1),
+                  progress=False)
 
 
 def test_every_engine_gives_the_same_result(tmp_path):
@@ -200,7 +204,8 @@ def test_mean_error_is_not_biased_by_a_common_swing_phase():
     common = [r.replace(swing_phase_deg=0.0) for r in drawn]
     z = {}
     for name, runs in (('common', common), ('drawn', drawn)):
-        tr, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(), n, 'kalman_two_position'),
+        tr, _ = run_alignment(PlatformModel(runs),
+                              make_estimator(AlignmentParams(), n, 'kalman_two_position'),
                               200.0, record_every=40)
         late = tr.t >= 140.0
         e = tr.error[late]

@@ -55,7 +55,8 @@ def test_levelling_loop_frequency_and_damping_match_gains():
 
 
 def test_single_gyrocompass_error_is_the_east_drift_closed_form():
-    """atan2(Vy, Vx) with 3 deg/h drifts is off by atan2 of the drift-perturbed Earth rate (~35 deg, paper)."""
+    """atan2(Vy, Vx) with 3 deg/h drifts is off by atan2 of the drift-perturbed Earth rate
+    (~35 deg, paper)."""
     p = PlatformParams(**QUIET, drift_z_deg_h=0.0)
     m = PlatformModel(p)
     s = run(m, 2400, every=4800)[-1]

@@ -321,7 +321,7 @@ def test_unknown_parameters_warn_once_each(ros_context, tmp_path):
     from gyrocompass_ros.nodes.ros_params import warn_unknown_parameters
 
     params = tmp_path / 'p.yaml'
-    params.write_text(textwrap.dedent('''
+    params.write_text(textwrap.dedent("""
         /**:
           ros__parameters:
             lattitude_deg: 60.0
@@ -335,7 +335,7 @@ def test_unknown_parameters_warn_once_each(ros_context, tmp_path):
         platform_simulator:
           ros__parameters:
             not_for_alignment: 1.0
-    '''))
+    """))
     node = AlignmentNode(context=ros_context, cli_args=[
         '--ros-args', '--params-file', str(params), '-p', 'k_nn_m_s:=1.0'])
     try:

@@ -21,5 +21,5 @@ def test_from_mapping_can_ignore_the_names_of_other_schemas():
 def test_from_mapping_validates_the_known_names():
     with pytest.raises(ParameterError, match="'latitude_deg'"):
         PlatformParams.from_mapping({'latitude_deg': 95.0, 'other': 1}, unknown='ignore')
-    with pytest.raises(ValueError, match="unknown must be"):
+    with pytest.raises(ValueError, match='unknown must be'):
         PlatformParams.from_mapping({}, unknown='warn')

@@ -304,7 +304,7 @@ def parse_args(argv):
     ap.add_argument('--method', nargs='+', choices=('all', *METHODS), default=['all'],
                     help='estimators to run (default: all)')
     ap.add_argument('--kalman-variant', choices=KALMAN_VARIANTS,
-                    help='model of the one-position kalman method (default: the params file\'s, '
+                    help="model of the one-position kalman method (default: the params file's, "
                     'else consistent)')
     ap.add_argument('--params-file', help='ROS params YAML with the alignment parameters '
                     '(default: the schema defaults, the paper case of config/paper.yaml)')

@@ -162,7 +162,7 @@ def find_topics(available: dict, namespace: str | None = None) -> dict:
                 missing.append(suffix)
             continue
         if available[names[0]] != msgtype:
-            raise BagError(f"topic {names[0]} is {available[names[0]]}, expected {msgtype}")
+            raise BagError(f'topic {names[0]} is {available[names[0]]}, expected {msgtype}')
         found[role] = names[0]
     if missing:
         where = f' in namespace {prefix.rstrip("/")}' if namespace else ''

@@ -44,7 +44,7 @@ class LocalEngine:
                 yield i, fn(task)
             return
         saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: '1' for k in _THREAD_VARS})    # inherited by the spawned workers
+        os.environ.update(dict.fromkeys(_THREAD_VARS, '1'))    # inherited by the spawned workers
         try:
             pool = cf.ProcessPoolExecutor(min(self.workers, len(tasks)),
                                           mp_context=multiprocessing.get_context('spawn'))
@@ -84,7 +84,7 @@ class DaskEngine:
             except ValueError:
                 n = 0
             if n < 1:
-                raise EngineError(f"--scheduler {self.scheduler}: expected local:N with N >= 1")
+                raise EngineError(f'--scheduler {self.scheduler}: expected local:N with N >= 1')
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=40)
             return Client(cluster), cluster
@@ -117,5 +117,5 @@ def make_engine(scheduler: str | None = None, workers: int | None = None):
     if not scheduler:
         return LocalEngine(workers)
     if not (scheduler.startswith('local:') or '://' in scheduler):
-        raise EngineError(f"--scheduler {scheduler}: expected tcp://HOST:PORT or local:N")
+        raise EngineError(f'--scheduler {scheduler}: expected tcp://HOST:PORT or local:N')
     return DaskEngine(scheduler)

@@ -62,7 +62,8 @@ CASES = [
     Case('drift 30 deg/h', {'drift_x_deg_h': 30.0, 'drift_y_deg_h': -30.0}, {'drift_prior_deg_h': 30.0}),
     Case('drift 0', {'drift_x_deg_h': 0.0, 'drift_y_deg_h': 0.0}),
     Case('random drift 0.05 deg/h', {'random_drift_sigma_deg_h': 0.05}),
-    Case('random drift 0.05 deg/h, mu 1e-3', {'random_drift_sigma_deg_h': 0.05, 'random_drift_mu_per_s': 1e-3}),
+    Case('random drift 0.05 deg/h, mu 1e-3',
+         {'random_drift_sigma_deg_h': 0.05, 'random_drift_mu_per_s': 1e-3}),
     Case('tilt noise 10x', {'tilt_noise_rad': 1e-5}),
     Case('tilt noise 10x, alignment says 1e-6', {'tilt_noise_rad': 1e-5}, {'tilt_sigma_rad': 1e-6}),
     Case('velocity noise 10x', {'velocity_noise_m_s': 1.0}),
@@ -173,12 +174,14 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
         if est.restarts != restarts:
             aligned_once[:] = est.azimuth_sigma < ap.aligned_sigma_deg * DEG
             restarts = est.restarts
-        published = np.where(aligned_once, est.azimuth_sigma, np.maximum(est.azimuth_sigma, UNALIGNED_DEG * DEG))
+        published = np.where(aligned_once, est.azimuth_sigma,
+                             np.maximum(est.azimuth_sigma, UNALIGNED_DEG * DEG))
         if aligned_once.all() and first_all is None:
             first_all = s.t
         t_s.append(s.t)
         # a node publishes only for the samples it is fed
-        err.append(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading) if fed else np.full(n_runs, np.nan))
+        err.append(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading) if fed
+                   else np.full(n_runs, np.nan))
         sig.append(published)
         if k < n - 1:
             model.step()

@@ -35,7 +35,8 @@ def add_grade_options(ap: argparse.ArgumentParser) -> None:
                         help=f'overrides {GRADE[opt]}')
     ap.add_argument('--no-accel-bias', action='store_true', help='accelerometer biases known (not states)')
     ap.add_argument('--cumulative', action='store_true',
-                    help='servo errors add up from turn to turn (default: each position at nominal + its own)')
+                    help='servo errors add up from turn to turn '
+                    '(default: each position at nominal + its own)')
 
 
 def params_from(args) -> AlignmentParams:

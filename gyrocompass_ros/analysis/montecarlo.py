@@ -34,7 +34,8 @@ def run(n: int, methods, duration_s: float, seed: int, block: int, every: int, p
         out: Path | None, plots: bool = True, progress=False, draw_biases: bool = False,
         sweep=(), engine=None, limit=None, report_times=REPORT_TIMES) -> dict:
     """The whole study (``block`` runs per chunk); returns the summary (files in ``out`` if given)."""
-    spec = StudySpec(runs=n, methods=tuple(methods), duration_s=duration_s, seed=seed, chunk=block, every=every,
+    spec = StudySpec(runs=n, methods=tuple(methods), duration_s=duration_s, seed=seed, chunk=block,
+                     every=every,
                      params=dict(params), sweep=tuple(sweep), draw_biases=draw_biases,
                      report_times=tuple(report_times))
     return run_study(spec, out, engine=engine or make_engine(None, 1), progress=progress is True,
@@ -64,7 +65,8 @@ def format_summary(summary: dict) -> str:
             lines.append('== ' + ', '.join(f'{k}={v}' for k, v in point['params'].items()))
         for method, s in point['methods'].items():
             lines.append(f"{method}: {s['runs']} runs; p95 error first within 0.1 deg at "
-                         f"{_t(s['p95_within_0.1deg_from_s'])}; 95% of runs stay within 0.1 deg to the end from "
+                         f"{_t(s['p95_within_0.1deg_from_s'])}; 95% of runs stay within 0.1 deg "
+                         f'to the end from '
                          f"{_t(s['time_to_0.1deg_p95_s'])}")
             lo, hi = s['nees_bounds_95']
             for t, a in s['at'].items():
@@ -90,8 +92,8 @@ def main(argv=None) -> int:
     ap.add_argument('--methods', default='double,kalman_two_position,kalman,single',
                     help=f'comma-separated, of {", ".join(METHODS)}')
     ap.add_argument('--sweep', action='append', default=[], metavar='NAME=VALUES',
-                    help='sweep a PlatformParams/AlignmentParams field: NAME=V1,V2,... or NAME=START:STOP:STEP '
-                         '(inclusive); several --sweep make a grid')
+                    help='sweep a PlatformParams/AlignmentParams field: NAME=V1,V2,... or '
+                         'NAME=START:STOP:STEP (inclusive); several --sweep make a grid')
     ap.add_argument('--at', default=','.join(f'{t:g}' for t in REPORT_TIMES), help='report times [s]')
     ap.add_argument('--duration', type=float, default=900.0, help='sim seconds per run')
     ap.add_argument('--seed', type=int, default=0)
@@ -105,11 +107,13 @@ def main(argv=None) -> int:
                                         'workers (default: this machine, every core)')
     ap.add_argument('--workers', type=int, help='local engine: worker processes (default: every core)')
     ap.add_argument('--limit', metavar='MODULE:FUNCTION',
-                    help='covariance limit to plot beside p95: limit(params, method, t_s) -> sigma [deg] or None')
+                    help='covariance limit to plot beside p95: '
+                    'limit(params, method, t_s) -> sigma [deg] or None')
     ap.add_argument('--no-plots', action='store_true')
     ap.add_argument('--no-progress', action='store_true')
     ap.add_argument('--draw-biases', action='store_true',
-                    help="draw each run's systematic drifts and accelerometer bias from the estimators' priors")
+                    help="draw each run's systematic drifts and accelerometer bias from the "
+                    "estimators' priors")
     args = ap.parse_args(argv)
     try:
         methods = tuple(m.strip() for m in args.methods.split(',') if m.strip())
@@ -127,12 +131,13 @@ def main(argv=None) -> int:
         print(f'montecarlo: {err}', file=sys.stderr)
         return 1
     except KeyboardInterrupt:
-        print(f'montecarlo: interrupted; the finished chunks are in {args.out}/chunks, the same command resumes',
-              file=sys.stderr)
+        print(f'montecarlo: interrupted; the finished chunks are in {args.out}/chunks, '
+              f'the same command resumes', file=sys.stderr)
         return 130
     print(format_summary(summary))
     t = summary['timing']
-    print(f"{t['engine']}: {t['chunks_run']} chunks run, {t['chunks_resumed']} resumed, {t['wall_s']:.1f} s wall")
+    print(f"{t['engine']}: {t['chunks_run']} chunks run, {t['chunks_resumed']} resumed, "
+          f"{t['wall_s']:.1f} s wall")
     print(f'results in {args.out}/ (summary.json, table.csv, table.parquet, timeseries.csv'
           + (', runs.csv' if not spec.sweep else '') + (', plots)' if not args.no_plots else ')'))
     return 0

@@ -95,7 +95,8 @@ def search(p, target_rad, max_turns=4, grid_s=20.0, horizon_s=900.0, earliest_s=
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='plan', description=__doc__.splitlines()[0])
-    ap.add_argument('--accuracy-deg', type=float, required=True, help='requested p95 of |heading error| [deg]')
+    ap.add_argument('--accuracy-deg', type=float, required=True,
+                    help='requested p95 of |heading error| [deg]')
     ap.add_argument('--max-turns', type=int, default=4)
     ap.add_argument('--grid-s', type=float, default=20.0, help='turn-time grid of the search [s]')
     ap.add_argument('--horizon-s', type=float, default=900.0, help='longest alignment considered [s]')

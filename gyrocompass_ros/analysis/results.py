@@ -161,7 +161,8 @@ def figure7_kalman(p: PlatformParams, ap: AlignmentParams, out: Path) -> dict:
     for a, tr, title in ((ax[0], tr2, 'two-position Kalman (turn at 40 s)'),
                          (ax[1], tr1, 'consistent one-position Kalman: honest, not aligned')):
         a.plot(tr.t, tr.error[:, 0] / DEG, label='error')
-        a.fill_between(tr.t, -3 * tr.sigma[:, 0] / DEG, 3 * tr.sigma[:, 0] / DEG, alpha=0.2, label='+-3 sigma')
+        a.fill_between(tr.t, -3 * tr.sigma[:, 0] / DEG, 3 * tr.sigma[:, 0] / DEG, alpha=0.2,
+                       label='+-3 sigma')
         a.set_title(title)
         a.set_ylabel('heading error [deg]')
         a.grid(alpha=0.3)
@@ -171,8 +172,8 @@ def figure7_kalman(p: PlatformParams, ap: AlignmentParams, out: Path) -> dict:
     ax[2].plot(tp, err_paper)
     ax[2].set_ylim(-2, 2)
     ax[2].axhspan(-0.3, 0.3, color='grey', alpha=0.2, label="paper's <= 0.3 deg")
-    ax[2].set_title("paper variant (A as printed, F = I + A h, Q = I) in a world obeying that A, "
-                    "u averaged over 5 min", fontsize=9)
+    ax[2].set_title('paper variant (A as printed, F = I + A h, Q = I) in a world obeying that A, '
+                    'u averaged over 5 min', fontsize=9)
     ax[2].set_ylabel('heading error [deg]')
     ax[2].set_xlabel('time [s]')
     ax[2].grid(alpha=0.3)

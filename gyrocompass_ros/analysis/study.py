@@ -107,7 +107,8 @@ def run_chunk(task: dict) -> dict:
     base = PlatformParams.from_mapping(params, unknown='ignore')
     ap = AlignmentParams.from_mapping(params, unknown='ignore')
     runs = scenario(base, task['count'], task['seed'], ap if task['draw_biases'] else None, task['start'])
-    traces, _ = run_alignment(PlatformModel(runs), [make_estimator(ap, len(runs), m) for m in task['methods']],
+    model = PlatformModel(runs)
+    traces, _ = run_alignment(model, [make_estimator(ap, len(runs), m) for m in task['methods']],
                               task['duration_s'], record_every=task['every'])
     bound = task['bound_deg'] * DEG
     out = {'heading_deg': np.array([r.vehicle_heading_deg for r in runs]),
@@ -192,7 +193,8 @@ def _prepare(out: Path, spec: StudySpec, fresh: bool) -> None:
         if have != want:
             try:
                 old = json.loads(have)
-                diff = sorted(k for k in set(old) | set(spec.to_json()) if old.get(k) != spec.to_json().get(k))
+                diff = sorted(k for k in set(old) | set(spec.to_json())
+                              if old.get(k) != spec.to_json().get(k))
             except ValueError:
                 diff = ['study.json unreadable']
             raise StudyError(f"{out} holds a different study ({', '.join(diff)} differ); "
@@ -256,15 +258,16 @@ def run_study(spec: StudySpec, out: Path | None, engine=None, progress: bool = T
 def peak_rss_mib() -> dict:
     """Peak resident memory of this process and of its largest finished child (local workers) [MiB]."""
     import resource
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
     return {'peak_rss_mib': round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-            'peak_rss_largest_child_mib': round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1)}
+            'peak_rss_largest_child_mib': round(children.ru_maxrss / 1024, 1)}
 
 
 # ---------------------------------------------------------------------- merging and outputs
 def merge_point(spec: StudySpec, out: Path, pi: int, params: dict) -> tuple[dict, float, dict]:
     """Statistics of point ``pi`` merged in chunk order from its files; and its CPU time."""
     acc: dict[str, ErrorStats] = {}
-    cpu = {m: 0.0 for m in spec.methods}
+    cpu = dict.fromkeys(spec.methods, 0.0)
     for task in spec.tasks([params]):
         task['point'] = pi
         with np.load(chunk_path(out, task)) as z:
@@ -338,7 +341,8 @@ def finish(spec: StudySpec, out: Path, names, points, limit, plots, timing) -> d
             for t, a in ms['at'].items():
                 rows.append(dict(swept, method=m, t_s=float(t), runs=s.n, p50_deg=a['p50_deg'],
                                  p95_deg=a['p95_deg'], max_deg=a['max_deg'], rms_deg=a['rms_deg'],
-                                 sigma_rms_deg=a['sigma_rms_deg'], nees=a['nees'], nees_lo=ms['nees_bounds_95'][0],
+                                 sigma_rms_deg=a['sigma_rms_deg'], nees=a['nees'],
+                                 nees_lo=ms['nees_bounds_95'][0],
                                  nees_hi=ms['nees_bounds_95'][1], nees_inside=a['nees_inside'],
                                  within_3sigma=a['within_3sigma'], **{
                                      'time_to_0.1deg_p50_s': ms['time_to_0.1deg_p50_s'],
@@ -358,7 +362,8 @@ def finish(spec: StudySpec, out: Path, names, points, limit, plots, timing) -> d
     if len(points) == 1:
         summary['methods'] = summary_points[0]['methods']
     (out / 'summary.json').write_text(json.dumps(summary, indent=2))
-    _write_csv(out / 'table.csv', [*names, *TABLE_COLUMNS], [[r.get(c) for c in (*names, *TABLE_COLUMNS)] for r in rows])
+    columns = [*names, *TABLE_COLUMNS]
+    _write_csv(out / 'table.csv', columns, [[r.get(c) for c in columns] for r in rows])
     _write_parquet(out / 'table.parquet', [*names, *TABLE_COLUMNS], rows)
     _write_csv(out / 'timeseries.csv', [*names, *SERIES_COLUMNS], series)
     if len(points) == 1:                              # per run: streamed from the chunk files

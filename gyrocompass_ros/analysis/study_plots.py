@@ -65,7 +65,8 @@ def plot_error_vs_heading(out: Path, runs, spec, max_runs: int = 20000) -> Path:
     ax.axhline(spec.bound_deg * 60, color='k', lw=0.8, ls=':', label=f'{spec.bound_deg:g} deg')
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(fontsize=8, loc='lower right')
-    ax.set_title('Heading error vs vehicle heading' + (f' (first {max_runs} runs)' if spec.runs > max_runs else ''))
+    ax.set_title('Heading error vs vehicle heading'
+                 + (f' (first {max_runs} runs)' if spec.runs > max_runs else ''))
     fig.tight_layout()
     path = out / 'error_vs_heading.png'
     fig.savefig(path, dpi=110)

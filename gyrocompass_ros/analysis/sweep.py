@@ -79,12 +79,12 @@ def parse_sweep(spec: str) -> tuple[str, list]:
         raise SweepError(f"--sweep '{spec}': expected NAME=V1,V2,... or NAME=START:STOP:STEP")
     if name in NOT_SWEPT:
         why = 'drawn per run by the Monte Carlo' if name in DRAWN_PER_RUN else 'chosen with --methods'
-        raise SweepError(f"--sweep {name}: cannot be swept ({why})")
+        raise SweepError(f'--sweep {name}: cannot be swept ({why})')
     fields = sweepable()
     if name not in fields:
-        raise SweepError(f"--sweep {name}: unknown parameter (any PlatformParams/AlignmentParams field, "
-                         f"e.g. latitude_deg, drift_x_deg_h, random_drift_sigma_deg_h, indexing_error_arcmin, "
-                         f"swing_amplitude_deg, index_time_s)")
+        raise SweepError(f'--sweep {name}: unknown parameter (any PlatformParams/AlignmentParams field, '
+                         f'e.g. latitude_deg, drift_x_deg_h, random_drift_sigma_deg_h, '
+                         f'indexing_error_arcmin, swing_amplitude_deg, index_time_s)')
     kind = fields[name].type if isinstance(fields[name].type, str) else fields[name].type.__name__
     if ':' in values:
         out = _range(values, name, kind)

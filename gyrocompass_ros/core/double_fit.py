@@ -144,8 +144,9 @@ class PositionFit:
     previous : PositionFit, optional
         The fit of the position before the turn.  Its forcing ``f1`` rides along as two
         constant states, jointly with the Gauss-Markov drift it ended with (carried over
-        the turn by its own dynamics) and its azimuth drift (the same gyro's): the drift is continuous across the turn, so the
-        two positions' errors are correlated, and this fit knows by how much (and
+        the turn by its own dynamics) and its azimuth drift (the same gyro's): the drift
+        is continuous across the turn, so the two positions' errors are correlated, and
+        this fit knows by how much (and
         refines ``f1`` through it).
     """
 

@@ -40,7 +40,8 @@ def _gm_sigma():
 
 
 def _gm_mu():
-    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=1e-6, min_open=True, max=10.0)
+    return param(1e-2, '1/s', 'inverse correlation time mu of the random drift', min=1e-6, min_open=True,
+                 max=10.0)
 
 
 def _indexing_error():
@@ -177,20 +178,21 @@ class AlignmentParams(Schema):
                                 min=0.0, max=86400.0)
     index_count: int = param(1, '1', 'kalman_two_position: number of 180 deg turns (1: two positions; more: '
                              'multi-position, each turn index_period_s after the one before)', min=1, max=100)
-    index_period_s: float = param(180.0, 's', 'kalman_two_position: time from one turn\'s start to the next\'s '
+    index_period_s: float = param(180.0, 's', "kalman_two_position: time from one turn's start to the next's "
                                   '(with index_count > 1)', min=1.0, max=86400.0)
-    duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure (the estimate goes on)', min=0.0,
-                              min_open=True, max=864000.0)
+    duration_s: float = param(900.0, 's', 'alignment deadline: not aligned by then is a failure '
+                              '(the estimate goes on)', min=0.0, min_open=True, max=864000.0)
     tilt_sigma_rad: float = param(0.0, 'rad', 'Kalman: std of the tilt measurement it assumes; '
-                                  '0 = tilt_noise_rad (the sensor\'s)', min=0.0, max=0.1)
+                                  "0 = tilt_noise_rad (the sensor's)", min=0.0, max=0.1)
     velocity_sigma_m_s: float = param(0.0, 'm/s', 'Kalman: std of the velocity measurement it assumes; '
-                                      '0 = velocity_noise_m_s (the sensor\'s)', min=0.0, max=100.0)
+                                      "0 = velocity_noise_m_s (the sensor's)", min=0.0, max=100.0)
     drift_prior_deg_h: float = param(3.0, 'deg/h', 'Kalman: prior std of the systematic x/y drifts',
                                      min=0.0, min_open=True, max=1000.0)
     accel_bias_prior_g: float = param(1e-4, 'g', 'two-position Kalman: prior std of the accelerometer '
-                                      'biases (the turn makes them observable)', min=0.0, min_open=True, max=0.1)
+                                      'biases (the turn makes them observable)', min=0.0, min_open=True,
+                                      max=0.1)
     azimuth_drift_deg_h: float = param(0.3, 'deg/h', 'uncompensated azimuth drift allowed for '
-                                       '(prior std of the two-position filter\'s azimuth-drift state, at '
+                                       "(prior std of the two-position filter's azimuth-drift state, at "
                                        'least |drift_z_deg_h|; process noise on the Earth rate of the '
                                        'one-position filter)', min=0.0, max=100.0)
     azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
@@ -210,7 +212,8 @@ class AlignmentParams(Schema):
                              min=0.0, min_open=True, max=3600.0)
     double_estimate: str = param('fit', '', "double: each position's steady integrator output from 'fit' "
                                  "(the levelling loop's known response fitted to the whole position, swing "
-                                 "compensated; default) or 'window' (the paper's mean over the last window_s)",
+                                 "compensated; default) or 'window' (the paper's mean over the last "
+                                 'window_s)',
                                  choices=DOUBLE_ESTIMATES, read_only=True)
 
     @property

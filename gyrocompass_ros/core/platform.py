@@ -21,11 +21,13 @@ platform axes (x to azimuth chi+90 deg, y to chi, z up)::
 with ``u_xi = -u cos(lat) sin(chi)``, ``u_eta = u cos(lat) cos(chi)``,
 ``u_z = u sin(lat)`` and ``(u_x, u_y)`` the same turned into platform axes by ``az``
 (``u_x = u_xi cos az + u_eta sin az``, ``u_y = u_eta cos az - u_xi sin az``; eq. 1
-writes their small-angle form ``u_xi + u_eta az``, ``u_eta - u_xi az``).  The ``(chi' - az')`` terms are the rotation of the
+writes their small-angle form ``u_xi + u_eta az``, ``u_eta - u_xi az``).  The
+``(chi' - az')`` terms are the rotation of the
 (space-fixed) tilt vector in platform axes while the platform turns about its own
 vertical at ``chi' - az'`` (indexing, the swing residual, and its own azimuth motion
 under drift and the hold loop); they vanish at rest and are what the paper's eq. 1
-omits (a product of small angles unless the platform turns).  ``chi`` is the azimuth of the reference basis: vehicle course
+omits (a product of small angles unless the platform turns).  ``chi`` is the azimuth of
+the reference basis: vehicle course
 + the indexing angle + the residual of the vehicle swing; the platform's own azimuth
 is ``chi - az`` (``az`` is a counter-clockwise rotation, azimuths are clockwise).
 
@@ -208,7 +210,8 @@ class PlatformModel:
         chi, chi_rate = self._basis(t, interval_mid)
         return -self.u_N * np.sin(chi), self.u_N * np.cos(chi), chi_rate
 
-    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray, interval_mid=None, basis=None) -> np.ndarray:
+    def derivative(self, t: float, y: np.ndarray, eps: np.ndarray, interval_mid=None,
+                   basis=None) -> np.ndarray:
         """Right-hand side of eq. 1 for state ``y = [ax, ay, az, Vx, Vy]`` (B, 5).
 
         ``basis`` may pass ``earth_rate(t, interval_mid)`` already computed.

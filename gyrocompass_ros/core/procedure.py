@@ -71,7 +71,7 @@ def run_alignment(model: PlatformModel, estimator, duration_s: float,
         s = model.sample()
         for est in estimators:
             feed(est, s)
-        if any([est.wants_index() for est in estimators]):
+        if any([est.wants_index() for est in estimators]):  # noqa: C419  (ask every estimator)
             model.command_index()
         if k % record_every == 0:
             samples.append(s)

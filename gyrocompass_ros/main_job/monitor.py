@@ -48,7 +48,7 @@ class RunMonitor(Node):
         super().__init__('run_monitor', context=context)
         self.records = {topic: Record() for topic in (*SIMULATOR_TOPICS, HEADING_TOPIC)}
         self.diagnostics: list[tuple[float, int, dict]] = []
-        self.counts = {topic: 0 for topic in (HEADING_DEG_TOPIC, DRIFT_TOPIC)}
+        self.counts = dict.fromkeys((HEADING_DEG_TOPIC, DRIFT_TOPIC), 0)
         qos = sensor_qos(depth)
         latched = heading_qos()
         deep_latched = QoSProfile(depth=depth, reliability=latched.reliability,

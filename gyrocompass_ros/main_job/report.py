@@ -162,7 +162,7 @@ def print_summary(results: list[RunResult], options: DemoOptions) -> None:
     print()
     print(f'paper case over DDS ({get_rmw_implementation_identifier()}), a fresh simulator per '
           f'method, {options.duration_s + options.margin_s:g} s of sim time each; error = '
-          f'alignment/heading - sim/truth/heading at the last sample; sigma the estimator\'s; '
+          f"alignment/heading - sim/truth/heading at the last sample; sigma the estimator's; "
           f't(<= {BOUND_DEG:g}) = first time after which |error| stays within {BOUND_DEG:g} deg')
     print(f"{'method':<20} {'t [s]':>6} {'heading':>8} {'error':>7} {'sigma':>7} {'aligned':>8} "
           f"{'t(<=0.1)':>9} {'t(<=0.2)':>9} {'result':>8} {'rtf':>6} {'wall [s]':>8} {'lost':>5}")
