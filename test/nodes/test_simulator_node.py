@@ -28,7 +28,7 @@ from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator, Simulato
 from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 # integrator_velocity last: the simulator waits for it, so the others are matched first
 MSG_TYPES = {

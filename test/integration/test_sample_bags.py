@@ -12,7 +12,7 @@ from conftest import next_domain_id
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def load_script(monkeypatch):

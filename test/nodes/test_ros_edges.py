@@ -17,7 +17,7 @@ from gyrocompass_ros.bag import BagError, BagReader, BagWriter, recover_bag
 from gyrocompass_ros.core.params import METHODS, AlignmentParams, PlatformParams
 from gyrocompass_ros.core.schema import ParameterError
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 NODES = ('platform_simulator', 'alignment', 'recorder', 'player')
 QUICK_S = 30          # a refusal is immediate; this only bounds a hang
 

@@ -10,7 +10,7 @@ import yaml
 from gyrocompass_ros.core.params import PlatformParams
 from gyrocompass_ros.core.schema import load_yaml
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 EKF = REPO / 'config' / 'ekf_heading.yaml'
 NODE = 'ekf_filter_node'       # ekf_node's node name (robot_localization src/ekf_node.cpp)
 STATE = ('x', 'y', 'z', 'roll', 'pitch', 'yaw', 'vx', 'vy', 'vz', 'vroll', 'vpitch', 'vyaw',

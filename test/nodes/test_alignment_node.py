@@ -39,7 +39,7 @@ from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_msg  # noqa: 
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
 
 pytestmark = pytest.mark.ros
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 H = 0.5                                    # the paper's step [s]
 
 

@@ -118,7 +118,7 @@ def test_params_files_list_every_parameter_each_node_reads(path):
     from gyrocompass_ros.core.schema import load_yaml
     from gyrocompass_ros.nodes.alignment import AlignmentNodeParams
     from gyrocompass_ros.nodes.platform_simulator import SimulatorNodeParams
-    full = Path(__file__).resolve().parents[1] / path
+    full = Path(__file__).resolve().parents[2] / path
     for node, schemas in (('platform_simulator', (PlatformParams, SimulatorNodeParams)),
                           ('alignment', (AlignmentParams, AlignmentNodeParams))):
         values = load_yaml(full, node)

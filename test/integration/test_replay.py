@@ -38,7 +38,7 @@ from gyrocompass_ros.nodes.qos import heading_qos  # noqa: E402
 from gyrocompass_ros.nodes.player import Player  # noqa: E402
 
 pytestmark = pytest.mark.ros
-BAGS = Path(__file__).resolve().parents[1] / 'bags'
+BAGS = Path(__file__).resolve().parents[2] / 'bags'
 REPLAYED = ('/clock', '/platform/tilt', '/platform/integrator_velocity', '/platform/gimbal')
 RATE = 100.0               # the bags span the simulated time (recorded on sim time): 100x
 TOLERANCE_RAD = 1e-9

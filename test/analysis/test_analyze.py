@@ -28,7 +28,7 @@ from gyrocompass_ros.core.procedure import run_alignment
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.units import DEG
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 BAGS = REPO / 'bags'
 P = AlignmentParams()
 STORE = get_typestore(Stores.ROS2_JAZZY)
