@@ -27,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from gyrocompass_ros.analysis import stats  # noqa: E402
 from gyrocompass_ros.analysis.accuracy import run_study  # noqa: E402
 from gyrocompass_ros.core import limit  # noqa: E402
-from gyrocompass_ros.core.params import DEG, AlignmentParams, PlatformParams  # noqa: E402
+from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
+from gyrocompass_ros.core.units import DEG  # noqa: E402
 
 TIMES = (120.0, 300.0, 900.0)
 P95 = 1.96
@@ -63,21 +64,24 @@ def main(argv=None) -> int:
     ap.add_argument('-n', '--runs', type=int, default=1000)
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--out', default='docs/accuracy')
-    ap.add_argument('--no-indexing-table', action='store_true', help='skip the runs against the indexing error')
+    ap.add_argument('--no-indexing-table', action='store_true',
+                    help='skip the runs against the indexing error')
     args = ap.parse_args(argv)
     base = AlignmentParams()
     methods = methods_for(base)
     t0 = time.perf_counter()
     res = run_study(PlatformParams(), {k: v[:2] for k, v in methods.items()}, n=args.runs, seed=args.seed,
                     duration_s=900.0, every=10)
-    print(f'{args.runs} runs per method (random heading, noise, indexing error, swing phase; seed {args.seed}), '
+    print(f'{args.runs} runs per method (random heading, noise, indexing error, swing phase; '
+          f'seed {args.seed}), '
           f'{time.perf_counter() - t0:.1f} s')
     limits = {label: limit_of(*v) for label, v in methods.items()}
     known = {label: limit_of(*v, known_motion=True) for label, v in methods.items()}
     lo, hi = stats.nees_bounds(args.runs)
     print(f"\n{'method':22s} {'t [s]':>6s} {'p95 [deg]':>10s} {'RMS [deg]':>10s} {'NEES':>6s} "
-          f"{'limit sigma':>12s} {'p95/1.96sig':>12s} {'RMS/sig':>8s} {'known-motion sig':>17s} {'RMS/sig':>8s}")
-    print(f'  (limit: the scenario\'s for the schedule, azimuth drift unknown as the Kalman filters model it; '
+          f"{'limit sigma':>12s} {'p95/1.96sig':>12s} {'RMS/sig':>8s} {'known-motion sig':>17s} "
+          f"{'RMS/sig':>8s}")
+    print(f"  (limit: the scenario's for the schedule, azimuth drift unknown as the Kalman filters model it; "
           f'known motion: a bound below every method; NEES bounds [{lo:.2f}, {hi:.2f}])')
     for label, st in res.items():
         tl, sl = limits[label]
@@ -99,13 +103,14 @@ def main(argv=None) -> int:
 
 def indexing_table(n: int, seed: int) -> None:
     """The Kalman schedules' 15-min p95 / RMS against the indexing error, beside their limits."""
-    print('\n15 min vs the indexing error (runs as above; limit: the scenario\'s)')
+    print("\n15 min vs the indexing error (runs as above; limit: the scenario's)")
     print(f"{'indexing error':>15s} {'method':>20s} {'p95 [deg]':>10s} {'RMS [deg]':>10s} {'NEES':>6s} "
           f"{'limit sigma':>12s} {'RMS/sig':>8s}")
     for arcmin in (1.0, 3.5, 10.0):
         err = {'indexing_error_arcmin': arcmin}
         base = AlignmentParams(**err)
-        chosen = {k: v for k, v in methods_for(base).items() if k in ('kalman_two_position', 'multi-position')}
+        kalman = ('kalman_two_position', 'multi-position')
+        chosen = {k: v for k, v in methods_for(base).items() if k in kalman}
         res = run_study(PlatformParams(**err), {k: v[:2] for k, v in chosen.items()}, n=n, seed=seed,
                         duration_s=900.0, every=60)
         for label, (ap, method, overrides) in chosen.items():
@@ -139,8 +144,8 @@ def plot(res, limits, path: Path) -> Path:
     ax.set_xlim(0, 900)
     ax.set_xlabel('time [s]')
     ax.set_ylabel('|heading error| [deg]')
-    ax.set_title(f'Heading error over {res[next(iter(res))].error.shape[1]} random headings and swing phases, '
-                 'paper case')
+    runs = res[next(iter(res))].error.shape[1]
+    ax.set_title(f'Heading error over {runs} random headings and swing phases, paper case')
     ax.grid(True, which='both', alpha=0.3)
     ax.legend(fontsize=7, loc='upper center', ncol=2)
     fig.tight_layout()

@@ -35,8 +35,10 @@ import numpy as np
 
 from ..bag import BagError
 from ..core.estimators import make_estimator
-from ..core.params import DEG, KALMAN_VARIANTS, METHODS, AlignmentParams, load_yaml, subset
+from ..core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
 from ..core.procedure import Trace
+from ..core.schema import load_yaml
+from ..core.units import DEG
 from .bag_replay import STEP_TOLERANCE, BagStreams, Schedule, bag_schedule, live_trace, \
     read_streams, run_over_samples, turns
 
@@ -302,7 +304,7 @@ def parse_args(argv):
     ap.add_argument('--method', nargs='+', choices=('all', *METHODS), default=['all'],
                     help='estimators to run (default: all)')
     ap.add_argument('--kalman-variant', choices=KALMAN_VARIANTS,
-                    help='model of the one-position kalman method (default: the params file\'s, '
+                    help="model of the one-position kalman method (default: the params file's, "
                     'else consistent)')
     ap.add_argument('--params-file', help='ROS params YAML with the alignment parameters '
                     '(default: the schema defaults, the paper case of config/paper.yaml)')
@@ -321,7 +323,7 @@ def load_params(args) -> AlignmentParams:
     values = load_yaml(args.params_file, 'alignment') if args.params_file else {}
     if args.kalman_variant:
         values = {**values, 'kalman_variant': args.kalman_variant}
-    return subset(AlignmentParams, values)
+    return AlignmentParams.from_mapping(values, unknown='ignore')
 
 
 def one_line(exc: Exception) -> str:

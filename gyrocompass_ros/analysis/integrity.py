@@ -20,10 +20,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..core.estimators import make_estimator, wrap_pi
-from ..core.params import DEG, AlignmentParams, PlatformParams
+from ..contract import PLATFORM_FRAME, VEHICLE_FRAME
+from ..core.angles import wrap_pi
+from ..core.estimators import make_estimator
+from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel
-from ..core.readings import GIMBAL, PLATFORM_FRAME, TILT, VELOCITY, InputGate
+from ..core.readings import GIMBAL, TILT, VELOCITY, InputGate
+from ..core.units import DEG
 from . import stats
 from .montecarlo import scenario
 
@@ -62,7 +65,8 @@ CASES = [
     Case('drift 30 deg/h', {'drift_x_deg_h': 30.0, 'drift_y_deg_h': -30.0}, {'drift_prior_deg_h': 30.0}),
     Case('drift 0', {'drift_x_deg_h': 0.0, 'drift_y_deg_h': 0.0}),
     Case('random drift 0.05 deg/h', {'random_drift_sigma_deg_h': 0.05}),
-    Case('random drift 0.05 deg/h, mu 1e-3', {'random_drift_sigma_deg_h': 0.05, 'random_drift_mu_per_s': 1e-3}),
+    Case('random drift 0.05 deg/h, mu 1e-3',
+         {'random_drift_sigma_deg_h': 0.05, 'random_drift_mu_per_s': 1e-3}),
     Case('tilt noise 10x', {'tilt_noise_rad': 1e-5}),
     Case('tilt noise 10x, alignment says 1e-6', {'tilt_noise_rad': 1e-5}, {'tilt_sigma_rad': 1e-6}),
     Case('velocity noise 10x', {'velocity_noise_m_s': 1.0}),
@@ -136,7 +140,7 @@ def _messages(s, k: int, fault: str, rng):
     if fault == 'duplicate' and k % 50 == 10:
         msgs.insert(1, (TILT, stamp, PLATFORM_FRAME, s.tilt + 1e-4))
     if fault == 'frame' and k % 20 == 5:
-        msgs[1] = (VELOCITY, stamp, 'base_link', s.velocity + 10.0)
+        msgs[1] = (VELOCITY, stamp, VEHICLE_FRAME, s.velocity + 10.0)
     return msgs
 
 
@@ -186,12 +190,14 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
         if est.restarts != restarts:
             aligned_once[:] = est.azimuth_sigma < ap.aligned_sigma_deg * DEG
             restarts = est.restarts
-        published = np.where(aligned_once, est.azimuth_sigma, np.maximum(est.azimuth_sigma, UNALIGNED_DEG * DEG))
+        published = np.where(aligned_once, est.azimuth_sigma,
+                             np.maximum(est.azimuth_sigma, UNALIGNED_DEG * DEG))
         if aligned_once.all() and first_all is None:
             first_all = s.t
         t_s.append(s.t)
         # a node publishes only for the samples it is fed
-        err.append(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading) if fed else np.full(n_runs, np.nan))
+        err.append(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading) if fed
+                   else np.full(n_runs, np.nan))
         sig.append(published)
         if k < n - 1:
             model.step()

@@ -14,7 +14,9 @@ import sys
 
 
 from ..core import limit
-from ..core.params import DEG, AlignmentParams, ParameterError, load_yaml, subset
+from ..core.params import AlignmentParams
+from ..core.schema import ParameterError, load_yaml
+from ..core.units import DEG
 
 P95 = 1.96          # p95 of |error| for a Gaussian error of sigma 1
 GRADE = {            # CLI option -> AlignmentParams field (the sensor grade)
@@ -33,11 +35,13 @@ def add_grade_options(ap: argparse.ArgumentParser) -> None:
                         help=f'overrides {GRADE[opt]}')
     ap.add_argument('--no-accel-bias', action='store_true', help='accelerometer biases known (not states)')
     ap.add_argument('--cumulative', action='store_true',
-                    help='servo errors add up from turn to turn (default: each position at nominal + its own)')
+                    help='servo errors add up from turn to turn '
+                    '(default: each position at nominal + its own)')
     ap.add_argument('--motion-known', action='store_true',
-                    help='the simulator\'s bound below every method: the platform azimuth motion known and the '
-                    'start position exact (default: the Kalman filters\' model, the azimuth drift unknown '
-                    'within azimuth_drift_deg_h and the start position\'s error as unknown as any other)')
+                    help="the simulator's bound below every method: the platform azimuth motion known "
+                    "and the start position exact (default: the Kalman filters' model, the azimuth "
+                    "drift unknown within azimuth_drift_deg_h and the start position's error as unknown "
+                    'as any other)')
     ap.add_argument('--initial-tilt-deg', type=float, default=0.0,
                     help='initial platform tilt (both axes) the levelling starts from; a turn made while '
                     'it tilts reveals more (sigma then depends on the heading: the RMS over 12 is shown; '
@@ -54,7 +58,7 @@ def limit_options(args) -> dict:
 
 def params_from(args) -> AlignmentParams:
     values = load_yaml(args.params_file) if args.params_file else {}
-    p = subset(AlignmentParams, values)
+    p = AlignmentParams.from_mapping(values, unknown='ignore')
     changes = {field: getattr(args, opt) for opt, field in GRADE.items() if getattr(args, opt) is not None}
     return p.replace(**changes)
 
@@ -66,7 +70,7 @@ def parse_turns(text: str) -> list[float]:
 def table(p: AlignmentParams, schedules, times, **kw) -> str:
     head = f"{'turns [s]':28s}" + ''.join(f'{t:>9g}s' for t in times)
     drift = ('known motion, exact start' if not kw.get('azimuth_drift') else
-             f'azimuth drift {p.azimuth_drift_deg_h:g} deg/h and the start position\'s error unknown')
+             f"azimuth drift {p.azimuth_drift_deg_h:g} deg/h and the start position's error unknown")
     lines = [f'heading sigma [deg] of the optimal linear filter (p95 ~ {P95} sigma); '
              f"latitude {p.latitude_deg:g} deg, random drift {p.random_drift_sigma_deg_h:g} deg/h, "
              f"indexing error {p.indexing_error_arcmin:g}', {drift}", head]

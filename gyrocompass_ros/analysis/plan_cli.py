@@ -30,7 +30,8 @@ import sys
 import numpy as np
 
 from ..core import limit
-from ..core.params import DEG, ParameterError
+from ..core.schema import ParameterError
+from ..core.units import DEG
 from .limit_cli import P95, add_grade_options, limit_options, params_from
 
 
@@ -123,7 +124,8 @@ def search(p, target_rad, max_turns=4, grid_s=20.0, horizon_s=900.0, earliest_s=
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='plan', description=__doc__.splitlines()[0])
-    ap.add_argument('--accuracy-deg', type=float, required=True, help='requested p95 of |heading error| [deg]')
+    ap.add_argument('--accuracy-deg', type=float, required=True,
+                    help='requested p95 of |heading error| [deg]')
     ap.add_argument('--max-turns', type=int, default=4)
     ap.add_argument('--grid-s', type=float, default=20.0, help='turn-time grid of the search [s]')
     ap.add_argument('--horizon-s', type=float, default=900.0, help='longest alignment considered [s]')
@@ -141,11 +143,13 @@ def main(argv=None) -> int:
         kw = limit_options(args)
         target = args.accuracy_deg * DEG
         drift = ('the motion known, an exact start' if args.motion_known else
-                 f'the azimuth drift unknown within {p.azimuth_drift_deg_h:g} deg/h, the start position\'s error too')
-        print(f"plan: p95 <= {args.accuracy_deg:g} deg for {args.hold_s:g} s within {args.horizon_s:g} s; latitude {p.latitude_deg:g} deg, "
-              f"random drift {p.random_drift_sigma_deg_h:g} deg/h (mu {p.random_drift_mu_per_s:g} 1/s), reading "
-              f"noise {p.tilt_sigma:g} rad / {p.velocity_sigma:g} m/s, indexing error {p.indexing_error_arcmin:g}', "
-              f"{drift} (expected p95 = {P95} sigma of the optimal linear filter)", flush=True)
+                 f"the azimuth drift unknown within {p.azimuth_drift_deg_h:g} deg/h, "
+                 "the start position's error too")
+        print(f'plan: p95 <= {args.accuracy_deg:g} deg for {args.hold_s:g} s within {args.horizon_s:g} s; '
+              f'latitude {p.latitude_deg:g} deg, random drift {p.random_drift_sigma_deg_h:g} deg/h '
+              f'(mu {p.random_drift_mu_per_s:g} 1/s), reading noise {p.tilt_sigma:g} rad / '
+              f"{p.velocity_sigma:g} m/s, indexing error {p.indexing_error_arcmin:g}', "
+              f'{drift} (expected p95 = {P95} sigma of the optimal linear filter)', flush=True)
 
         def report(turns, t, s_end, lost):
             reach = f'reached at {t:.1f} s' if np.isfinite(t) else \

@@ -40,8 +40,9 @@ import numpy as np
 
 from . import kalman_batch as kb
 from . import kalman_model as km
-from .params import ARCMIN, DEG, EARTH_RATE, AlignmentParams
+from .params import AlignmentParams, PlatformParams
 from .platform import turn_steps
+from .units import ARCMIN, DEG, EARTH_RATE
 
 
 def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R: np.ndarray,
@@ -278,10 +279,8 @@ def scenario_sigma(params: dict, turn_times_s: Sequence[float], duration_s: floa
 
     Returns ``t`` [s] and ``sigma`` [rad] as :func:`heading_sigma`.
     """
-    from .params import AlignmentParams, PlatformParams, subset
-
-    p = subset(AlignmentParams, params)
-    pp = subset(PlatformParams, params)
+    p = AlignmentParams.from_mapping(params, unknown='ignore')
+    pp = PlatformParams.from_mapping(params, unknown='ignore')
     tilt = (pp.initial_tilt_x_deg * DEG, pp.initial_tilt_y_deg * DEG)
     return sigma_over_headings(p, turn_times_s, duration_s, n_headings, azimuth_drift=True,
                                initial_tilt_rad=tilt, start_error=True, **kw)
@@ -319,9 +318,7 @@ def study_limit(params: dict, method: str, t_s: float) -> float | None:
     limit (:func:`scenario_sigma`) [deg] at ``t_s``, cached per grid point and method;
     None for the one-position methods.
     """
-    from .params import AlignmentParams, subset
-
-    turns = method_turns(subset(AlignmentParams, params), method)
+    turns = method_turns(AlignmentParams.from_mapping(params, unknown='ignore'), method)
     if turns is None:
         return None
     key = (tuple(sorted(params.items())), method)
