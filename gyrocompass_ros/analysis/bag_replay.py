@@ -29,8 +29,8 @@ from ..contract import (DRIFT_TOPIC, GIMBAL_TOPIC, HEADING_TOPIC, TILT_TOPIC, TR
 from ..core.angles import wrap_pi
 from ..core.estimators import Estimator, is_turning
 from ..core.params import AlignmentParams
-from ..core.procedure import Trace
-from ..core.readings import InputGate
+from ..core.procedure import Trace, drive
+from ..core.readings import InputGate, Readings
 from ..core.rep103 import quaternion_to_heading
 from ..core.schema import ParameterError
 from ..core.units import DEG
@@ -404,27 +404,14 @@ def run_over_samples(estimator: Estimator, streams: BagStreams, samples: int | N
     """
     s = streams if samples is None else streams.head(samples)
     n = len(s)
-    t = s.t
-    heading, sigma = np.full((n, 1), np.nan), np.full((n, 1), np.nan)
-    drift, drift_sigma = np.full((n, 1, 2), np.nan), np.full((n, 1, 2), np.nan)
-    phase, wanted = [], None
-    for i in range(n):
-        gimbal = s.gimbal_angle[i:i + 1]
-        estimator.update(t[i], s.tilt[i:i + 1], s.velocity[i:i + 1], gimbal, s.gimbal_rate[i:i + 1])
-        if estimator.wants_index() and wanted is None:
-            wanted = estimator.elapsed
-        heading[i] = estimator.heading(gimbal)
-        sigma[i] = estimator.azimuth_sigma
-        drift[i] = estimator.drift
-        drift_sigma[i] = estimator.drift_sigma
-        phase.append(estimator.phase)
-        if progress is not None:
-            progress(i + 1, n)
+    readings = (Readings(t=s.t[i], tilt=s.tilt[i:i + 1], velocity=s.velocity[i:i + 1],
+                         gimbal_angle=s.gimbal_angle[i:i + 1], gimbal_rate=s.gimbal_rate[i:i + 1])
+                for i in range(n))
+    fed = drive([estimator], readings, progress=progress, total=n)
     truth = s.truth_heading if s.truth_heading is not None else np.full(n, np.nan)
-    return Trace(name=estimator.name, t=s.elapsed, heading=heading, sigma=sigma,
-                 error=wrap_pi(heading - truth[:, None]), drift=drift, drift_sigma=drift_sigma,
-                 time_aligned=estimator.time_aligned,
-                 extra={'phase': phase, 'time_index_wanted': wanted})
+    trace = fed.trace(0, estimator, s.elapsed, truth[:, None])
+    trace.extra = {'phase': [r[4] for r in fed.outputs[0]], 'time_index_wanted': fed.wanted_s[0]}
+    return trace
 
 
 def live_trace(streams: BagStreams, p: AlignmentParams) -> Trace | None:

@@ -1,9 +1,11 @@
-"""Drive estimators over the platform model, batched: the offline alignment loop.
+"""Drive estimators over samples, batched: the one offline alignment loop.
 
-The same loop the alignment node runs over ROS topics, here over
-:class:`~gyrocompass_ros.core.platform.PlatformModel` directly: sample, feed every
-estimator, command the turn when the estimator's schedule wants it, step.  Used by the
-tests, the Monte Carlo study and the benchmarks.
+:func:`drive` is the loop the alignment node runs over ROS topics (feed every estimator,
+ask the schedules, command the turn), here over any source of samples: the
+:class:`~gyrocompass_ros.core.platform.PlatformModel` (:func:`run_alignment`: the tests,
+the Monte Carlo study, the benchmarks) or a bag's recorded readings
+(``analysis.bag_replay.run_over_samples``).  The node feeds the same estimators one
+sample at a time from its input gate.
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import numpy as np
 
 from .angles import wrap_pi
 from .estimators import Estimator
-from .platform import PlatformModel, Sample
+from .platform import PlatformModel
 
 
 @dataclass
@@ -49,9 +51,71 @@ class TruthTrace:
     gimbal_angle: np.ndarray      # (T, B) reading
 
 
-def feed(estimator: Estimator, s: Sample) -> None:
-    """Give one model sample to an estimator (readings only, never the truth)."""
+def feed(estimator: Estimator, s) -> None:
+    """Give one sample's readings to an estimator (a model
+    :class:`~gyrocompass_ros.core.platform.Sample` carries truth too, which never reaches it)."""
     estimator.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+
+
+@dataclass
+class Fed:
+    """What :func:`drive` recorded: the samples and, per estimator, its output at each."""
+    samples: list                 # the recorded samples, as the source gave them
+    outputs: list                 # per estimator: [(heading, sigma, drift, drift_sigma, phase), ...]
+    wanted_s: list                # per estimator: elapsed time its schedule first wanted a turn, or None
+
+    def trace(self, j: int, est: Estimator, t, truth_heading) -> Trace:
+        """Estimator ``j``'s :class:`Trace` at times ``t`` against ``truth_heading`` ``(T, B)``."""
+        rows = self.outputs[j]
+        heading = np.array([r[0] for r in rows])
+        return Trace(name=est.name, t=t, heading=heading, sigma=np.array([r[1] for r in rows]),
+                     error=wrap_pi(heading - truth_heading), drift=np.array([r[2] for r in rows]),
+                     drift_sigma=np.array([r[3] for r in rows]), time_aligned=est.time_aligned)
+
+
+def drive(estimators, samples, turn=None, record_every: int = 1, progress=None,
+          total: int | None = None) -> Fed:
+    """The one offline feed loop: every sample to every estimator, as the alignment node does.
+
+    Each sample of ``samples`` (in order; anything with ``t``, ``tilt``, ``velocity``,
+    ``gimbal_angle``, ``gimbal_rate``: a model :class:`Sample`, a bag's readings) goes to
+    every estimator; then each schedule is asked whether it wants a turn, and if one does
+    ``turn()`` is called (the model turns before its next step; without ``turn`` nothing
+    can, and the estimators follow the recorded gimbal); every ``record_every``-th sample
+    what a consumer would read of each estimator is kept.  ``samples`` may be a generator
+    that steps a model after each sample it yields: the turn command comes first.
+
+    Returns
+    -------
+    Fed
+    """
+    fed = Fed([], [[] for _ in estimators], [None] * len(estimators))
+    for k, s in enumerate(samples):
+        for est in estimators:
+            feed(est, s)
+        wants = [est.wants_index() for est in estimators]      # every schedule is asked
+        for j, w in enumerate(wants):
+            if w and fed.wanted_s[j] is None:
+                fed.wanted_s[j] = estimators[j].elapsed
+        if turn is not None and any(wants):
+            turn()
+        if k % record_every == 0:
+            fed.samples.append(s)
+            for j, est in enumerate(estimators):
+                fed.outputs[j].append((est.heading(s.gimbal_angle), est.azimuth_sigma.copy(),
+                                       est.drift.copy(), est.drift_sigma.copy(), est.phase))
+        if progress is not None:
+            progress(k + 1, total)
+    return fed
+
+
+def model_samples(model: PlatformModel, n: int):
+    """``n`` samples of ``model``, stepping it after each one but the last (after the caller's
+    turn command, which comes while the generator waits)."""
+    for k in range(n):
+        yield model.sample()
+        if k < n - 1:
+            model.step()
 
 
 def run_alignment(model: PlatformModel, estimator, duration_s: float,
@@ -65,22 +129,8 @@ def run_alignment(model: PlatformModel, estimator, duration_s: float,
     """
     estimators = list(estimator) if isinstance(estimator, (list, tuple)) else [estimator]
     n = int(round(duration_s / model.h)) + 1
-    rows = []
-    samples = []
-    for k in range(n):
-        s = model.sample()
-        for est in estimators:
-            feed(est, s)
-        if any([est.wants_index() for est in estimators]):  # noqa: C419  (ask every estimator)
-            model.command_index()
-        if k % record_every == 0:
-            samples.append(s)
-            rows.append([(est.heading(s.gimbal_angle), est.azimuth_sigma.copy(), est.drift.copy(),
-                          est.drift_sigma.copy()) for est in estimators])
-        if progress is not None:
-            progress(k + 1, n)
-        if k < n - 1:
-            model.step()
+    fed = drive(estimators, model_samples(model, n), model.command_index, record_every, progress, n)
+    samples = fed.samples
     t = np.array([s.t for s in samples])
     truth = TruthTrace(
         t=t,
@@ -90,15 +140,5 @@ def run_alignment(model: PlatformModel, estimator, duration_s: float,
         velocity=np.array([s.true_velocity for s in samples]),
         gimbal_angle=np.array([s.gimbal_angle for s in samples]),
     )
-    traces = []
-    for j, est in enumerate(estimators):
-        heading = np.array([r[j][0] for r in rows])
-        traces.append(Trace(
-            name=est.name, t=t, heading=heading,
-            sigma=np.array([r[j][1] for r in rows]),
-            error=wrap_pi(heading - truth.vehicle_heading),
-            drift=np.array([r[j][2] for r in rows]),
-            drift_sigma=np.array([r[j][3] for r in rows]),
-            time_aligned=est.time_aligned,
-        ))
+    traces = [fed.trace(j, est, t, truth.vehicle_heading) for j, est in enumerate(estimators)]
     return (traces if isinstance(estimator, (list, tuple)) else traces[0]), truth
