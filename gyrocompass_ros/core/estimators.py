@@ -766,6 +766,9 @@ class KalmanEstimator(Estimator):
             return
         if step.started:
             self._begin_turn()
+        # the interval as the transition has it (whole microseconds), so that stamps in whole
+        # ns and model times in float seconds, a rounding apart, propagate alike
+        dt = round(dt * 1e6) * 1e-6
         x = self.x
         # the azimuth motion over the interval besides the nominal turn (which is in F):
         # the loop's (trapezoid of its rate at the two readings, from the gimbal), less
