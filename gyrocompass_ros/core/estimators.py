@@ -706,15 +706,14 @@ class KalmanEstimator(Estimator):
         # an outlier is a sample or two; a run of rejections is the model losing its way,
         # which the monitor must see (and the gate must not make worse)
         force = self._rejected_in_row >= self._MAX_REJECTED_IN_ROW
-        self.x, self.P, self.y, self.S, accepted = kb.update_gated(self.x, self.P, z, self._noise(tilt),
-                                                                   self.p.innovation_gate, force)
+        self.x, self.P, self.y, self.S, accepted, finite = kb.update_gated(
+            self.x, self.P, z, self._noise(tilt), self.p.innovation_gate, force, with_finite=True)
         rejected = ~accepted
         self._rejected_in_row = np.where(rejected, self._rejected_in_row + 1, 0)
         self.rejected['innovation'] += int(rejected.sum())
         self.nis = np.sum(np.minimum(self.y ** 2 / self.S, self.p.innovation_gate ** 2), axis=1)
         self._monitor(rejected.sum(axis=1))
-        lost = ~(np.all(np.isfinite(self.x), axis=1)
-                 & np.all(np.isfinite(np.broadcast_to(self.P, (self.B, self.n, self.n))), axis=(1, 2)))
+        lost = ~finite
         if lost.any():
             self._restart('the estimate is not finite', lost, sample)
             if self.t0 is None or self.x is None:
@@ -769,7 +768,6 @@ class KalmanEstimator(Estimator):
         # the interval as the transition has it (whole microseconds), so that stamps in whole
         # ns and model times in float seconds, a rounding apart, propagate alike
         dt = round(dt * 1e6) * 1e-6
-        x = self.x
         # the azimuth motion over the interval besides the nominal turn (which is in F):
         # the loop's (trapezoid of its rate at the two readings, from the gimbal), less
         # the azimuth drift (a state) and the tilt's coupling into the azimuth channel,
@@ -782,9 +780,36 @@ class KalmanEstimator(Estimator):
             self._w_bound = np.maximum(np.maximum(np.abs(w0), np.abs(w1)), self._w_bound * np.exp(-dt / 60.0))
         else:
             w0 = w1 = wm = np.zeros(self.B)
+        # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
+        # second difference), the reading noise through 1/tau, and over a gap the motion
+        # between the readings (up to the recent bound of the rate)
+        h = self.p.step_s
+        loop2, gap = 0.0, 0.0
+        if self.follow_loop:
+            tau = self.p.azimuth_stabilisation_tau_s
+            loop2 = (self.p.gimbal_noise_arcmin * ARCMIN / tau * dt) ** 2 / 2
+            gap = max(dt - 1.5 * h, 0.0)
+        # one compiled loop over the runs (km.two_position_predict); the numpy path is its
+        # reference (equal to rounding)
+        out = km.two_position_predict(self.x, self.P, F, Q, dt, step.fraction, self.p.k_n_m_s, w0, w1, wm,
+                                      self._w_bound, dt ** 3 / (12 * h ** 2), loop2, gap)
+        if out is None:
+            out = self._predict_turn_numpy(dt, step.fraction, F, Q, w0, w1, wm, loop2, gap)
+        self.x, self.P = out
+        if step.ended:
+            self._end_turn()
+        if self.phase == 'turning' and not self.turning:
+            self.phase = 'position2'
+
+    def _predict_turn_numpy(self, dt, fraction, F, Q, w0, w1, wm, loop2, gap):
+        """The two-position predict in numpy over the run axis; returns ``x, P``.
+
+        The reference of ``km.two_position_predict`` (which documents the model).
+        """
+        x = self.x
         coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
         w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
-        angle = w * dt + (x[:, km.I_DELTA] - x[:, km.I_DELTA_OLD]) * step.fraction
+        angle = w * dt + (x[:, km.I_DELTA] - x[:, km.I_DELTA_OLD]) * fraction
         # The motion turns the tilt (stepping V through k_n) and the Earth rate alike,
         # exactly (the rotation, not its first order): the platform's azimuth is
         # integrated, so an error of the drift estimate walks the heading, and P says so
@@ -803,25 +828,16 @@ class KalmanEstimator(Estimator):
         for j, dc in ((5, x[:, 0] - x[:, 10]), (4, -(x[:, 1] - x[:, 11])), (0, x[:, 5]),
                       (10, -x[:, 5]), (1, -x[:, 4]), (11, x[:, 4])):
             cols[j] = cols.get(j, 0.0) - dt * dc[:, None] * DFx
-        if step.fraction:
-            cols[km.I_DELTA] = step.fraction * DFx
-            cols[km.I_DELTA_OLD] = -step.fraction * DFx
-        # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
-        # second difference), the reading noise through 1/tau, and over a gap the motion
-        # between the readings (up to the recent bound of the rate)
+        if fraction:
+            cols[km.I_DELTA] = fraction * DFx
+            cols[km.I_DELTA_OLD] = -fraction * DFx
         h = self.p.step_s
         doubt2 = (np.abs(w1 - 2 * w0 + wm) * dt ** 3 / (12 * h ** 2)) ** 2
         if self.follow_loop:
-            tau = self.p.azimuth_stabilisation_tau_s
-            doubt2 = doubt2 + (self.p.gimbal_noise_arcmin * ARCMIN / tau * dt) ** 2 / 2
-            gap = max(dt - 1.5 * h, 0.0)
+            doubt2 = doubt2 + loop2
             doubt2 = doubt2 + (self._w_bound * gap) ** 2 / 3
         Q = Q + doubt2[:, None, None] * DFx[:, :, None] * DFx[:, None, :]
-        self.x, self.P = kb.predict_each(x, self.P, TFT, cols, Q)
-        if step.ended:
-            self._end_turn()
-        if self.phase == 'turning' and not self.turning:
-            self.phase = 'position2'
+        return kb.predict_each(x, self.P, TFT, cols, Q)
 
     def _begin_turn(self) -> None:
         """A turn begins: the sensor error of the position left moves to its own state.

@@ -13,10 +13,120 @@ import numpy as np
 
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
-    """``x = F x``, ``P = F P F^T + Q`` with ``F`` shared by the runs."""
+    """``x = F x``, ``P = F P F^T + Q`` with ``F`` shared by the runs.
+
+    With numba and a covariance per run, one compiled loop over the runs that uses the
+    structure of the model's ``F`` (:func:`active_rows`: only its first rows mix the
+    states, the others are diagonal), about a quarter of the products of the dense
+    ``F P F^T``; equal to :func:`_predict_numpy` to rounding (the dense products sum in
+    another order), and the predicted ``P`` is exactly symmetric.  Returns ``x, P``.
+    """
+    B = P.shape[0]
+    na = active_rows(F)
+    if _predict_kernel is None or B != x.shape[0] or na < 0 or not _kernel_arrays(x, P):
+        return _predict_numpy(x, P, F, Q)
+    x_out, P_out = np.empty_like(x), np.empty_like(P)
+    _predict_kernel(x, P, np.ascontiguousarray(F), na, np.ascontiguousarray(Q, dtype=float), x_out, P_out)
+    return x_out, P_out
+
+
+def _predict_numpy(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
+    """:func:`predict` in numpy: two products for all runs (the reference of the compiled one)."""
     B, n, _ = P.shape
     PF = (P.reshape(B * n, n) @ F.T).reshape(B, n, n)          # P F^T: one product for all runs
     return x @ F.T, F @ PF + Q
+
+
+def active_rows(F: np.ndarray) -> int:
+    """``na`` such that the rows of ``F`` from ``na`` on are diagonal (-1: ``F`` is not square).
+
+    The models of ``core.kalman_model`` put the states that the dynamics mix first (tilt,
+    velocity, Earth rate); the drifts, biases and sensor errors are constant or decay on
+    their own, so ``F`` is diagonal below its first 4 (at rest) or 6 (turning) rows.  The
+    compiled predictions multiply by the ``na`` dense rows only.
+    """
+    n = F.shape[0]
+    if F.ndim != 2 or F.shape[1] != n:
+        return -1
+    off = F - np.diag(np.diag(F))
+    mixing = np.flatnonzero(np.any(off != 0.0, axis=1))
+    return int(mixing[-1]) + 1 if mixing.size else 0
+
+
+def _kernel_arrays(*arrays) -> bool:
+    """The arrays a kernel takes as they are: float64 and C-contiguous."""
+    return all(a.dtype == np.float64 and a.flags.c_contiguous for a in arrays)
+
+
+def _cov_predict_rows_py(P, Fa, na, d, Q, qs, qv, W, out):
+    """``out = F P F^T + Q + qs qv qv^T`` for one run, ``F``'s rows ``< na`` being ``Fa``, the others ``diag(d)``.
+
+    Parameters
+    ----------
+    P : (n, n)
+        Symmetric.
+    Fa : (na, n) ; d : (n,)
+        The dense rows of ``F`` and its diagonal (used from ``na`` on).
+    Q : (n, n) ; qs : float ; qv : (na,)
+        Process noise, and a rank-one addition in the dense block (``qs = 0``: none).
+    W : (na, n)
+        Scratch.
+    out : (n, n)
+        Filled symmetric.
+
+    Notes
+    -----
+    In blocks of the dense rows ``a`` and the diagonal ones: ``F P F^T`` is ``Fa P Fa^T``
+    (a a), ``(Fa P) D`` (a d) and ``D P D``, so only ``W = Fa P`` costs ``na n^2``; it runs
+    as axpys over contiguous rows (which the compiler vectorises), each element summed
+    over ``k`` in ascending order as a dot product would.
+    """
+    n = P.shape[0]
+    for i in range(na):                      # W = Fa P
+        for j in range(n):
+            W[i, j] = 0.0
+        for k in range(n):
+            f = Fa[i, k]
+            for j in range(n):
+                W[i, j] += f * P[k, j]
+    for i in range(na):                      # the a-a block, W Fa^T, and a-d
+        qi = qs * qv[i]
+        for j in range(i + 1):
+            acc = 0.0
+            for k in range(n):
+                acc += W[i, k] * Fa[j, k]
+            v = acc + (Q[i, j] + qi * qv[j])
+            out[i, j] = v
+            out[j, i] = v
+        for j in range(na, n):
+            v = W[i, j] * d[j] + Q[i, j]
+            out[i, j] = v
+            out[j, i] = v
+    for i in range(na, n):
+        for j in range(na, i + 1):
+            v = d[i] * (0.5 * (P[i, j] + P[j, i])) * d[j] + Q[i, j]     # a non-finite P stays so
+            out[i, j] = v
+            out[j, i] = v
+
+
+def _predict_kernel_py(x, P, F, na, Q, x_out, P_out):
+    """:func:`predict` for ``x`` (B, n), ``P`` (B, n, n), shared ``F`` and ``Q`` (n, n), into the outputs."""
+    B, n = x.shape
+    W = np.empty((na, n))
+    qv = np.zeros(na)
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = F[i, i]
+    for b in range(B):
+        for i in range(n):
+            acc = 0.0
+            if i < na:
+                for k in range(n):
+                    acc += F[i, k] * x[b, k]
+            else:
+                acc = d[i] * x[b, i]
+            x_out[b, i] = acc
+        _cov_predict_rows(P[b], F, na, d, Q, 0.0, qv, W, P_out[b])
 
 
 def predict_each(x, P, Fb, cols, Q):
@@ -84,11 +194,61 @@ def _update_kernel_py(x, P, z, r):
                 P[p, l, j] = v
 
 
+def _update_gated_kernel_py(x, P, z, r, gate2, force, x_out, P_out, y, S, accepted, finite):
+    """:func:`update_gated` of ``x`` (B, n), ``P`` (B, n, n) into the outputs, run by run.
+
+    ``r`` (1 or B, m) are the variances, ``force`` (B, m) bool; ``finite`` (B,) says
+    whether the run's updated state and covariance are finite.  Per run, the arithmetic
+    of the numpy path in its order (equal bit for bit for finite inputs); a rejected
+    measurement leaves the run as it is (numpy adds ``0 * y``, which is the same unless
+    ``y`` is not finite).
+    """
+    B, n = x.shape
+    m = z.shape[1]
+    Pb = np.empty((n, n))
+    Pi = np.empty(n)
+    for b in range(B):
+        rb = 0 if r.shape[0] == 1 else b
+        for j in range(n):
+            x_out[b, j] = x[b, j]
+            for l in range(n):
+                Pb[j, l] = P[b, j, l]
+        for i in range(m):
+            s = Pb[i, i] + r[rb, i]
+            yi = z[b, i] - x_out[b, i]
+            ok = yi ** 2 <= gate2 * s or force[b, i]
+            y[b, i] = yi
+            S[b, i] = s
+            accepted[b, i] = ok
+            if not ok:
+                continue
+            for j in range(n):
+                Pi[j] = Pb[j, i]
+            for j in range(n):
+                k = Pi[j] / s
+                x_out[b, j] += k * yi
+                for l in range(n):
+                    Pb[j, l] -= k * Pi[l]
+        ok = True
+        for j in range(n):
+            ok = ok and np.isfinite(x_out[b, j])
+            for l in range(j + 1):
+                v = 0.5 * (Pb[j, l] + Pb[l, j])
+                P_out[b, j, l] = v
+                P_out[b, l, j] = v
+                ok = ok and np.isfinite(v)
+        finite[b] = ok
+
+
 try:
     from numba import njit as _njit
     _update_kernel = _njit(cache=True, nogil=True)(_update_kernel_py)
+    _cov_predict_rows = _njit(cache=True, nogil=True)(_cov_predict_rows_py)
+    _predict_kernel = _njit(cache=True, nogil=True)(_predict_kernel_py)
+    _update_gated_kernel = _njit(cache=True, nogil=True)(_update_gated_kernel_py)
 except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _update_kernel = None
+    _update_kernel = _predict_kernel = _update_gated_kernel = None
+    _cov_predict_rows = _cov_predict_rows_py
 
 
 def _update_direct_numpy(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
@@ -104,7 +264,7 @@ def _update_direct_numpy(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndar
 
 
 def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gate: float,
-                 force=None):
+                 force=None, with_finite: bool = False):
     """:func:`update_direct` with an innovation gate on every scalar measurement.
 
     Measurement ``i`` of run ``b`` is used only if its normalised innovation
@@ -116,6 +276,11 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
     (so a filter that has lost its way is not locked out by its own gate).  ``R`` holds
     the measurement variances (the diagonal of ``R``): ``(m,)``, or ``(B, m)`` per run.
 
+    With numba and a covariance per run this is one compiled loop over the runs
+    (:func:`_update_gated_kernel`, the numpy path's arithmetic run by run: equal bit for
+    bit); a shared covariance takes the numpy path (:func:`_update_gated_numpy`), which
+    splits it where the runs disagree.
+
     Returns
     -------
     x, P : ndarray
@@ -123,7 +288,32 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
     y, S : ndarray (B, m)
         Innovations and their variances (sequential, before each scalar update).
     accepted : ndarray (B, m) of bool
+    finite : ndarray (B,) of bool, with ``with_finite``
+        The run's updated ``x`` and ``P`` are finite.
     """
+    B, m = z.shape
+    n = P.shape[1]
+    Rv = np.atleast_2d(np.asarray(R, float))
+    if _update_gated_kernel is None or P.shape[0] != B or x.shape != (B, n):
+        out = _update_gated_numpy(x, P, z, R, gate, force)
+        if not with_finite:
+            return out
+        xo, Po = out[0], out[1]
+        finite = np.all(np.isfinite(xo), axis=1) & np.all(np.isfinite(np.broadcast_to(Po, (B, n, n))), axis=(1, 2))
+        return out + (finite,)
+    x = np.ascontiguousarray(x, dtype=float)
+    P = np.ascontiguousarray(P, dtype=float)
+    force = np.zeros((B, m), bool) if force is None else np.ascontiguousarray(force, dtype=bool)
+    x_out, P_out = np.empty_like(x), np.empty_like(P)
+    y, S = np.empty((B, m)), np.empty((B, m))
+    accepted, finite = np.empty((B, m), bool), np.empty(B, bool)
+    _update_gated_kernel(x, P, np.ascontiguousarray(z, dtype=float), np.ascontiguousarray(Rv), float(gate) ** 2,
+                         force, x_out, P_out, y, S, accepted, finite)
+    return (x_out, P_out, y, S, accepted) + ((finite,) if with_finite else ())
+
+
+def _update_gated_numpy(x, P, z, R, gate, force=None):
+    """:func:`update_gated` in numpy over the run axis (the reference of the compiled one)."""
     B, m = z.shape
     n = P.shape[1]
     x = x.copy()

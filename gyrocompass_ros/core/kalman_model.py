@@ -206,6 +206,184 @@ def rotations(angle: np.ndarray, k_n: float, n: int) -> tuple[np.ndarray, np.nda
     return out[0], out[1]
 
 
+N_TURN_ROWS = 6      # the states a platform turn mixes: tilt, velocity, Earth rate (the rows of T - I)
+
+
+def _rotation_rows_py(angle, k_n, E, dT):
+    """``T - I`` and ``dT`` of :func:`rotations` for one angle, their first :data:`N_TURN_ROWS` rows.
+
+    ``E``, ``dT`` are (6, n) with ``n >= N_BIAS_STATE``; the rows below are zero.  ``T -
+    I`` is non-zero in the tilt and velocity rows (0..3) at the columns of the tilt and
+    the biases (0, 1, 10, 11), and in the Earth-rate rows (4, 5) at their own columns.
+    """
+    c, s = np.cos(angle), np.sin(angle)
+    E[:, :] = 0.0
+    dT[:, :] = 0.0
+    E[4, 4], E[4, 5], E[5, 4], E[5, 5] = c - 1.0, -s, s, c - 1.0
+    dT[4, 4], dT[4, 5], dT[5, 4], dT[5, 5] = -s, -c, c, -s
+    # D: the change of the true tilt (rows 0, 1) in terms of x over the columns alpha_x,
+    # alpha_y, b_x, b_y: (Rot - I) on alpha, (I - Rot) on b; dD its derivative (dRot, -dRot).
+    # The velocity rows get -k_n D[1] and k_n D[0] (the levelling loop's positional path).
+    D0, D1 = (c - 1.0, -s, 1.0 - c, s), (s, c - 1.0, -s, 1.0 - c)
+    dD0, dD1 = (-s, -c, s, c), (c, -s, -c, s)
+    cols = (0, 1, 10, 11)
+    for q in range(4):
+        j = cols[q]
+        E[0, j] = D0[q]
+        E[1, j] = D1[q]
+        E[2, j] = -k_n * D1[q]
+        E[3, j] = k_n * D0[q]
+        dT[0, j] = dD0[q]
+        dT[1, j] = dD1[q]
+        dT[2, j] = -k_n * dD1[q]
+        dT[3, j] = k_n * dD0[q]
+
+
+def _two_position_predict_py(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3_over_12h2, loop2, gap,
+                             x_out, P_out):
+    """The two-position filter's predict, run by run (``KalmanEstimator._predict_turn_numpy``'s model).
+
+    Per run: the platform's azimuth motion over the interval ``angle = w dt + (delta -
+    delta_old) fraction`` with ``w = (w0 + w1) / 2 - e_z - coupling``; half of it before
+    and half after the dynamics, ``x' = T F T x`` with ``T = rotation(angle / 2)``; the
+    covariance through ``T F T`` plus the linearised dependence of the angle on the
+    states, ``DFx g^T`` (``DFx = d x' / d angle``), and process noise ``Q + doubt2 DFx
+    DFx^T``.  ``T - I`` and ``DFx`` live in the first :data:`N_TURN_ROWS` rows, and ``F`` is
+    diagonal below them, so ``T F T`` is built from 6-row products and the covariance
+    by :func:`kalman_batch._cov_predict_rows` (the dense ``F P F^T`` would be 4x the work).
+
+    Parameters
+    ----------
+    x : (B, n) ; P : (B, n, n), symmetric
+    F, Q : (n, n)
+        The interval's transition at the nominal turn rate and its process noise; rows of
+        ``F`` from ``N_TURN_ROWS`` on diagonal.
+    dt, fraction, k_n : float
+    w0, w1, wm : (B,)
+        Loop rate at the previous and the current reading and the one before [rad/s].
+    w_bound : (B,)
+        Recent bound of the loop rate [rad/s].
+    dt3_over_12h2, loop2, gap : float
+        ``dt^3 / (12 h^2)``, the reading noise's share of ``doubt2``, the gap [s].
+    x_out, P_out : (B, n), (B, n, n)
+        The predicted state and covariance (exactly symmetric).
+    """
+    B, n = x.shape
+    na = N_TURN_ROWS
+    E = np.empty((na, n))
+    dT = np.empty((na, n))
+    FT = np.empty((na, n))
+    Fa = np.empty((na, n))
+    W = np.empty((na, n))
+    u = np.empty(na)
+    v = np.empty(na)
+    Fv = np.empty(na)
+    DFx = np.empty(na)
+    g = np.zeros(n)
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = F[i, i]
+    tilt_cols = (0, 1, 10, 11)      # the columns of T - I in the tilt and velocity rows (0..3)
+    for b in range(B):
+        xb = x[b]
+        coupling = xb[5] * (xb[0] - xb[10]) - xb[4] * (xb[1] - xb[11])
+        w = (w0[b] + w1[b]) / 2 - xb[I_EZ] - coupling
+        angle = w * dt + (xb[I_DELTA] - xb[I_DELTA_OLD]) * fraction
+        _rotation_rows(angle / 2, k_n, E, dT)
+        # F T = F + F E, rows < na: E = T - I is (rows 0..3) x (tilt_cols) and (rows 4, 5) x
+        # (4, 5), and T's rows from na on are the identity's
+        for i in range(na):
+            for j in range(n):
+                FT[i, j] = F[i, j]
+            for j in tilt_cols:
+                acc = 0.0
+                for k in range(4):
+                    acc += F[i, k] * E[k, j]
+                FT[i, j] += acc
+            for j in (4, 5):
+                FT[i, j] += F[i, 4] * E[4, j] + F[i, 5] * E[5, j]
+        # M = T F T = F T + E F T, rows < na (into Fa): F T's rows 10, 11 are d e_10, d e_11
+        for i in range(na):
+            for j in range(n):
+                Fa[i, j] = FT[i, j]
+            ks = (0, 1) if i < 4 else (4, 5)
+            for k in ks:
+                e = E[i, k]
+                for j in range(n):
+                    Fa[i, j] += e * FT[k, j]
+            if i < 4:
+                Fa[i, 10] += E[i, 10] * d[10]
+                Fa[i, 11] += E[i, 11] * d[11]
+        # DFx = (dT (F T x) + T F (dT x)) / 2; dT is zero from row na on
+        for k in range(na):
+            acc = 0.0
+            for j in range(n):
+                acc += FT[k, j] * xb[j]
+            u[k] = acc
+        for i in range(na):
+            if i < 4:
+                v[i] = dT[i, 0] * xb[0] + dT[i, 1] * xb[1] + dT[i, 10] * xb[10] + dT[i, 11] * xb[11]
+            else:
+                v[i] = dT[i, 4] * xb[4] + dT[i, 5] * xb[5]
+        for i in range(na):
+            acc = 0.0
+            for k in range(na):
+                acc += F[i, k] * v[k]
+            Fv[i] = acc
+        for i in range(na):
+            if i < 4:
+                a1 = (dT[i, 0] * u[0] + dT[i, 1] * u[1]) + (dT[i, 10] * d[10] * xb[10] + dT[i, 11] * d[11] * xb[11])
+                a2 = Fv[i] + (E[i, 0] * Fv[0] + E[i, 1] * Fv[1])
+            else:
+                a1 = dT[i, 4] * u[4] + dT[i, 5] * u[5]
+                a2 = Fv[i] + (E[i, 4] * Fv[4] + E[i, 5] * Fv[5])
+            DFx[i] = 0.5 * (a1 + a2)
+        # x' = T F T x
+        for i in range(n):
+            acc = 0.0
+            if i < na:
+                for j in range(n):
+                    acc += Fa[i, j] * xb[j]
+            else:
+                acc = d[i] * xb[i]
+            x_out[b, i] = acc
+        # the angle's dependence on the states (linearised): e_z, the coupling's tilt,
+        # bias and Earth rate, and during a turn the two sensor errors
+        g[I_EZ] = -dt
+        g[5] = -(dt * (xb[0] - xb[10]))
+        g[4] = -(dt * -(xb[1] - xb[11]))
+        g[0] = -(dt * xb[5])
+        g[10] = -(dt * -xb[5])
+        g[1] = -(dt * -xb[4])
+        g[11] = -(dt * xb[4])
+        g[I_DELTA] = fraction
+        g[I_DELTA_OLD] = -fraction
+        for i in range(na):
+            for j in range(n):
+                Fa[i, j] += DFx[i] * g[j]
+        # the motion the trapezoid does not see: its error, the reading noise, a gap
+        doubt2 = (abs(w1[b] - 2 * w0[b] + wm[b]) * dt3_over_12h2) ** 2
+        doubt2 = doubt2 + loop2
+        doubt2 = doubt2 + (w_bound[b] * gap) ** 2 / 3
+        _cov_predict_rows(P[b], Fa, na, d, Q, doubt2, DFx, W, P_out[b])
+
+
+def two_position_predict(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3_over_12h2, loop2, gap):
+    """The two-position predict by :func:`_two_position_predict_py` compiled: new ``x, P``.
+
+    ``None`` where it does not apply (no numba, or an ``F`` that mixes states below the
+    turn's rows); the caller then takes the numpy path.
+    """
+    from . import kalman_batch as kb
+    if _two_position_kernel is None or kb.active_rows(F) > N_TURN_ROWS or x.shape[1] < N_TWO_POSITION:
+        return None
+    arrays = [np.ascontiguousarray(a, dtype=float) for a in (x, P, F, Q, w0, w1, wm, w_bound)]
+    x_out, P_out = np.empty_like(arrays[0]), np.empty_like(arrays[1])
+    _two_position_kernel(*arrays[:4], float(dt), float(fraction), float(k_n), *arrays[4:], float(dt3_over_12h2),
+                         float(loop2), float(gap), x_out, P_out)
+    return x_out, P_out
+
+
 def rotation_derivative(k_n: float, n: int) -> np.ndarray:
     """``d rotation(angle) / d angle`` at 0: the state change per radian of platform turn."""
     T = np.zeros((n, n))
@@ -272,6 +450,16 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
     if return_null_space:
         return rank, sv, Vt[rank:]
     return rank, sv
+
+
+try:
+    from numba import njit as _njit
+    from .kalman_batch import _cov_predict_rows
+    _rotation_rows = _njit(cache=True, nogil=True)(_rotation_rows_py)
+    _two_position_kernel = _njit(cache=True, nogil=True)(_two_position_predict_py)
+except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
+    _rotation_rows = _rotation_rows_py
+    _two_position_kernel = None
 
 
 class LinearWorld:
