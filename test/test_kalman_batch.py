@@ -60,12 +60,14 @@ def test_gated_update_is_the_direct_update_when_nothing_is_gated_and_skips_what_
 # The compiled paths (numba) against their numpy references.  The predictions sum their
 # products in another order (and keep P exactly symmetric), so they agree to rounding;
 # the gated update does the numpy arithmetic run by run and agrees bit for bit.
+import copy  # noqa: E402
 import dataclasses  # noqa: E402
 from collections import Counter  # noqa: E402
 
 import pytest  # noqa: E402
 
 from gyrocompass_ros.analysis.study import scenario  # noqa: E402
+from gyrocompass_ros.core import estimators as es  # noqa: E402
 from gyrocompass_ros.core.estimators import make_estimator  # noqa: E402
 from gyrocompass_ros.core.params import PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
@@ -73,7 +75,8 @@ from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
 compiled = pytest.mark.skipif(kb._predict_kernel is None, reason='numba absent')
 # the compiled paths of the Kalman filters, as imported (switched off: the numpy references)
 KERNELS = {(kb, '_predict_kernel'): kb._predict_kernel, (kb, '_update_gated_kernel'): kb._update_gated_kernel,
-           (km, '_two_position_kernel'): km._two_position_kernel}
+           (km, '_two_position_kernel'): km._two_position_kernel, (es, '_monitor_kernel'): es._monitor_kernel,
+           (es, '_publish_kernel'): es._publish_kernel}
 
 
 def _random_batch(rng, B, n):
@@ -163,7 +166,8 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
 
     A batch of runs with random headings through the paper's turn, with gaps in the input
     (in the turn and at rest), an outlier in one run's tilt (gated) and a lost run (restarted alone).
-    Each predict agrees to 1e-12 and each update bit for bit; a filter run on the numpy
+    Each predict agrees to 1e-12, each update, monitor and published estimate bit for
+    bit; a filter run on the numpy
     paths throughout agrees with the compiled one to 1e-9 (the update turns the
     rounding of a large predicted covariance into relative differences of the small
     updated one, ~1e-11 per step, as another order of the numpy products does).
@@ -184,8 +188,9 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
         checked['turning'] += bool(fraction)
         return out
 
-    def predict_checked(x, P, F, Q):
-        out, want = predict(x, P, F, Q), kb._predict_numpy(x, P, F, Q)
+    def predict_checked(x, P, F, Q, na=None):
+        assert na == kb.active_rows(F)
+        out, want = predict(x, P, F, Q, na), kb._predict_numpy(x, P, F, Q)
         _close(out[0], want[0])
         _close(out[1], want[1])
         checked['predict'] += 1
@@ -203,6 +208,30 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
             checked['rejected'] += int((~out[4]).sum())
         return out
 
+    publish, monitor = es.KalmanEstimator._publish_estimate, es.KalmanEstimator._monitor
+    published = ('platform_azimuth', 'azimuth_sigma', 'drift', 'drift_sigma', 'time_aligned', 'phase')
+    monitored = ('inconsistent', '_bad_since', 'inflation', '_nis_window', '_rej_window', '_monitor_n')
+
+    def checked_against_numpy(method, attributes, label):
+        def run(est, *args):                      # the numpy path on a copy of the state, then the kernel's
+            saved = {a: copy.copy(getattr(est, a)) for a in attributes}
+            with monkeypatch.context() as m:
+                m.setattr(es, '_monitor_kernel', None)
+                m.setattr(es, '_publish_kernel', None)
+                method(est, *args)
+            want = {a: copy.copy(getattr(est, a)) for a in attributes}
+            for a, v in saved.items():
+                setattr(est, a, v)
+            method(est, *args)
+            for a in attributes:
+                got = getattr(est, a)
+                if isinstance(got, np.ndarray):
+                    assert got.dtype == want[a].dtype and np.array_equal(got, want[a], equal_nan=got.dtype.kind == 'f'), a
+                else:
+                    assert got == want[a], a
+            checked[label] += 1
+        return run
+
     for k in range(200):
         s = model.sample()
         if 60 <= k < 63 or 150 <= k < 156:            # gaps in the turn and at rest (< max_gap_s)
@@ -217,6 +246,8 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
         monkeypatch.setattr(km, 'two_position_predict', two_position_checked)
         monkeypatch.setattr(kb, 'predict', predict_checked)
         monkeypatch.setattr(kb, 'update_gated', update_checked)
+        monkeypatch.setattr(es.KalmanEstimator, '_publish_estimate', checked_against_numpy(publish, published, 'publish'))
+        monkeypatch.setattr(es.KalmanEstimator, '_monitor', checked_against_numpy(monitor, monitored, 'monitor'))
         fast.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
         monkeypatch.undo()
         _use_kernels(monkeypatch, False)
@@ -226,6 +257,7 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
             model.command_index()
         model.step()
     assert checked['predict'] > 180 and checked['update'] > 180 and checked['rejected'] >= 1
+    assert checked['publish'] > 180 and checked['monitor'] > 180
     assert method == 'kalman' or checked['turning'] == fast.n_turn - 3      # every sample of the turn
     assert ref.restarts == fast.restarts == 1 and '1 of 6 runs' in ref.events[-1]
     assert fast.turns == ref.turns == (method != 'kalman') and fast.phase == ref.phase

@@ -587,7 +587,11 @@ class KalmanEstimator(Estimator):
 
     # ------------------------------------------------------------------ model
     def _transition(self, dt: float, rate: float = 0.0):
-        """``(F, Q)`` over ``dt`` at platform rate ``rate`` (the nominal turn's)."""
+        """``(F, Q, na)`` over ``dt`` at platform rate ``rate`` (the nominal turn's).
+
+        ``na = kb.active_rows(F)``: the rows of ``F`` that mix states, which the compiled
+        predictions multiply by (kept with ``F``, not found again every step).
+        """
         key = (round(dt * 1e6), round(rate * 1e9))
         if key not in self._transitions:
             if len(self._transitions) >= self._CACHE:
@@ -595,7 +599,7 @@ class KalmanEstimator(Estimator):
             # from the rounded interval: stamps in whole ns and model times in float
             # seconds give the same transition
             F, Q = km.transition(self.p, self.variant, key[1] * 1e-9, n=self.n, dt=key[0] * 1e-6)
-            self._transitions[key] = (F, Q)
+            self._transitions[key] = (F, Q, kb.active_rows(F))
         return self._transitions[key]
 
     def reset(self):
@@ -747,6 +751,12 @@ class KalmanEstimator(Estimator):
             return
         dof = km.N_MEAS * n
         bound = _nis_bound(self._MONITOR_CONFIDENCE, dof)
+        if _monitor_kernel is not None:            # one loop over the runs, the arithmetic below
+            bad, bad_since, inflation = np.empty(self.B, bool), np.empty(self.B), np.empty(self.B)
+            _monitor_kernel(self._nis_window, self._rej_window, float(dof), bound, self.t, self.inconsistent,
+                            self._bad_since, bad, bad_since, inflation)
+            self.inconsistent, self._bad_since, self.inflation = bad, bad_since, inflation
+            return
         ratio = self._nis_window.sum(axis=0) / dof
         rejected_share = self._rej_window.sum(axis=0) / dof
         bad = (ratio > bound) | (rejected_share > 0.05)
@@ -759,9 +769,9 @@ class KalmanEstimator(Estimator):
     def _predict(self, dt: float, step: TurnStep, gimbal_angle):
         """Propagate over ``dt`` from the previous sample with the model the platform followed."""
         rate = step.rotation / dt
-        F, Q = self._transition(dt, rate)
+        F, Q, na = self._transition(dt, rate)
         if not self.two_position:
-            self.x, self.P = kb.predict(self.x, self.P, F, Q)
+            self.x, self.P = kb.predict(self.x, self.P, F, Q, na)
             return
         if step.started:
             self._begin_turn()
@@ -791,8 +801,10 @@ class KalmanEstimator(Estimator):
             gap = max(dt - 1.5 * h, 0.0)
         # one compiled loop over the runs (km.two_position_predict); the numpy path is its
         # reference (equal to rounding)
-        out = km.two_position_predict(self.x, self.P, F, Q, dt, step.fraction, self.p.k_n_m_s, w0, w1, wm,
-                                      self._w_bound, dt ** 3 / (12 * h ** 2), loop2, gap)
+        out = None
+        if na <= km.N_TURN_ROWS:
+            out = km.two_position_predict(self.x, self.P, F, Q, dt, step.fraction, self.p.k_n_m_s, w0, w1, wm,
+                                          self._w_bound, dt ** 3 / (12 * h ** 2), loop2, gap)
         if out is None:
             out = self._predict_turn_numpy(dt, step.fraction, F, Q, w0, w1, wm, loop2, gap)
         self.x, self.P = out
@@ -871,24 +883,101 @@ class KalmanEstimator(Estimator):
         x = self.x
         u_xi, u_eta = x[:, 4], x[:, 5]
         # the angle sensor reads the nominal angle: heading = azimuth - reading - delta
+        # (numpy's arctan2 here in both paths: it is vectorised, and not libm's to the last bit)
         delta = x[:, km.I_DELTA] if self.two_position else 0.0
         self.platform_azimuth = np.arctan2(-u_xi, u_eta) - delta
-        r2 = np.maximum(u_xi ** 2 + u_eta ** 2, (1e-3 * self.u_N) ** 2)   # no estimate yet: sigma huge
-        J = np.zeros((self.B, self.n))
-        J[:, 4] = -u_eta / r2
-        J[:, 5] = u_xi / r2
-        if self.two_position:
-            J[:, km.I_DELTA] = -1.0
-        var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(self.P, (self.B, self.n, self.n)), J)
-        # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
-        # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
-        var = np.where(u_xi ** 2 + u_eta ** 2 < (1e-3 * self.u_N) ** 2, UNALIGNED_SIGMA ** 2, var)
+        floor2 = (1e-3 * self.u_N) ** 2            # |u|^2 below it: no estimate yet, sigma huge
         jitter = 0.0 if self.two_position else self.jitter
-        self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
-        self.drift = x[:, 6:8].copy()
-        self.drift_sigma = np.broadcast_to(np.sqrt(np.diagonal(self.P, axis1=1, axis2=2)[:, 6:8]), (self.B, 2)).copy()
+        if _publish_kernel is not None:            # one loop over the runs, the arithmetic below
+            B = self.B
+            self.azimuth_sigma, self.drift, self.drift_sigma = np.empty(B), np.empty((B, 2)), np.empty((B, 2))
+            _publish_kernel(x, self.P, km.I_DELTA if self.two_position else -1, floor2, jitter ** 2,
+                            self.inflation, UNALIGNED_SIGMA, self.azimuth_sigma, self.drift, self.drift_sigma)
+        else:
+            r2 = np.maximum(u_xi ** 2 + u_eta ** 2, floor2)
+            # var = J P J^T over the non-zero entries of the heading's gradient J (4, 5 and
+            # delta): a few (B,) products instead of a (B, n, n) contraction
+            J = {4: -u_eta / r2, 5: u_xi / r2}
+            if self.two_position:
+                J[km.I_DELTA] = -1.0
+            P = np.broadcast_to(self.P, (self.B, self.n, self.n))
+            var = 0.0
+            for i, Ji in J.items():
+                PJ = 0.0
+                for j, Jj in J.items():
+                    PJ = PJ + P[:, i, j] * Jj
+                var = var + Ji * PJ
+            # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
+            # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
+            var = np.where(u_xi ** 2 + u_eta ** 2 < floor2, UNALIGNED_SIGMA ** 2, var)
+            self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
+            self.drift = x[:, 6:8].copy()
+            self.drift_sigma = np.broadcast_to(np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, 6:8]), (self.B, 2)).copy()
         if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
+
+
+def _monitor_kernel_py(nis_window, rej_window, dof, bound, t, inconsistent, bad_since, bad, bad_since_out,
+                       inflation):
+    """``KalmanEstimator._monitor``'s test, run by run, into ``bad``, ``bad_since_out``, ``inflation`` (B,).
+
+    The windows (W, B) are summed over the rows in order, as numpy sums axis 0 of a
+    C-ordered array (equal bit for bit); ``np.maximum``/``np.minimum`` keep a NaN.
+    """
+    W, B = nis_window.shape
+    for b in range(B):
+        s_nis = 0.0
+        s_rej = 0.0
+        for k in range(W):
+            s_nis += nis_window[k, b]
+            s_rej += rej_window[k, b]
+        ratio = s_nis / dof
+        share = s_rej / dof
+        is_bad = (ratio > bound) or (share > 0.05)
+        bad[b] = is_bad
+        since = t if (is_bad and not inconsistent[b]) else bad_since[b]
+        bad_since_out[b] = since if is_bad else np.nan
+        if is_bad:
+            r = ratio if (ratio >= 1.0 or ratio != ratio) else 1.0
+            q = share if (share <= 0.9 or share != share) else 0.9
+            inflation[b] = np.sqrt(r / (1.0 - q))
+        else:
+            inflation[b] = 1.0
+
+
+def _publish_kernel_py(x, P, i_delta, floor2, jitter2, inflation, unaligned, sigma, drift, drift_sigma):
+    """``KalmanEstimator._publish_estimate``'s sigma and drifts, run by run (equal bit for bit).
+
+    ``x`` (B, n), ``P`` (B or 1, n, n); ``i_delta`` the sensor-error state (-1: none);
+    outputs ``sigma`` (B,), ``drift``, ``drift_sigma`` (B, 2).
+    """
+    B = x.shape[0]
+    for b in range(B):
+        pb = 0 if P.shape[0] == 1 else b
+        u_xi, u_eta = x[b, 4], x[b, 5]
+        uu = u_xi ** 2 + u_eta ** 2
+        r2 = uu if (uu >= floor2 or uu != uu) else floor2
+        j4, j5 = -u_eta / r2, u_xi / r2
+        var = 0.0
+        var = var + j4 * ((0.0 + P[pb, 4, 4] * j4) + P[pb, 4, 5] * j5 + (P[pb, 4, i_delta] * -1.0 if i_delta >= 0 else 0.0))
+        var = var + j5 * ((0.0 + P[pb, 5, 4] * j4) + P[pb, 5, 5] * j5 + (P[pb, 5, i_delta] * -1.0 if i_delta >= 0 else 0.0))
+        if i_delta >= 0:
+            var = var + -1.0 * ((0.0 + P[pb, i_delta, 4] * j4) + P[pb, i_delta, 5] * j5 + P[pb, i_delta, i_delta] * -1.0)
+        if uu < floor2:
+            var = unaligned ** 2
+        sg = np.sqrt(var + jitter2) * inflation[b]
+        sigma[b] = sg if (sg <= unaligned or sg != sg) else unaligned
+        for i in range(2):
+            drift[b, i] = x[b, 6 + i]
+            drift_sigma[b, i] = np.sqrt(P[pb, 6 + i, 6 + i])
+
+
+try:                                   # numba: the monitor and the published estimate as loops over runs
+    from numba import njit as _njit
+    _monitor_kernel = _njit(cache=True, nogil=True)(_monitor_kernel_py)
+    _publish_kernel = _njit(cache=True, nogil=True)(_publish_kernel_py)
+except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
+    _monitor_kernel = _publish_kernel = None
 
 
 def make_estimator(p: AlignmentParams, batch: int = 1, method: str | None = None) -> Estimator:

@@ -12,17 +12,18 @@ from __future__ import annotations
 import numpy as np
 
 
-def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
+def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, na: int | None = None):
     """``x = F x``, ``P = F P F^T + Q`` with ``F`` shared by the runs.
 
     With numba and a covariance per run, one compiled loop over the runs that uses the
     structure of the model's ``F`` (:func:`active_rows`: only its first rows mix the
     states, the others are diagonal), about a quarter of the products of the dense
     ``F P F^T``; equal to :func:`_predict_numpy` to rounding (the dense products sum in
-    another order), and the predicted ``P`` is exactly symmetric.  Returns ``x, P``.
+    another order), and the predicted ``P`` is exactly symmetric.  ``na`` is
+    ``active_rows(F)`` if the caller has it.  Returns ``x, P``.
     """
     B = P.shape[0]
-    na = active_rows(F)
+    na = active_rows(F) if na is None else na
     if _predict_kernel is None or B != x.shape[0] or na < 0 or not _kernel_arrays(x, P):
         return _predict_numpy(x, P, F, Q)
     x_out, P_out = np.empty_like(x), np.empty_like(P)

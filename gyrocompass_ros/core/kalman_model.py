@@ -371,11 +371,11 @@ def _two_position_predict_py(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound,
 def two_position_predict(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3_over_12h2, loop2, gap):
     """The two-position predict by :func:`_two_position_predict_py` compiled: new ``x, P``.
 
-    ``None`` where it does not apply (no numba, or an ``F`` that mixes states below the
-    turn's rows); the caller then takes the numpy path.
+    ``None`` where it does not apply (no numba, or not the two-position state); the
+    caller then takes the numpy path.  ``F`` must not mix states below the turn's rows
+    (``kalman_batch.active_rows(F) <= N_TURN_ROWS``, which the caller checks once per ``F``).
     """
-    from . import kalman_batch as kb
-    if _two_position_kernel is None or kb.active_rows(F) > N_TURN_ROWS or x.shape[1] < N_TWO_POSITION:
+    if _two_position_kernel is None or x.shape[1] != N_TWO_POSITION:
         return None
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (x, P, F, Q, w0, w1, wm, w_bound)]
     x_out, P_out = np.empty_like(arrays[0]), np.empty_like(arrays[1])
