@@ -5,10 +5,14 @@ An engine maps a picklable task function over picklable tasks and yields
 it arrives and merges them in task order afterwards, so the outcome never depends on
 which engine ran a chunk or when it finished.
 
-* :class:`LocalEngine` -- a process pool of ``workers`` processes (default: every core),
-  started with ``spawn`` and one BLAS thread each (the batched products are small; more
-  threads per process only contend for the same cores).  ``workers=1`` runs in this
-  process (no pool; what the tests and a debugger want).
+* :class:`LocalEngine` -- a process pool of ``workers`` processes (default: every core).
+  On Linux the workers are forked: they start with this process's modules imported,
+  where a spawned worker first spends 1-2 s importing numpy, scipy and numba (a fifth
+  of a 1000-run study on two cores); elsewhere, or with ``start_method='spawn'``, they
+  are spawned with one BLAS thread each (the batched products are small; more threads
+  per process only contend for the same cores; a forked worker keeps this process's
+  BLAS, whose products here are too small to use its threads).  ``workers=1`` runs in
+  this process (no pool; what the tests and a debugger want).
 * :class:`DaskEngine` -- ``dask.distributed``: ``tcp://HOST:8786`` connects to a running
   scheduler (``dask scheduler`` / ``dask worker tcp://HOST:8786 --nthreads 1`` on the
   hosts); ``local:N`` starts a ``LocalCluster`` of N single-threaded worker processes
@@ -19,6 +23,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import sys
 from typing import Callable, Iterable, Iterator
 
 _THREAD_VARS = ('OMP_NUM_THREADS', 'OPENBLAS_NUM_THREADS', 'MKL_NUM_THREADS')
@@ -31,8 +36,12 @@ class EngineError(RuntimeError):
 class LocalEngine:
     name = 'local'
 
-    def __init__(self, workers: int | None = None):
+    def __init__(self, workers: int | None = None, start_method: str | None = None):
         self.workers = max(1, workers or os.cpu_count() or 1)
+        if start_method is None:
+            fork_ok = sys.platform.startswith('linux') and 'fork' in multiprocessing.get_all_start_methods()
+            start_method = 'fork' if fork_ok else 'spawn'
+        self.start_method = start_method
 
     def describe(self) -> str:
         return f'local, {self.workers} process{"es" if self.workers > 1 else ""}'
@@ -47,7 +56,7 @@ class LocalEngine:
         os.environ.update({k: '1' for k in _THREAD_VARS})    # inherited by the spawned workers
         try:
             pool = cf.ProcessPoolExecutor(min(self.workers, len(tasks)),
-                                          mp_context=multiprocessing.get_context('spawn'))
+                                          mp_context=multiprocessing.get_context(self.start_method))
         finally:
             for k, v in saved.items():
                 if v is None:
