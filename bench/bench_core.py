@@ -2,8 +2,16 @@
 
     python bench/bench_core.py [--runs 1000]
 
-Prints figures; asserts nothing (targets: batched step <= 2 us per run, 1000-run Monte
-Carlo of all methods <= 7 s on both cores).
+Prints figures; asserts nothing (targets: the two-position step <= 2.5 us per run on one
+core, 1000-run Monte Carlo of all methods <= 7 s on both cores).
+
+The two-position comparison (:func:`bench_two_position_step`) times, in the same run,
+one predict + update of the 15-state filter per run: the batched estimator (compiled
+kernels), the same step through the numpy reference paths, filterpy's
+``KalmanFilter.predict``/``update`` run by run, and a plain per-run numpy loop, the
+last two with each run's own transition and process noise as the batched filter built
+them at that step (``F = T F T + DFx g^T``, ``Q + doubt2 DFx DFx^T``), the same ``H``
+(the first four states) and ``R``.
 """
 from __future__ import annotations
 
@@ -73,6 +81,117 @@ def bench_batched_step(n_runs: int, method: str) -> float:
     return per_call / n_runs
 
 
+def _two_position_batch(n_runs: int, steps: int = 60):
+    """A two-position estimator of ``n_runs`` runs 50 samples in, and its next sample."""
+    runs = [PlatformParams(vehicle_heading_deg=float(h), seed=i)
+            for i, h in enumerate(np.linspace(0, 360, n_runs, endpoint=False))]
+    model = PlatformModel(runs)
+    est = make_estimator(AlignmentParams(), n_runs, 'kalman_two_position')
+    samples = []
+    for _ in range(steps):
+        samples.append(model.sample())
+        model.step()
+    for s in samples[:50]:
+        est.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+    return est, samples[50]
+
+
+def _per_run_models(est, s):
+    """Each run's ``(F, Q)`` of the batched filter's next predict, (B, n, n) each, and ``z`` (B, 4)."""
+    captured = {}
+    predict_each = kb.predict_each
+
+    def grab(x, P, Fb, cols, Q):
+        Fc = Fb.copy()
+        for j, c in cols.items():
+            Fc[:, :, j] += c
+        captured.update(F=Fc, Q=np.broadcast_to(Q, Fc.shape).copy())
+        return predict_each(x, P, Fb, cols, Q)
+    x, P = est.x.copy(), est.P.copy()
+    kernel, kb.predict_each = km._two_position_kernel, grab
+    km._two_position_kernel = None                         # the numpy path, which builds them
+    try:
+        est.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+    finally:
+        km._two_position_kernel, kb.predict_each = kernel, predict_each
+    est.x, est.P = x, P
+    return captured['F'], captured['Q'], np.concatenate([s.tilt, s.velocity], axis=1)
+
+
+def bench_two_position_step(n_runs: int = 1000, loop_runs: int = 200) -> dict:
+    """One predict + update of the 15-state two-position filter per run [s], four ways.
+
+    ``batched``: ``KalmanEstimator.update`` for ``n_runs`` runs at once (the compiled
+    kernels; all of the estimator's step: turn tracking, gate, monitor, sigma);
+    ``kernels``: its predict and update kernels alone; ``numpy``: the estimator's step on
+    its numpy reference paths; ``filterpy`` and ``loop``: ``loop_runs`` runs one by one.
+    """
+    from gyrocompass_ros.core import estimators as es
+    est, s = _two_position_batch(n_runs)
+    state = (est.x.copy(), est.P.copy())
+    t = [s.t]
+
+    def step():
+        t[0] += 0.5
+        est.update(t[0], s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
+    out = {'batched': best_of(step, number=20) / n_runs}
+    est.x, est.P = state[0].copy(), state[1].copy()
+    F, Q, na = est._transition(0.5)
+    w = np.zeros(n_runs)
+    z = np.concatenate([s.tilt, s.velocity], axis=1)
+    r = np.diag(est.Rm)
+    force = np.zeros(z.shape, bool)
+
+    def kernels():
+        x, P = km.two_position_predict(est.x, est.P, F, Q, 0.5, 0.0, est.p.k_n_m_s, w, w, w, est._w_bound,
+                                       0.5 / 12, 0.0, 0.0)
+        kb.update_gated(x, P, z, r, est.p.innovation_gate, force, with_finite=True)
+    out['kernels'] = best_of(kernels, number=20) / n_runs
+    saved = {(m, k): getattr(m, k) for m, k in ((kb, '_predict_kernel'), (kb, '_update_gated_kernel'),
+                                                  (km, '_two_position_kernel'), (es, '_monitor_kernel'),
+                                                  (es, '_publish_kernel'))}
+    for m, k in saved:
+        setattr(m, k, None)
+    try:
+        out['numpy'] = best_of(step, repeat=3, number=5) / n_runs
+    finally:
+        for (m, k), v in saved.items():
+            setattr(m, k, v)
+    est.x, est.P = state
+    est2, s2 = _two_position_batch(loop_runs)
+    Fb, Qb, zb = _per_run_models(est2, s2)
+    H, R, gate2 = km.measurement_matrix(km.N_TWO_POSITION), est2.Rm, est2.p.innovation_gate ** 2
+    filters = []
+    for b in range(loop_runs):
+        kf = KalmanFilter(dim_x=km.N_TWO_POSITION, dim_z=km.N_MEAS)
+        kf.x, kf.P, kf.F, kf.Q, kf.H, kf.R = est2.x[b].copy(), est2.P[b].copy(), Fb[b], Qb[b], H, R
+        filters.append(kf)
+
+    def filterpy_step():
+        for b, kf in enumerate(filters):
+            kf.predict()
+            kf.update(zb[b])
+    out['filterpy'] = best_of(filterpy_step, repeat=3, number=3) / loop_runs
+    xs, Ps = [est2.x[b].copy() for b in range(loop_runs)], [est2.P[b].copy() for b in range(loop_runs)]
+    rv = np.diag(R)
+
+    def loop_step():                     # the batched equations run by run (gated scalar updates)
+        for b in range(loop_runs):
+            xb, Pb = Fb[b] @ xs[b], Fb[b] @ Ps[b] @ Fb[b].T + Qb[b]
+            for i in range(km.N_MEAS):
+                Pi = Pb[:, i].copy()
+                s_i = Pi[i] + rv[i]
+                y = zb[b, i] - xb[i]
+                if y * y <= gate2 * s_i:
+                    k = Pi / s_i
+                    xb = xb + k * y
+                    Pb = Pb - np.outer(k, Pi)
+            Ps[b] = 0.5 * (Pb + Pb.T)
+            xs[b] = xb
+    out['loop'] = best_of(loop_step, repeat=3, number=3) / loop_runs
+    return out
+
+
 def bench_kb_step(n_runs: int) -> float:
     """Bare batched predict+update (10 states), per run [s]."""
     p = AlignmentParams()
@@ -88,11 +207,23 @@ def bench_kb_step(n_runs: int) -> float:
     return best_of(step, number=50) / n_runs
 
 
+def print_two_position_step(n_runs: int) -> None:
+    """The two-position comparison, per run and step [us]."""
+    t = bench_two_position_step(n_runs)
+    print(f'  two-position filter (15 states), per run and step (target <= 2.5 us):')
+    print(f'    batched estimator, {n_runs} runs, compiled          {t["batched"] * 1e6:8.2f} us'
+          f'   (its predict + update kernels alone {t["kernels"] * 1e6:.2f} us)')
+    print(f'    batched estimator, {n_runs} runs, numpy references  {t["numpy"] * 1e6:8.2f} us')
+    print(f'    filterpy KalmanFilter predict/update, run by run  {t["filterpy"] * 1e6:8.2f} us')
+    print(f'    plain numpy loop, run by run                      {t["loop"] * 1e6:8.2f} us')
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--runs', type=int, default=1000)
     args = ap.parse_args(argv)
     print('== one Kalman step (predict + update)')
+    print_two_position_step(args.runs)
     print(f'  filterpy KalmanFilter, 10 states, one run          {bench_filterpy_step() * 1e6:8.1f} us')
     print(f'  kalman_batch, 10 states, per run of {args.runs:5d}           {bench_kb_step(args.runs) * 1e6:8.2f} us')
     for method in ('kalman', 'kalman_two_position'):

@@ -3,10 +3,12 @@
     python bench/bench_montecarlo.py                       # steps, 1000 runs on 1/2 cores, LocalCluster
     python bench/bench_montecarlo.py --scale 10000,100000  # + large studies: wall time, peak RSS
 
-1. one Kalman step (predict + update, 10 states) per run: filterpy for one run, a plain
-   per-run numpy loop (the same equations run by run), the batched ``kalman_batch``
-   (compiled update) over N runs; the 14-state two-position estimator per run batched;
-   the platform step per run, compiled vs its numpy reference;
+1. one Kalman step (predict + update) per run: the 15-state two-position filter batched
+   over N runs (compiled, and on its numpy reference paths) against filterpy's
+   ``KalmanFilter`` and a plain per-run numpy loop with each run's own F and Q
+   (``bench_core.bench_two_position_step``); the same for the 10-state model with a
+   shared F; the estimators per run batched; the platform step per run, compiled vs its
+   numpy reference; what the compiled loops buy in a study's chunk;
 2. the paper-case study, 1000 runs x 4 methods, on 1 and 2 local cores (target <= 7 s on 2);
 3. runs per second through a dask LocalCluster of 2 workers against the local engine;
 4. with ``--scale``: studies of that many runs x 4 methods through the CLI in a fresh
@@ -83,27 +85,38 @@ def bench_platform_step(n_runs: int, compiled: bool) -> float:
 def bench_numba_bought(runs: int = 250) -> None:
     """CPU of one chunk of every method group, compiled loops vs the numpy references, in turn."""
     from gyrocompass_ros.analysis import study as st
+    from gyrocompass_ros.core import estimators as es
     from gyrocompass_ros.core import platform as pm
-    kernels = (pm._rk4_kernel, pm._sample_kernel, kb._update_kernel)
+    kernels = {(pm, '_rk4_kernel'): pm._rk4_kernel, (pm, '_sample_kernel'): pm._sample_kernel,
+               (kb, '_update_kernel'): kb._update_kernel, (kb, '_predict_kernel'): kb._predict_kernel,
+               (kb, '_update_gated_kernel'): kb._update_gated_kernel,
+               (km, '_two_position_kernel'): km._two_position_kernel, (es, '_monitor_kernel'): es._monitor_kernel,
+               (es, '_publish_kernel'): es._publish_kernel}
 
     def use(on: bool):
-        pm._rk4_kernel, pm._sample_kernel, kb._update_kernel = kernels if on else (None, None, None)
+        for (module, name), fn in kernels.items():
+            setattr(module, name, fn if on else None)
     task = dict(point=0, chunk=0, params={}, start=0, count=runs, seed=0, duration_s=900.0, every=10,
                 draw_biases=False, bound_deg=0.1)
     st.run_chunk(dict(task, methods=('kalman_two_position',), count=2, duration_s=5.0))     # load the kernels
     cpu = {True: 0.0, False: 0.0}
+    by_group = {}
     try:
         for group in st.schedule_groups(METHODS):
             for on in (True, False, True, False):                # interleaved: the same load for both
                 use(on)
                 t0 = time.process_time()
                 st.run_chunk(dict(task, methods=group))
-                cpu[on] += (time.process_time() - t0) / 2
+                dt = (time.process_time() - t0) / 2
+                cpu[on] += dt
+                by_group.setdefault('+'.join(group), {True: 0.0, False: 0.0})[on] += dt
     finally:
         use(True)
     print(f'  one chunk of {runs} runs x 4 methods, CPU: compiled {cpu[True]:.2f} s, numpy {cpu[False]:.2f} s '
           f'({cpu[False] / cpu[True]:.2f}x); per 1000 runs x 4 methods {cpu[True] * 1000 / runs:.1f} s vs '
           f'{cpu[False] * 1000 / runs:.1f} s of CPU')
+    for g, c in by_group.items():
+        print(f'    {g:22s} compiled {c[True]:5.2f} s, numpy {c[False]:5.2f} s ({c[False] / c[True]:.2f}x)')
 
 
 def _burn(n: int) -> float:
@@ -156,7 +169,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     skip = set(args.skip.split(','))
     if 'steps' not in skip:
-        print('== one Kalman step (predict + update, 10 states) per run')
+        print('== one Kalman step (predict + update) per run')
+        bench_core.print_two_position_step(args.runs)
+        print('  10 states, shared F:')
         print(f'  filterpy KalmanFilter, one run                 {bench_core.bench_filterpy_step() * 1e6:8.2f} us')
         print(f'  plain per-run numpy loop (100 runs)            {bench_plain_loop() * 1e6:8.2f} us')
         print(f'  kalman_batch, {args.runs} runs at once              {bench_kb_step(args.runs) * 1e6:8.2f} us')
