@@ -2,6 +2,7 @@
 
     python bench/bench_montecarlo.py                       # steps, 1000 runs on 1/2 cores, LocalCluster
     python bench/bench_montecarlo.py --scale 10000,100000  # + large studies: wall time, peak RSS
+    python bench/bench_montecarlo.py --skip steps,cores,dask --scale 100000 --scale-duration 60   # memory only
 
 1. one Kalman step (predict + update) per run: the 15-state two-position filter batched
    over N runs (compiled, and on its numpy reference paths) against filterpy's
@@ -143,28 +144,35 @@ def study(n: int, engine, seed: int = 0) -> tuple[float, dict]:
         return time.perf_counter() - t0, summary
 
 
-def bench_scale(n: int) -> None:
-    """``n`` runs x 4 methods through the CLI in a fresh process: wall, peak RSS, p95."""
+def bench_scale(n: int, duration_s: float = 900.0) -> None:
+    """``n`` runs x 4 methods through the CLI in a fresh process: wall, peak RSS, p95.
+
+    A worker's peak RSS counts the pages it shares with the main process it was forked
+    from (LocalEngine forks on Linux), so main + worker overstates the total.
+    """
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'mc'
         t0 = time.perf_counter()
         subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.montecarlo', '-n', str(n), '--out',
-                        str(out), '--no-plots', '--no-progress', '--chunk', '500'], check=True,
-                       stdout=subprocess.DEVNULL)
+                        str(out), '--no-plots', '--no-progress', '--chunk', '500', '--duration', f'{duration_s:g}'],
+                       check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
         timing = json.loads((out / 'timing.json').read_text())
         summary = json.loads((out / 'summary.json').read_text())
         disk = sum(f.stat().st_size for f in (out / 'chunks').iterdir()) / 2 ** 20
-    tp = summary['methods']['kalman_two_position']['at']['120']
-    print(f'  {n:6d} runs x 4 methods: {wall:7.1f} s wall ({n / wall:5.0f} runs/s), peak RSS main '
-          f'{timing["peak_rss_mib"]:.0f} MiB, largest worker {timing["peak_rss_largest_child_mib"]:.0f} MiB, '
-          f'chunk files {disk:.0f} MiB; two-position p95 at 2 min {tp["p95_deg"]:.4f} deg')
+    at = summary['methods']['kalman_two_position']['at']
+    t_rep = max(at, key=float) if '120' not in at else '120'
+    print(f'  {n:6d} runs x 4 methods x {duration_s:g} s: {wall:7.1f} s wall ({n / wall:5.0f} runs/s), peak RSS '
+          f'main {timing["peak_rss_mib"]:.0f} MiB, largest worker {timing["peak_rss_largest_child_mib"]:.0f} MiB, '
+          f'chunk files {disk:.0f} MiB; two-position p95 at {float(t_rep):g} s {at[t_rep]["p95_deg"]:.4f} deg')
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--runs', type=int, default=1000)
     ap.add_argument('--scale', default='', help='comma-separated run counts for the large studies')
+    ap.add_argument('--scale-duration', type=float, default=900.0,
+                    help='sim seconds per run of the large studies (shorter: a quick check of their memory)')
     ap.add_argument('--skip', default='', help='comma-separated parts to skip: steps,cores,dask')
     args = ap.parse_args(argv)
     skip = set(args.skip.split(','))
@@ -202,7 +210,7 @@ def main(argv=None) -> int:
     for n in [int(v) for v in args.scale.split(',') if v.strip()]:
         if n == [int(v) for v in args.scale.split(',') if v.strip()][0]:
             print('== large studies through the CLI (local engine, every core, chunks of 500)')
-        bench_scale(n)
+        bench_scale(n, args.scale_duration)
     return 0
 
 
