@@ -10,9 +10,10 @@ which engine ran a chunk or when it finished.
   where a spawned worker first spends 1-2 s importing numpy, scipy and numba (a fifth
   of a 1000-run study on two cores); elsewhere, or with ``start_method='spawn'``, they
   are spawned with one BLAS thread each (the batched products are small; more threads
-  per process only contend for the same cores; a forked worker keeps this process's
-  BLAS, whose products here are too small to use its threads).  ``workers=1`` runs in
-  this process (no pool; what the tests and a debugger want).
+  per process only contend for the same cores).  A forked worker keeps this process's
+  BLAS threads: the few products large enough to use them cost ~3% more CPU than with
+  one thread, at the same wall time (1000 runs x 4 methods on 2 cores).  ``workers=1``
+  runs in this process (no pool; what the tests and a debugger want).
 * :class:`DaskEngine` -- ``dask.distributed``: ``tcp://HOST:8786`` connects to a running
   scheduler (``dask scheduler`` / ``dask worker tcp://HOST:8786 --nthreads 1`` on the
   hosts); ``local:N`` starts a ``LocalCluster`` of N single-threaded worker processes
