@@ -210,7 +210,7 @@ def bench_kb_step(n_runs: int) -> float:
 def print_two_position_step(n_runs: int) -> None:
     """The two-position comparison, per run and step [us]."""
     t = bench_two_position_step(n_runs)
-    print(f'  two-position filter (15 states), per run and step (target <= 2.5 us):')
+    print('  two-position filter (15 states), per run and step (target <= 2.5 us):')
     print(f'    batched estimator, {n_runs} runs, compiled          {t["batched"] * 1e6:8.2f} us'
           f'   (its predict + update kernels alone {t["kernels"] * 1e6:.2f} us)')
     print(f'    batched estimator, {n_runs} runs, numpy references  {t["numpy"] * 1e6:8.2f} us')

@@ -2,7 +2,7 @@
 
     python bench/bench_montecarlo.py                       # steps, 1000 runs on 1/2 cores, LocalCluster
     python bench/bench_montecarlo.py --scale 10000,100000  # + large studies: wall time, peak RSS
-    python bench/bench_montecarlo.py --skip steps,cores,dask --scale 100000 --scale-duration 60   # memory only
+    python bench/bench_montecarlo.py --skip steps,cores,dask --scale 100000 --scale-duration 60  # memory
 
 1. one Kalman step (predict + update) per run: the 15-state two-position filter batched
    over N runs (compiled, and on its numpy reference paths) against filterpy's
@@ -91,8 +91,8 @@ def bench_numba_bought(runs: int = 250) -> None:
     kernels = {(pm, '_rk4_kernel'): pm._rk4_kernel, (pm, '_sample_kernel'): pm._sample_kernel,
                (kb, '_update_kernel'): kb._update_kernel, (kb, '_predict_kernel'): kb._predict_kernel,
                (kb, '_update_gated_kernel'): kb._update_gated_kernel,
-               (km, '_two_position_kernel'): km._two_position_kernel, (es, '_monitor_kernel'): es._monitor_kernel,
-               (es, '_publish_kernel'): es._publish_kernel}
+               (km, '_two_position_kernel'): km._two_position_kernel,
+               (es, '_monitor_kernel'): es._monitor_kernel, (es, '_publish_kernel'): es._publish_kernel}
 
     def use(on: bool):
         for (module, name), fn in kernels.items():
@@ -154,7 +154,8 @@ def bench_scale(n: int, duration_s: float = 900.0) -> None:
         out = Path(tmp) / 'mc'
         t0 = time.perf_counter()
         subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.montecarlo', '-n', str(n), '--out',
-                        str(out), '--no-plots', '--no-progress', '--chunk', '500', '--duration', f'{duration_s:g}'],
+                        str(out), '--no-plots', '--no-progress', '--chunk', '500',
+                        '--duration', f'{duration_s:g}'],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0
         timing = json.loads((out / 'timing.json').read_text())
@@ -162,9 +163,10 @@ def bench_scale(n: int, duration_s: float = 900.0) -> None:
         disk = sum(f.stat().st_size for f in (out / 'chunks').iterdir()) / 2 ** 20
     at = summary['methods']['kalman_two_position']['at']
     t_rep = max(at, key=float) if '120' not in at else '120'
-    print(f'  {n:6d} runs x 4 methods x {duration_s:g} s: {wall:7.1f} s wall ({n / wall:5.0f} runs/s), peak RSS '
-          f'main {timing["peak_rss_mib"]:.0f} MiB, largest worker {timing["peak_rss_largest_child_mib"]:.0f} MiB, '
-          f'chunk files {disk:.0f} MiB; two-position p95 at {float(t_rep):g} s {at[t_rep]["p95_deg"]:.4f} deg')
+    print(f'  {n:6d} runs x 4 methods x {duration_s:g} s: {wall:7.1f} s wall ({n / wall:5.0f} runs/s), '
+          f'peak RSS main {timing["peak_rss_mib"]:.0f} MiB, '
+          f'largest worker {timing["peak_rss_largest_child_mib"]:.0f} MiB, chunk files {disk:.0f} MiB; '
+          f'two-position p95 at {float(t_rep):g} s {at[t_rep]["p95_deg"]:.4f} deg')
 
 
 def main(argv=None) -> int:

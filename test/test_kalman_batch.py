@@ -226,7 +226,8 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
             for a in attributes:
                 got = getattr(est, a)
                 if isinstance(got, np.ndarray):
-                    assert got.dtype == want[a].dtype and np.array_equal(got, want[a], equal_nan=got.dtype.kind == 'f'), a
+                    floats = got.dtype.kind == 'f'
+                    assert got.dtype == want[a].dtype and np.array_equal(got, want[a], equal_nan=floats), a
                 else:
                     assert got == want[a], a
             checked[label] += 1
@@ -246,8 +247,10 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
         monkeypatch.setattr(km, 'two_position_predict', two_position_checked)
         monkeypatch.setattr(kb, 'predict', predict_checked)
         monkeypatch.setattr(kb, 'update_gated', update_checked)
-        monkeypatch.setattr(es.KalmanEstimator, '_publish_estimate', checked_against_numpy(publish, published, 'publish'))
-        monkeypatch.setattr(es.KalmanEstimator, '_monitor', checked_against_numpy(monitor, monitored, 'monitor'))
+        monkeypatch.setattr(es.KalmanEstimator, '_publish_estimate',
+                            checked_against_numpy(publish, published, 'publish'))
+        monkeypatch.setattr(es.KalmanEstimator, '_monitor',
+                            checked_against_numpy(monitor, monitored, 'monitor'))
         fast.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
         monkeypatch.undo()
         _use_kernels(monkeypatch, False)

@@ -912,7 +912,7 @@ class KalmanEstimator(Estimator):
             var = np.where(u_xi ** 2 + u_eta ** 2 < floor2, UNALIGNED_SIGMA ** 2, var)
             self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
             self.drift = x[:, 6:8].copy()
-            self.drift_sigma = np.broadcast_to(np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, 6:8]), (self.B, 2)).copy()
+            self.drift_sigma = np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, 6:8]).copy()
         if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
 
@@ -958,11 +958,15 @@ def _publish_kernel_py(x, P, i_delta, floor2, jitter2, inflation, unaligned, sig
         uu = u_xi ** 2 + u_eta ** 2
         r2 = uu if (uu >= floor2 or uu != uu) else floor2
         j4, j5 = -u_eta / r2, u_xi / r2
+        # J P J^T over J's non-zero entries (4, 5 and delta = -1), summed in the numpy path's order
+        d4 = P[pb, 4, i_delta] * -1.0 if i_delta >= 0 else 0.0
+        d5 = P[pb, 5, i_delta] * -1.0 if i_delta >= 0 else 0.0
         var = 0.0
-        var = var + j4 * ((0.0 + P[pb, 4, 4] * j4) + P[pb, 4, 5] * j5 + (P[pb, 4, i_delta] * -1.0 if i_delta >= 0 else 0.0))
-        var = var + j5 * ((0.0 + P[pb, 5, 4] * j4) + P[pb, 5, 5] * j5 + (P[pb, 5, i_delta] * -1.0 if i_delta >= 0 else 0.0))
+        var = var + j4 * (((0.0 + P[pb, 4, 4] * j4) + P[pb, 4, 5] * j5) + d4)
+        var = var + j5 * (((0.0 + P[pb, 5, 4] * j4) + P[pb, 5, 5] * j5) + d5)
         if i_delta >= 0:
-            var = var + -1.0 * ((0.0 + P[pb, i_delta, 4] * j4) + P[pb, i_delta, 5] * j5 + P[pb, i_delta, i_delta] * -1.0)
+            pd = ((0.0 + P[pb, i_delta, 4] * j4) + P[pb, i_delta, 5] * j5) + P[pb, i_delta, i_delta] * -1.0
+            var = var + -1.0 * pd
         if uu < floor2:
             var = unaligned ** 2
         sg = np.sqrt(var + jitter2) * inflation[b]

@@ -60,7 +60,7 @@ def _kernel_arrays(*arrays) -> bool:
 
 
 def _cov_predict_rows_py(P, Fa, na, d, Q, qs, qv, W, out):
-    """``out = F P F^T + Q + qs qv qv^T`` for one run, ``F``'s rows ``< na`` being ``Fa``, the others ``diag(d)``.
+    """``out = F P F^T + Q + qs qv qv^T`` for one run; ``F``: rows ``< na`` ``Fa``, the others ``diag(d)``.
 
     Parameters
     ----------
@@ -300,7 +300,8 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
         if not with_finite:
             return out
         xo, Po = out[0], out[1]
-        finite = np.all(np.isfinite(xo), axis=1) & np.all(np.isfinite(np.broadcast_to(Po, (B, n, n))), axis=(1, 2))
+        finite = (np.all(np.isfinite(xo), axis=1)
+                  & np.all(np.isfinite(np.broadcast_to(Po, (B, n, n))), axis=(1, 2)))
         return out + (finite,)
     x = np.ascontiguousarray(x, dtype=float)
     P = np.ascontiguousarray(P, dtype=float)
@@ -308,8 +309,8 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
     x_out, P_out = np.empty_like(x), np.empty_like(P)
     y, S = np.empty((B, m)), np.empty((B, m))
     accepted, finite = np.empty((B, m), bool), np.empty(B, bool)
-    _update_gated_kernel(x, P, np.ascontiguousarray(z, dtype=float), np.ascontiguousarray(Rv), float(gate) ** 2,
-                         force, x_out, P_out, y, S, accepted, finite)
+    _update_gated_kernel(x, P, np.ascontiguousarray(z, dtype=float), np.ascontiguousarray(Rv),
+                         float(gate) ** 2, force, x_out, P_out, y, S, accepted, finite)
     return (x_out, P_out, y, S, accepted) + ((finite,) if with_finite else ())
 
 

@@ -332,7 +332,8 @@ def _two_position_predict_py(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound,
             Fv[i] = acc
         for i in range(na):
             if i < 4:
-                a1 = (dT[i, 0] * u[0] + dT[i, 1] * u[1]) + (dT[i, 10] * d[10] * xb[10] + dT[i, 11] * d[11] * xb[11])
+                a1 = ((dT[i, 0] * u[0] + dT[i, 1] * u[1])
+                      + (dT[i, 10] * d[10] * xb[10] + dT[i, 11] * d[11] * xb[11]))
                 a2 = Fv[i] + (E[i, 0] * Fv[0] + E[i, 1] * Fv[1])
             else:
                 a1 = dT[i, 4] * u[4] + dT[i, 5] * u[5]
@@ -379,8 +380,8 @@ def two_position_predict(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3
         return None
     arrays = [np.ascontiguousarray(a, dtype=float) for a in (x, P, F, Q, w0, w1, wm, w_bound)]
     x_out, P_out = np.empty_like(arrays[0]), np.empty_like(arrays[1])
-    _two_position_kernel(*arrays[:4], float(dt), float(fraction), float(k_n), *arrays[4:], float(dt3_over_12h2),
-                         float(loop2), float(gap), x_out, P_out)
+    _two_position_kernel(*arrays[:4], float(dt), float(fraction), float(k_n), *arrays[4:],
+                         float(dt3_over_12h2), float(loop2), float(gap), x_out, P_out)
     return x_out, P_out
 
 
