@@ -589,7 +589,11 @@ class KalmanEstimator(Estimator):
 
     # ------------------------------------------------------------------ model
     def _transition(self, dt: float, rate: float = 0.0):
-        """``(F, Q)`` over ``dt`` at platform rate ``rate`` (the nominal turn's)."""
+        """``(F, Q, na)`` over ``dt`` at platform rate ``rate`` (the nominal turn's).
+
+        ``na = kb.active_rows(F)``: the rows of ``F`` that mix states, which the compiled
+        predictions multiply by (kept with ``F``, not found again every step).
+        """
         key = (round(dt * 1e6), round(rate * 1e9))
         if key not in self._transitions:
             if len(self._transitions) >= self._CACHE:
@@ -597,7 +601,7 @@ class KalmanEstimator(Estimator):
             # from the rounded interval: stamps in whole ns and model times in float
             # seconds give the same transition
             F, Q = km.transition(self.p, self.variant, key[1] * 1e-9, n=self.n, dt=key[0] * 1e-6)
-            self._transitions[key] = (F, Q)
+            self._transitions[key] = (F, Q, kb.active_rows(F))
         return self._transitions[key]
 
     def reset(self):
@@ -708,15 +712,14 @@ class KalmanEstimator(Estimator):
         # an outlier is a sample or two; a run of rejections is the model losing its way,
         # which the monitor must see (and the gate must not make worse)
         force = self._rejected_in_row >= self._MAX_REJECTED_IN_ROW
-        self.x, self.P, self.y, self.S, accepted = kb.update_gated(self.x, self.P, z, self._noise(tilt),
-                                                                   self.p.innovation_gate, force)
+        self.x, self.P, self.y, self.S, accepted, finite = kb.update_gated(
+            self.x, self.P, z, self._noise(tilt), self.p.innovation_gate, force, with_finite=True)
         rejected = ~accepted
         self._rejected_in_row = np.where(rejected, self._rejected_in_row + 1, 0)
         self.rejected['innovation'] += int(rejected.sum())
         self.nis = np.sum(np.minimum(self.y ** 2 / self.S, self.p.innovation_gate ** 2), axis=1)
         self._monitor(rejected.sum(axis=1))
-        lost = ~(np.all(np.isfinite(self.x), axis=1)
-                 & np.all(np.isfinite(np.broadcast_to(self.P, (self.B, self.n, self.n))), axis=(1, 2)))
+        lost = ~finite
         if lost.any():
             self._restart('the estimate is not finite', lost, sample)
             if self.t0 is None or self.x is None:
@@ -750,6 +753,12 @@ class KalmanEstimator(Estimator):
             return
         dof = km.N_MEAS * n
         bound = _nis_bound(self._MONITOR_CONFIDENCE, dof)
+        if _monitor_kernel is not None:            # one loop over the runs, the arithmetic below
+            bad, bad_since, inflation = np.empty(self.B, bool), np.empty(self.B), np.empty(self.B)
+            _monitor_kernel(self._nis_window, self._rej_window, float(dof), bound, self.t, self.inconsistent,
+                            self._bad_since, bad, bad_since, inflation)
+            self.inconsistent, self._bad_since, self.inflation = bad, bad_since, inflation
+            return
         ratio = self._nis_window.sum(axis=0) / dof
         rejected_share = self._rej_window.sum(axis=0) / dof
         bad = (ratio > bound) | (rejected_share > 0.05)
@@ -762,13 +771,15 @@ class KalmanEstimator(Estimator):
     def _predict(self, dt: float, step: TurnStep, gimbal_angle):
         """Propagate over ``dt`` from the previous sample with the model the platform followed."""
         rate = step.rotation / dt
-        F, Q = self._transition(dt, rate)
+        F, Q, na = self._transition(dt, rate)
         if not self.two_position:
-            self.x, self.P = kb.predict(self.x, self.P, F, Q)
+            self.x, self.P = kb.predict(self.x, self.P, F, Q, na)
             return
         if step.started:
             self._begin_turn()
-        x = self.x
+        # the interval as the transition has it (whole microseconds), so that stamps in whole
+        # ns and model times in float seconds, a rounding apart, propagate alike
+        dt = round(dt * 1e6) * 1e-6
         # the azimuth motion over the interval besides the nominal turn (which is in F):
         # the loop's (trapezoid of its rate at the two readings, from the gimbal), less
         # the azimuth drift (a state) and the tilt's coupling into the azimuth channel,
@@ -781,9 +792,38 @@ class KalmanEstimator(Estimator):
             self._w_bound = np.maximum(np.maximum(np.abs(w0), np.abs(w1)), self._w_bound * np.exp(-dt / 60.0))
         else:
             w0 = w1 = wm = np.zeros(self.B)
+        # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
+        # second difference), the reading noise through 1/tau, and over a gap the motion
+        # between the readings (up to the recent bound of the rate)
+        h = self.p.step_s
+        loop2, gap = 0.0, 0.0
+        if self.follow_loop:
+            tau = self.p.azimuth_stabilisation_tau_s
+            loop2 = (self.p.gimbal_noise_arcmin * ARCMIN / tau * dt) ** 2 / 2
+            gap = max(dt - 1.5 * h, 0.0)
+        # one compiled loop over the runs (km.two_position_predict); the numpy path is its
+        # reference (equal to rounding)
+        out = None
+        if na <= km.N_TURN_ROWS:
+            out = km.two_position_predict(self.x, self.P, F, Q, dt, step.fraction, self.p.k_n_m_s, w0, w1, wm,
+                                          self._w_bound, dt ** 3 / (12 * h ** 2), loop2, gap)
+        if out is None:
+            out = self._predict_turn_numpy(dt, step.fraction, F, Q, w0, w1, wm, loop2, gap)
+        self.x, self.P = out
+        if step.ended:
+            self._end_turn()
+        if self.phase == 'turning' and not self.turning:
+            self.phase = 'position2'
+
+    def _predict_turn_numpy(self, dt, fraction, F, Q, w0, w1, wm, loop2, gap):
+        """The two-position predict in numpy over the run axis; returns ``x, P``.
+
+        The reference of ``km.two_position_predict`` (which documents the model).
+        """
+        x = self.x
         coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
         w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
-        angle = w * dt + (x[:, km.I_DELTA] - x[:, km.I_DELTA_OLD]) * step.fraction
+        angle = w * dt + (x[:, km.I_DELTA] - x[:, km.I_DELTA_OLD]) * fraction
         # The motion turns the tilt (stepping V through k_n) and the Earth rate alike,
         # exactly (the rotation, not its first order): the platform's azimuth is
         # integrated, so an error of the drift estimate walks the heading, and P says so
@@ -802,25 +842,16 @@ class KalmanEstimator(Estimator):
         for j, dc in ((5, x[:, 0] - x[:, 10]), (4, -(x[:, 1] - x[:, 11])), (0, x[:, 5]),
                       (10, -x[:, 5]), (1, -x[:, 4]), (11, x[:, 4])):
             cols[j] = cols.get(j, 0.0) - dt * dc[:, None] * DFx
-        if step.fraction:
-            cols[km.I_DELTA] = step.fraction * DFx
-            cols[km.I_DELTA_OLD] = -step.fraction * DFx
-        # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
-        # second difference), the reading noise through 1/tau, and over a gap the motion
-        # between the readings (up to the recent bound of the rate)
+        if fraction:
+            cols[km.I_DELTA] = fraction * DFx
+            cols[km.I_DELTA_OLD] = -fraction * DFx
         h = self.p.step_s
         doubt2 = (np.abs(w1 - 2 * w0 + wm) * dt ** 3 / (12 * h ** 2)) ** 2
         if self.follow_loop:
-            tau = self.p.azimuth_stabilisation_tau_s
-            doubt2 = doubt2 + (self.p.gimbal_noise_arcmin * ARCMIN / tau * dt) ** 2 / 2
-            gap = max(dt - 1.5 * h, 0.0)
+            doubt2 = doubt2 + loop2
             doubt2 = doubt2 + (self._w_bound * gap) ** 2 / 3
         Q = Q + doubt2[:, None, None] * DFx[:, :, None] * DFx[:, None, :]
-        self.x, self.P = kb.predict_each(x, self.P, TFT, cols, Q)
-        if step.ended:
-            self._end_turn()
-        if self.phase == 'turning' and not self.turning:
-            self.phase = 'position2'
+        return kb.predict_each(x, self.P, TFT, cols, Q)
 
     def _begin_turn(self) -> None:
         """A turn begins: the sensor error of the position left moves to its own state.
@@ -856,27 +887,114 @@ class KalmanEstimator(Estimator):
         # the angle sensor reads the nominal angle: heading = azimuth - reading - delta; in
         # a turn the sensor's error goes from the old position's to the new one's at the
         # turn's rate, as the platform does (the reading follows the nominal ramp)
-        J = np.zeros((self.B, self.n))
+        # (numpy's arctan2 here in both paths: it is vectorised, and not libm's to the last bit)
+        done = 1.0
         delta = 0.0
         if self.two_position:
             done = min(abs(self.command - self.position) / np.pi, 1.0) if self.turning else 1.0
             delta = done * x[:, km.I_DELTA] + (1.0 - done) * x[:, km.I_DELTA_OLD]
-            J[:, km.I_DELTA] = -done
-            J[:, km.I_DELTA_OLD] = -(1.0 - done)
         self.platform_azimuth = np.arctan2(-u_xi, u_eta) - delta
-        r2 = np.maximum(u_xi ** 2 + u_eta ** 2, (1e-3 * self.u_N) ** 2)   # no estimate yet: sigma huge
-        J[:, 4] = -u_eta / r2
-        J[:, 5] = u_xi / r2
-        var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(self.P, (self.B, self.n, self.n)), J)
-        # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
-        # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
-        var = np.where(u_xi ** 2 + u_eta ** 2 < (1e-3 * self.u_N) ** 2, UNALIGNED_SIGMA ** 2, var)
+        floor2 = (1e-3 * self.u_N) ** 2            # |u|^2 below it: no estimate yet, sigma huge
         jitter = 0.0 if self.two_position else self.jitter
-        self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
-        self.drift = x[:, 6:8].copy()
-        self.drift_sigma = np.broadcast_to(np.sqrt(np.diagonal(self.P, axis1=1, axis2=2)[:, 6:8]), (self.B, 2)).copy()
+        i_new, i_old = (km.I_DELTA, km.I_DELTA_OLD) if self.two_position else (-1, -1)
+        if _publish_kernel is not None:            # one loop over the runs, the arithmetic below
+            B = self.B
+            self.azimuth_sigma, self.drift, self.drift_sigma = np.empty(B), np.empty((B, 2)), np.empty((B, 2))
+            _publish_kernel(x, self.P, i_new, -done, i_old, -(1.0 - done), floor2, jitter ** 2,
+                            self.inflation, UNALIGNED_SIGMA, self.azimuth_sigma, self.drift, self.drift_sigma)
+        else:
+            r2 = np.maximum(u_xi ** 2 + u_eta ** 2, floor2)
+            # var = J P J^T over the non-zero entries of the heading's gradient J (4, 5 and
+            # the two sensor errors): a few (B,) products instead of a (B, n, n) contraction
+            J = {4: -u_eta / r2, 5: u_xi / r2}
+            if self.two_position:
+                J[i_new] = -done
+                J[i_old] = -(1.0 - done)
+            P = np.broadcast_to(self.P, (self.B, self.n, self.n))
+            var = 0.0
+            for i, Ji in J.items():
+                PJ = 0.0
+                for j, Jj in J.items():
+                    PJ = PJ + P[:, i, j] * Jj
+                var = var + Ji * PJ
+            # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
+            # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
+            var = np.where(u_xi ** 2 + u_eta ** 2 < floor2, UNALIGNED_SIGMA ** 2, var)
+            self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
+            self.drift = x[:, 6:8].copy()
+            self.drift_sigma = np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, 6:8]).copy()
         if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
+
+
+def _monitor_kernel_py(nis_window, rej_window, dof, bound, t, inconsistent, bad_since, bad, bad_since_out,
+                       inflation):
+    """``KalmanEstimator._monitor``'s test, run by run, into ``bad``, ``bad_since_out``, ``inflation`` (B,).
+
+    The windows (W, B) are summed over the rows in order, as numpy sums axis 0 of a
+    C-ordered array (equal bit for bit); ``np.maximum``/``np.minimum`` keep a NaN.
+    """
+    W, B = nis_window.shape
+    for b in range(B):
+        s_nis = 0.0
+        s_rej = 0.0
+        for k in range(W):
+            s_nis += nis_window[k, b]
+            s_rej += rej_window[k, b]
+        ratio = s_nis / dof
+        share = s_rej / dof
+        is_bad = (ratio > bound) or (share > 0.05)
+        bad[b] = is_bad
+        since = t if (is_bad and not inconsistent[b]) else bad_since[b]
+        bad_since_out[b] = since if is_bad else np.nan
+        if is_bad:
+            r = ratio if (ratio >= 1.0 or ratio != ratio) else 1.0
+            q = share if (share <= 0.9 or share != share) else 0.9
+            inflation[b] = np.sqrt(r / (1.0 - q))
+        else:
+            inflation[b] = 1.0
+
+
+def _publish_kernel_py(x, P, i_new, w_new, i_old, w_old, floor2, jitter2, inflation, unaligned, sigma, drift,
+                       drift_sigma):
+    """``KalmanEstimator._publish_estimate``'s sigma and drifts, run by run (equal bit for bit).
+
+    ``x`` (B, n), ``P`` (B or 1, n, n); the heading's gradient is ``-u_eta / |u|^2``,
+    ``u_xi / |u|^2`` on the Earth rate and ``w_new``, ``w_old`` on the sensor-error states
+    ``i_new``, ``i_old`` (-1: none); outputs ``sigma`` (B,), ``drift``, ``drift_sigma`` (B, 2).
+    """
+    B = x.shape[0]
+    idx = np.array([4, 5, i_new, i_old])
+    k = 4 if i_new >= 0 else 2
+    J = np.empty(4)
+    for b in range(B):
+        pb = 0 if P.shape[0] == 1 else b
+        u_xi, u_eta = x[b, 4], x[b, 5]
+        uu = u_xi ** 2 + u_eta ** 2
+        r2 = uu if (uu >= floor2 or uu != uu) else floor2
+        J[0], J[1], J[2], J[3] = -u_eta / r2, u_xi / r2, w_new, w_old
+        # J P J^T over J's non-zero entries, summed in the numpy path's order
+        var = 0.0
+        for i in range(k):
+            pj = 0.0
+            for j in range(k):
+                pj = pj + P[pb, idx[i], idx[j]] * J[j]
+            var = var + J[i] * pj
+        if uu < floor2:
+            var = unaligned ** 2
+        sg = np.sqrt(var + jitter2) * inflation[b]
+        sigma[b] = sg if (sg <= unaligned or sg != sg) else unaligned
+        for i in range(2):
+            drift[b, i] = x[b, 6 + i]
+            drift_sigma[b, i] = np.sqrt(P[pb, 6 + i, 6 + i])
+
+
+try:                                   # numba: the monitor and the published estimate as loops over runs
+    from numba import njit as _njit
+    _monitor_kernel = _njit(cache=True, nogil=True)(_monitor_kernel_py)
+    _publish_kernel = _njit(cache=True, nogil=True)(_publish_kernel_py)
+except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
+    _monitor_kernel = _publish_kernel = None
 
 
 def make_estimator(p: AlignmentParams, batch: int = 1, method: str | None = None) -> Estimator:
