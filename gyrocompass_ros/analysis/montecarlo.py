@@ -97,7 +97,7 @@ def main(argv=None) -> int:
     ap.add_argument('--at', default=','.join(f'{t:g}' for t in REPORT_TIMES), help='report times [s]')
     ap.add_argument('--duration', type=float, default=900.0, help='sim seconds per run')
     ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--chunk', '--block', type=int, default=250, dest='chunk',
+    ap.add_argument('--chunk', '--block', type=int, default=500, dest='chunk',
                     help='runs per chunk (stepped at once in one process; the unit of resume)')
     ap.add_argument('--every', type=int, default=10, help='record every N steps')
     ap.add_argument('--params-file', help='ROS params YAML (default: the paper case)')

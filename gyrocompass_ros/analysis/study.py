@@ -132,7 +132,7 @@ class StudySpec:
     methods: tuple = DEFAULT_METHODS
     duration_s: float = 900.0
     seed: int = 0
-    chunk: int = 250
+    chunk: int = 500
     every: int = 10
     params: dict = field(default_factory=dict)
     sweep: tuple = ()

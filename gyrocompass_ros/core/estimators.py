@@ -36,8 +36,10 @@ from scipy.stats import chi2
 from . import kalman_batch as kb
 from . import double_fit as _df
 from . import kalman_model as km
-from .params import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, AlignmentParams
-from .platform import turn_steps, wrap_pi  # noqa: F401  (wrap_pi: re-exported)
+from .angles import wrap_pi
+from .params import AlignmentParams
+from .platform import turn_steps
+from .units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE
 
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
@@ -336,8 +338,8 @@ class DoubleGyrocompass(Estimator):
     platform, ``azimuth_free``, which sees none of the swing), the azimuth
     drift (bounded by ``e_z tau`` under the azimuth loop; on a free platform ``e_z``
     times the time since the positions' centres, for ``fit`` with the heading carried
-    to now by the fit's own ``e_z`` and that estimate's error in the variance) and, for ``window``, the transient the fits say is
-    left in the windows.
+    to now by the fit's own ``e_z`` and that estimate's error in the variance) and, for
+    ``window``, the transient the fits say is left in the windows.
     """
 
     name = 'double'
@@ -352,7 +354,7 @@ class DoubleGyrocompass(Estimator):
         self.failure = ''
         self.fit1 = _df.PositionFit(self.p, self.B)
         self.fit2 = None
-        self.swing = _df.SwingTracker(0.0 if self.p.azimuth_free else self.p.azimuth_stabilisation_tau_s, self.B)
+        self.swing = self._swing_tracker()
         self._t_prev = None
         self._chi1 = None
         self._v1_transient = None
@@ -361,6 +363,10 @@ class DoubleGyrocompass(Estimator):
 
     def wants_index(self) -> bool:
         return self._schedule_wants(self.p.position1_time_s)
+
+    def _swing_tracker(self) -> _df.SwingTracker:
+        """A tracker of the platform's swing residual (none on a free platform: tau 0)."""
+        return _df.SwingTracker(0.0 if self.p.azimuth_free else self.p.azimuth_stabilisation_tau_s, self.B)
 
     def _fail(self, why: str) -> None:
         self.phase = 'failed'
@@ -371,7 +377,8 @@ class DoubleGyrocompass(Estimator):
     def _window_ok(self, n: int, which: str) -> bool:
         expected = self.p.window_s / self.p.step_s
         if n < 0.5 * expected:
-            self._fail(f'window {which} holds {n} samples of the {expected:.0f} its {self.p.window_s:g} s should')
+            self._fail(f'window {which} holds {n} samples of the {expected:.0f} '
+                       f'its {self.p.window_s:g} s should')
             return False
         return True
 
@@ -411,7 +418,7 @@ class DoubleGyrocompass(Estimator):
             return
         command = self.position                     # the nominal angle of position 2
         if was_turning or self.fit2 is None:         # the first sample after the turn
-            self.swing = _df.SwingTracker(0.0 if self.p.azimuth_free else self.p.azimuth_stabilisation_tau_s, self.B)
+            self.swing = self._swing_tracker()
             self.fit2 = _df.PositionFit(self.p, self.B, previous=self.fit1)
             self.swing.update(0.0, gimbal_angle, command)
             self.fit2.update(t, tilt, velocity, None)
@@ -483,17 +490,20 @@ class DoubleGyrocompass(Estimator):
             db = self._v1_transient - b2
             # the part along 2u moves the heading too once it is large (atan2 is not linear)
             transient = np.maximum(np.abs(np.sum(Jv * db, axis=1)),
-                                   np.sum(db ** 2, axis=1) / np.maximum(np.sum((v1 - v2) ** 2, axis=1), 1e-30))
+                                   np.sum(db ** 2, axis=1)
+                                   / np.maximum(np.sum((v1 - v2) ** 2, axis=1), 1e-30))
             sem = np.hypot(self.w1.sem, self.w2.sem)
             noise = np.sqrt(np.sum((Jv * sem) ** 2, axis=1))
             var = transient ** 2 + var_fit + noise ** 2
             swing = np.sqrt(self.swing.mean_square) if tau_loop else np.zeros(self.B)
             now = 0.0
             drift = np.stack([(v1[:, 1] + v2[:, 1]) / (2 * R), -(v1[:, 0] + v2[:, 0]) / (2 * R)], axis=1)
-            dvar = np.diagonal(Cs, axis1=-2, axis2=-1) + (np.stack([self._v1_transient[:, 1] + b2[:, 1],
-                                                      self._v1_transient[:, 0] + b2[:, 0]], axis=1) / (2 * R)) ** 2
+            left = self._v1_transient + b2            # the transient left in the two windows
+            dvar = (np.diagonal(Cs, axis1=-2, axis2=-1)
+                    + (np.stack([left[:, 1], left[:, 0]], axis=1) / (2 * R)) ** 2)
             self.terms = {'transient': transient, 'fit': np.sqrt(var_fit), 'noise': noise}
-        self.terms.update(index=np.full(self.B, index), swing=swing, azimuth_drift=np.broadcast_to(azd, (self.B,)).copy())
+        self.terms.update(index=np.full(self.B, index), swing=swing,
+                          azimuth_drift=np.broadcast_to(azd, (self.B,)).copy())
         self.platform_azimuth = wrap_pi(chi1 + np.pi + now)          # now in position 2
         self.drift = drift
         sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd_var)
@@ -765,7 +775,8 @@ class KalmanEstimator(Estimator):
         self._bad_since = np.where(bad & ~self.inconsistent, self.t, self._bad_since)
         self._bad_since = np.where(bad, self._bad_since, np.nan)
         self.inconsistent = bad
-        self.inflation = np.where(bad, np.sqrt(np.maximum(ratio, 1.0) / (1.0 - np.minimum(rejected_share, 0.9))),
+        self.inflation = np.where(bad, np.sqrt(np.maximum(ratio, 1.0)
+                                               / (1.0 - np.minimum(rejected_share, 0.9))),
                                   1.0)
 
     def _predict(self, dt: float, step: TurnStep, gimbal_angle):

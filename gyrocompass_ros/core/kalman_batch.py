@@ -4,7 +4,8 @@ The textbook equations of ``filterpy.kalman.predict`` / ``update``, written over
 leading run axis so the Monte Carlo study steps a thousand filters with a few array
 operations.  ``x`` is ``(B, n)``, ``P`` is ``(B, n, n)``, or ``(1, n, n)`` shared by all
 runs when the covariance cannot depend on the data (a linear filter whose runs share
-the model and the schedule).  With ``B = 1`` this is the ordinary filter; ``test/test_kalman_batch.py`` checks it
+the model and the schedule).  With ``B = 1`` this is the ordinary filter;
+``test/core/test_kalman_batch.py`` checks it
 against filterpy step for step.
 """
 from __future__ import annotations
@@ -186,13 +187,13 @@ def _update_kernel_py(x, P, z, r):
                 for j in range(n):
                     x[b, j] += k[j] * innov
             for j in range(n):
-                for l in range(n):
-                    P[p, j, l] -= k[j] * Pi[l]
+                for c in range(n):
+                    P[p, j, c] -= k[j] * Pi[c]
         for j in range(n):
-            for l in range(j, n):
-                v = 0.5 * (P[p, j, l] + P[p, l, j])
-                P[p, j, l] = v
-                P[p, l, j] = v
+            for c in range(j, n):
+                v = 0.5 * (P[p, j, c] + P[p, c, j])
+                P[p, j, c] = v
+                P[p, c, j] = v
 
 
 def _update_gated_kernel_py(x, P, z, r, gate2, force, x_out, P_out, y, S, accepted, finite):
@@ -212,8 +213,8 @@ def _update_gated_kernel_py(x, P, z, r, gate2, force, x_out, P_out, y, S, accept
         rb = 0 if r.shape[0] == 1 else b
         for j in range(n):
             x_out[b, j] = x[b, j]
-            for l in range(n):
-                Pb[j, l] = P[b, j, l]
+            for c in range(n):
+                Pb[j, c] = P[b, j, c]
         for i in range(m):
             s = Pb[i, i] + r[rb, i]
             yi = z[b, i] - x_out[b, i]
@@ -228,15 +229,15 @@ def _update_gated_kernel_py(x, P, z, r, gate2, force, x_out, P_out, y, S, accept
             for j in range(n):
                 k = Pi[j] / s
                 x_out[b, j] += k * yi
-                for l in range(n):
-                    Pb[j, l] -= k * Pi[l]
+                for c in range(n):
+                    Pb[j, c] -= k * Pi[c]
         ok = True
         for j in range(n):
             ok = ok and np.isfinite(x_out[b, j])
-            for l in range(j + 1):
-                v = 0.5 * (Pb[j, l] + Pb[l, j])
-                P_out[b, j, l] = v
-                P_out[b, l, j] = v
+            for c in range(j + 1):
+                v = 0.5 * (Pb[j, c] + Pb[c, j])
+                P_out[b, j, c] = v
+                P_out[b, c, j] = v
                 ok = ok and np.isfinite(v)
         finite[b] = ok
 

@@ -25,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm
 
-from .params import AlignmentParams, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
+from .params import AlignmentParams
+from .units import DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 N_STATE = 10          # the states of eq. 2
 N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y
@@ -445,8 +446,8 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
             T = rotation(np.pi, p.k_n_m_s) @ T
         blocks.append(W @ H @ T @ S)
         T = F @ T
-    O = np.vstack(blocks)
-    _, sv, Vt = np.linalg.svd(O)
+    obs = np.vstack(blocks)
+    _, sv, Vt = np.linalg.svd(obs)
     rank = int(np.sum(sv > sv[0] * 1e-10))
     if return_null_space:
         return rank, sv, Vt[rank:]

@@ -15,9 +15,6 @@ from dataclasses import dataclass
 
 from .schema import ParameterError, Schema, param
 from .units import DEG, DEG_PER_H
-# TODO(lead): estimators.py, kalman_model.py (and this module's old importers) take the
-# units from here; import them from .units once the speed branch has merged, then drop this.
-from .units import ARCMIN, EARTH_RADIUS, EARTH_RATE, GRAVITY  # noqa: F401
 
 
 # Fields that both the platform and the estimators know (the platform's design data).

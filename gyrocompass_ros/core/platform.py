@@ -63,7 +63,6 @@ from typing import Sequence
 
 import numpy as np
 
-from .angles import wrap_pi  # noqa: F401  TODO(lead): estimators.py imports it from here
 from .params import PlatformParams
 from .units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
