@@ -646,8 +646,8 @@ class KalmanEstimator(Estimator):
     def _init(self, tilt, velocity, runs=None):
         """Initial state from the readings (all runs, or the runs of mask ``runs``)."""
         x = np.zeros((self.B, self.n))
-        x[:, 0:2] = tilt
-        x[:, 2:4] = velocity
+        x[:, km.TILT] = tilt
+        x[:, km.VEL] = velocity
         P0 = np.diag(np.square(self._prior_sd()))
         if runs is None:
             self.x = x
@@ -832,7 +832,10 @@ class KalmanEstimator(Estimator):
         The reference of ``km.two_position_predict`` (which documents the model).
         """
         x = self.x
-        coupling = x[:, 5] * (x[:, 0] - x[:, 10]) - x[:, 4] * (x[:, 1] - x[:, 11])
+        ax, ay = x[:, km.I_ALPHA_X], x[:, km.I_ALPHA_Y]
+        u_xi, u_eta = x[:, km.I_U_XI], x[:, km.I_U_ETA]
+        bx, by = x[:, km.I_BIAS_X], x[:, km.I_BIAS_Y]
+        coupling = u_eta * (ax - bx) - u_xi * (ay - by)
         w = (w0 + w1) / 2 - x[:, km.I_EZ] - coupling
         angle = w * dt + (x[:, km.I_DELTA] - x[:, km.I_DELTA_OLD]) * fraction
         # The motion turns the tilt (stepping V through k_n) and the Earth rate alike,
@@ -850,8 +853,8 @@ class KalmanEstimator(Estimator):
         # the angle's dependence on the states (linearised): the azimuth drift, the
         # coupling of tilt and Earth rate (u_eta (ax - bx) - u_xi (ay - by))
         cols = {km.I_EZ: -dt * DFx}
-        for j, dc in ((5, x[:, 0] - x[:, 10]), (4, -(x[:, 1] - x[:, 11])), (0, x[:, 5]),
-                      (10, -x[:, 5]), (1, -x[:, 4]), (11, x[:, 4])):
+        for j, dc in ((km.I_U_ETA, ax - bx), (km.I_U_XI, -(ay - by)), (km.I_ALPHA_X, u_eta),
+                      (km.I_BIAS_X, -u_eta), (km.I_ALPHA_Y, -u_xi), (km.I_BIAS_Y, u_xi)):
             cols[j] = cols.get(j, 0.0) - dt * dc[:, None] * DFx
         if fraction:
             cols[km.I_DELTA] = fraction * DFx
@@ -894,7 +897,7 @@ class KalmanEstimator(Estimator):
 
     def _publish_estimate(self):
         x = self.x
-        u_xi, u_eta = x[:, 4], x[:, 5]
+        u_xi, u_eta = x[:, km.I_U_XI], x[:, km.I_U_ETA]
         # the angle sensor reads the nominal angle: heading = azimuth - reading - delta; in
         # a turn the sensor's error goes from the old position's to the new one's at the
         # turn's rate, as the platform does (the reading follows the nominal ramp)
@@ -917,7 +920,7 @@ class KalmanEstimator(Estimator):
             r2 = np.maximum(u_xi ** 2 + u_eta ** 2, floor2)
             # var = J P J^T over the non-zero entries of the heading's gradient J (4, 5 and
             # the two sensor errors): a few (B,) products instead of a (B, n, n) contraction
-            J = {4: -u_eta / r2, 5: u_xi / r2}
+            J = {km.I_U_XI: -u_eta / r2, km.I_U_ETA: u_xi / r2}
             if self.two_position:
                 J[i_new] = -done
                 J[i_old] = -(1.0 - done)
@@ -932,8 +935,8 @@ class KalmanEstimator(Estimator):
             # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
             var = np.where(u_xi ** 2 + u_eta ** 2 < floor2, UNALIGNED_SIGMA ** 2, var)
             self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
-            self.drift = x[:, 6:8].copy()
-            self.drift_sigma = np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, 6:8]).copy()
+            self.drift = x[:, km.DRIFT].copy()
+            self.drift_sigma = np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, km.DRIFT]).copy()
         if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
 
@@ -966,6 +969,9 @@ def _monitor_kernel_py(nis_window, rej_window, dof, bound, t, inconsistent, bad_
             inflation[b] = 1.0
 
 
+_U_XI, _U_ETA, _DRIFT_X = km.I_U_XI, km.I_U_ETA, km.I_DRIFT_X     # compile-time constants of the kernel
+
+
 def _publish_kernel_py(x, P, i_new, w_new, i_old, w_old, floor2, jitter2, inflation, unaligned, sigma, drift,
                        drift_sigma):
     """``KalmanEstimator._publish_estimate``'s sigma and drifts, run by run (equal bit for bit).
@@ -975,12 +981,12 @@ def _publish_kernel_py(x, P, i_new, w_new, i_old, w_old, floor2, jitter2, inflat
     ``i_new``, ``i_old`` (-1: none); outputs ``sigma`` (B,), ``drift``, ``drift_sigma`` (B, 2).
     """
     B = x.shape[0]
-    idx = np.array([4, 5, i_new, i_old])
+    idx = np.array([_U_XI, _U_ETA, i_new, i_old])
     k = 4 if i_new >= 0 else 2
     J = np.empty(4)
     for b in range(B):
         pb = 0 if P.shape[0] == 1 else b
-        u_xi, u_eta = x[b, 4], x[b, 5]
+        u_xi, u_eta = x[b, _U_XI], x[b, _U_ETA]
         uu = u_xi ** 2 + u_eta ** 2
         r2 = uu if (uu >= floor2 or uu != uu) else floor2
         J[0], J[1], J[2], J[3] = -u_eta / r2, u_xi / r2, w_new, w_old
@@ -996,8 +1002,8 @@ def _publish_kernel_py(x, P, i_new, w_new, i_old, w_old, floor2, jitter2, inflat
         sg = np.sqrt(var + jitter2) * inflation[b]
         sigma[b] = sg if (sg <= unaligned or sg != sg) else unaligned
         for i in range(2):
-            drift[b, i] = x[b, 6 + i]
-            drift_sigma[b, i] = np.sqrt(P[pb, 6 + i, 6 + i])
+            drift[b, i] = x[b, _DRIFT_X + i]
+            drift_sigma[b, i] = np.sqrt(P[pb, _DRIFT_X + i, _DRIFT_X + i])
 
 
 try:                                   # numba: the monitor and the published estimate as loops over runs

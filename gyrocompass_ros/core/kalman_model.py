@@ -32,6 +32,14 @@ N_STATE = 10          # the states of eq. 2
 N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y
 N_TWO_POSITION = 15   # ... the angle sensor's error delta in the position now, the azimuth drift
 I_DELTA, I_EZ, I_DELTA_OLD = 12, 13, 14   # e_z, and during a turn the error of the position left
+# the states by name (STATE_NAMES): blocks of the two axes, and the single states used alone
+TILT = slice(0, 2)        # alpha_x, alpha_y: the measured accelerometer angles
+VEL = slice(2, 4)         # V_x, V_y: the integrator outputs
+U = slice(4, 6)           # u_xi, u_eta: the horizontal Earth rate in platform axes
+DRIFT = slice(6, 8)       # the systematic drifts ebar_x, ebar_y
+GM = slice(8, 10)         # the Gauss-Markov random drifts etilde_x, etilde_y
+BIAS = slice(10, 12)      # the accelerometer biases b_x, b_y
+I_ALPHA_X, I_ALPHA_Y, I_U_XI, I_U_ETA, I_DRIFT_X, I_BIAS_X, I_BIAS_Y = 0, 1, 4, 5, 6, 10, 11
 N_MEAS = 4
 STATE_NAMES = ('alpha_x', 'alpha_y', 'V_x', 'V_y', 'u_xi', 'u_eta',
                'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y', 'accel_bias_x', 'accel_bias_y',

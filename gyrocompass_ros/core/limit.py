@@ -192,20 +192,21 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     def coupling_gradient(x):
         """d/dx of the tilt's coupling into the azimuth channel, u_eta (ax - bx) - u_xi (ay - by)."""
         g = np.zeros(nb)
-        bx, by = (x[10], x[11]) if accel_bias else (0.0, 0.0)
-        g[[0, 1, 4, 5]] = [x[5], -x[4], -(x[1] - by), x[0] - bx]
+        ax, ay, u_xi, u_eta = x[km.I_ALPHA_X], x[km.I_ALPHA_Y], x[km.I_U_XI], x[km.I_U_ETA]
+        bx, by = (x[km.I_BIAS_X], x[km.I_BIAS_Y]) if accel_bias else (0.0, 0.0)
+        g[[km.I_ALPHA_X, km.I_ALPHA_Y, km.I_U_XI, km.I_U_ETA]] = [u_eta, -u_xi, -(ay - by), ax - bx]
         if accel_bias:
-            g[[10, 11]] = [-x[5], x[4]]
+            g[[km.I_BIAS_X, km.I_BIAS_Y]] = [-u_eta, u_xi]
         return g
 
     nominal = np.zeros((n_steps + 1, nb))
     if initial_tilt_rad is None:
         for k in range(n_steps + 1):
-            nominal[k, 4:6] = u_nominal(position[k])
+            nominal[k, km.U] = u_nominal(position[k])
     else:
         x = np.zeros(nb)
-        x[0:2] = initial_tilt_rad
-        x[4:6] = u_nominal(0)
+        x[km.TILT] = initial_tilt_rad
+        x[km.U] = u_nominal(0)
         for k in range(n_steps + 1):
             if k:
                 # the loop, and the coupling's rotation of the platform (as the filter models it)
@@ -236,7 +237,7 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         pos = position[k]
         u = u_nominal(pos)
         j = np.zeros(n)
-        j[4:6] = np.array([-u[1], u[0]]) / u_n ** 2
+        j[km.U] = np.array([-u[1], u[0]]) / u_n ** 2
         if use_delta and (pos > 0 or s0):
             if cumulative:
                 j[nd:delta_of(pos) + 1] = -1.0
