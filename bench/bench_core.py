@@ -126,7 +126,7 @@ def bench_two_position_step(n_runs: int = 1000, loop_runs: int = 200) -> dict:
     ``kernels``: its predict and update kernels alone; ``numpy``: the estimator's step on
     its numpy reference paths; ``filterpy`` and ``loop``: ``loop_runs`` runs one by one.
     """
-    from gyrocompass_ros.core import estimators as es
+    from gyrocompass_ros.core.estimators import kalman as es
     est, s = _two_position_batch(n_runs)
     state = (est.x.copy(), est.P.copy())
     t = [s.t]

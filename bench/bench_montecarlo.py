@@ -86,7 +86,7 @@ def bench_platform_step(n_runs: int, compiled: bool) -> float:
 def bench_numba_bought(runs: int = 250) -> None:
     """CPU of one chunk of every method group, compiled loops vs the numpy references, in turn."""
     from gyrocompass_ros.analysis import study as st
-    from gyrocompass_ros.core import estimators as es
+    from gyrocompass_ros.core.estimators import kalman as es
     from gyrocompass_ros.core import platform as pm
     kernels = {(pm, '_rk4_kernel'): pm._rk4_kernel, (pm, '_sample_kernel'): pm._sample_kernel,
                (kb, '_update_kernel'): kb._update_kernel, (kb, '_predict_kernel'): kb._predict_kernel,
