@@ -53,7 +53,7 @@ def limit_of(ap: AlignmentParams, method: str, overrides: dict, known_motion: bo
     takes the platform's mean azimuth as held by its loop (double) may beat.
     """
     if known_motion:
-        pp = PlatformParams(**{k: v for k, v in kw.items() if k in PlatformParams.field_map()})
+        pp = PlatformParams.from_mapping(kw, unknown='ignore')
         tilt = (pp.initial_tilt_x_deg * DEG, pp.initial_tilt_y_deg * DEG)
         return limit.sigma_over_headings(ap, limit.method_turns(ap, method), 900.0, initial_tilt_rad=tilt)
     return limit.scenario_sigma({**overrides, **kw}, limit.method_turns(ap, method), 900.0)
