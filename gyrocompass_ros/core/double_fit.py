@@ -42,6 +42,7 @@ import numpy as np
 
 from . import kalman_batch as kb
 from . import kalman_model as km
+from . import linalg as la
 from .params import AlignmentParams
 from .angles import wrap_pi
 from .units import DEG, EARTH_RATE
@@ -194,7 +195,7 @@ class PositionFit:
             if len(self._cache) > 64:
                 self._cache.clear()
             F, Q = km.discretise(self.A, self.Qc, dt)
-            self._cache[key] = (F, Q, self.D_tilt @ F)
+            self._cache[key] = (F, Q, la.matmul(self.D_tilt, F))
         return self._cache[key]
 
     def start(self, t: float, tilt, velocity) -> None:
@@ -218,12 +219,12 @@ class PositionFit:
             S = np.zeros((5, prev.n_state))   # [etil; f; e_z] of the previous fit
             S[0, 8] = S[1, 9] = S[4, prev.i_ez] = 1.0
             S[2:4] = prev._C_F
-            m = prev.x @ S.T
-            C = S @ prev.P @ S.T
+            m = la.rows(prev.x, S)
+            C = la.sandwich(S, prev.P)
             phi = np.exp(-p.random_drift_mu_per_s * max(t - prev.t, 0.0))
             G = np.diag([phi, phi, 1.0, 1.0, 1.0])
-            m = m @ G.T
-            C = G @ C @ G.T
+            m = la.rows(m, G)
+            C = la.sandwich(G, C)
             C[:, :2, :2] += np.eye(2) * gm ** 2 * (1.0 - phi ** 2)
             idx = np.array([8, 9, N, N + 1, self.i_ez])
             self.x[:, idx] = m
@@ -242,7 +243,7 @@ class PositionFit:
         0.001 deg).  After the turn ``f - f1 = -2 u``
         (``u`` flips, the drift stays).
         """
-        return self.x @ self._J_u.T
+        return la.rows(self.x, self._J_u)
 
     def coupling(self) -> np.ndarray:
         """``u_eta ax - u_xi ay`` per run [rad/s]: the tilt's coupling into the azimuth channel."""
@@ -266,8 +267,8 @@ class PositionFit:
         if dt > 0:
             F, Q, DF = self._transition(dt)
             if turn is None:
-                self.x = self.x @ F.T
-                self.P = F @ self.P @ F.T + Q
+                self.x = la.rows(self.x, F)
+                self.P = la.sandwich(F, self.P, Q)
             else:
                 # the turn over the interval, linearised in the states it depends on (the
                 # azimuth drift, and the tilt and Earth rate of the coupling), as an extended
@@ -280,9 +281,9 @@ class PositionFit:
                 grad[:, 1] -= u[:, 0]
                 grad[:, self.i_ez] += 1.0
                 Fb = F + angle[:, None, None] * DF
-                J = Fb - dt * (x @ DF.T)[:, :, None] * grad[:, None, :]
-                self.x = np.einsum('bij,bj->bi', Fb, x)
-                self.P = (J @ self.P) @ np.swapaxes(J, 1, 2) + Q
+                J = Fb - dt * la.rows(x, DF)[:, :, None] * grad[:, None, :]
+                self.x = la.rows(x, Fb)
+                self.P = la.sandwich(J, self.P, Q)
             self.t = t
         z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
@@ -292,18 +293,18 @@ class PositionFit:
     @property
     def forcing(self) -> np.ndarray:
         """``f = ebar - u`` per run, (B, 2) [rad/s]."""
-        return self.x @ self._C_F.T
+        return la.rows(self.x, self._C_F)
 
     @property
     def forcing_cov(self) -> np.ndarray:
         """Its covariance, (B, 2, 2) (or (1, 2, 2) while the runs share one)."""
-        return self._C_F @ self.P @ self._C_F.T
+        return la.sandwich(self._C_F, self.P)
 
     def forcings(self):
         """``(f1, f2, cov of f2 - f1)``: the previous position's forcing (refined) and this one's."""
         S = self._C_F.copy()
         S[:, N:N + 2] = -np.eye(2)
-        return self.x[:, N:N + 2], self.forcing, S @ self.P @ S.T
+        return self.x[:, N:N + 2], self.forcing, la.sandwich(S, self.P)
 
     def heading_drift_cov(self, f1, f2):
         """``(e_z, J, C)``: the azimuth drift per run, and for the vector ``(f2 - f1, e_z)``
@@ -313,7 +314,7 @@ class PositionFit:
         S[:2] = self._C_F
         S[:2, N:N + 2] = -np.eye(2)
         S[2, self.i_ez] = 1.0
-        C = np.broadcast_to(S @ self.P @ S.T, (self.B, 3, 3))
+        C = np.broadcast_to(la.sandwich(S, self.P), (self.B, 3, 3))
         d = f2 - f1
         J = np.zeros((self.B, 3))
         J[:, :2] = np.stack([-d[:, 1], d[:, 0]], axis=1) / np.maximum(np.sum(d ** 2, axis=1), 1e-30)[:, None]
@@ -323,7 +324,7 @@ class PositionFit:
         """``(f1 + f2) / 2`` (the systematic drift) and its covariance."""
         S = self._C_F / 2
         S[:, N:N + 2] = np.eye(2) / 2
-        return self.x @ S.T, S @ self.P @ S.T
+        return la.rows(self.x, S), la.sandwich(S, self.P)
 
     def steady_velocity(self, forcing: np.ndarray | None = None) -> np.ndarray:
         """The integrator outputs the loop settles to for the fitted (or a given) forcing, (B, 2) [m/s].
@@ -332,7 +333,7 @@ class PositionFit:
         state is ``M_ebar f``.
         """
         f = self.forcing if forcing is None else forcing
-        return f @ self.M[2:4, 2:4].T
+        return la.rows(f, self.M[2:4, 2:4])
 
 
 def heading_from_forcing(f1: np.ndarray, f2: np.ndarray, cov: np.ndarray):

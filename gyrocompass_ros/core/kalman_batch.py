@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .linalg import rows, sandwich
+
 
 def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, na: int | None = None):
     """``x = F x``, ``P = F P F^T + Q`` with ``F`` shared by the runs.
@@ -33,10 +35,9 @@ def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, na: int 
 
 
 def _predict_numpy(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray):
-    """:func:`predict` in numpy: two products for all runs (the reference of the compiled one)."""
-    B, n, _ = P.shape
-    PF = (P.reshape(B * n, n) @ F.T).reshape(B, n, n)          # P F^T: one product for all runs
-    return x @ F.T, F @ PF + Q
+    """:func:`predict` by the dense products (the reference of the compiled one), in a fixed
+    order per run (``core.linalg``: no BLAS product over the run axis)."""
+    return rows(x, F), sandwich(F, P, Q)
 
 
 def active_rows(F: np.ndarray) -> int:
@@ -139,12 +140,12 @@ def predict_each(x, P, Fb, cols, Q):
     linearised dependence of the next state on state ``j`` through ``Fb`` itself);
     ``Q`` is ``(n, n)`` or ``(B, n, n)``.
     """
-    x_next = np.einsum('bij,bj->bi', Fb, x)
+    x_next = rows(x, Fb)
     if cols:
         Fb = Fb.copy()
         for j, c in cols.items():
             Fb[:, :, j] += c
-    return x_next, (Fb @ P) @ np.ascontiguousarray(np.swapaxes(Fb, 1, 2)) + Q
+    return x_next, sandwich(Fb, P, Q)
 
 
 def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):

@@ -23,8 +23,8 @@ consistent model carries these terms, so one filter runs through the turn.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
+from . import linalg as la
 from .params import AlignmentParams
 from .units import DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
@@ -135,9 +135,9 @@ def discretise(A: np.ndarray, Qc: np.ndarray, h: float) -> tuple[np.ndarray, np.
     M[:n, :n] = -A
     M[:n, n:] = Qc
     M[n:, n:] = A.T
-    E = expm(M * h)
-    F = E[n:, n:].T
-    Q = F @ E[:n, n:]
+    E = la.expm(M * h)
+    F = np.ascontiguousarray(E[n:, n:].T)
+    Q = la.matmul(F, E[:n, n:])
     return F, 0.5 * (Q + Q.T)
 
 
@@ -443,7 +443,7 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
     if case not in ('paper', 'consistent', 'two_position'):
         raise ValueError(f"unknown case '{case}' (paper, consistent, two_position)")
     A = state_matrix(p, variant)
-    F = expm(A * span_s)
+    F = la.expm(A * span_s)
     S = np.diag(state_scale(p))
     W = np.diag(1.0 / np.sqrt(np.diag(measurement_noise(p))))
     turn_at = n_blocks // 2 if case == 'two_position' else n_blocks
@@ -486,7 +486,7 @@ class LinearWorld:
         heading = np.atleast_1d(np.asarray(heading_rad, float))
         self.B = heading.size
         self.p = p
-        self.F = expm(state_matrix(p, variant) * p.step_s)
+        self.F = la.expm(state_matrix(p, variant) * p.step_s)
         u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
         self.x = np.zeros((self.B, N_STATE))
         self.x[:, 0:2] = tilt_rad
@@ -508,6 +508,6 @@ class LinearWorld:
         return np.arctan2(-self.x[:, 4], self.x[:, 5])
 
     def step(self):
-        self.x = self.x @ self.F.T
+        self.x = la.rows(self.x, self.F)
         self.x[:, 8:10] = self.phi * self.x[:, 8:10] + self.gm * self.rng.standard_normal((self.B, 2))
         self.t += self.p.step_s

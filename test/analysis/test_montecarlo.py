@@ -54,6 +54,7 @@ def _fake_traces(seed, T=30, N=1000):
     return t, error, sigma
 
 
+@pytest.mark.reproducibility
 def test_chunked_statistics_equal_the_all_in_memory_statistics():
     t, error, sigma = _fake_traces(2)
     bound = 0.1 * DEG
@@ -93,6 +94,7 @@ def test_reducer_state_size_does_not_grow_with_the_run_count():
     assert merged.n == 100_000 and merged.nbytes == small.nbytes
 
 
+@pytest.mark.reproducibility
 def test_study_in_chunks_equals_one_batch_on_the_same_seeds(tmp_path):
     spec = dict(runs=12, methods=('kalman_two_position', 'double', 'kalman'), duration_s=120.0, seed=4,
                 every=20, params=SHORT)
@@ -117,6 +119,7 @@ def _outputs(path):
     return {name: (path / name).read_bytes() for name in OUTPUTS}
 
 
+@pytest.mark.reproducibility
 def test_resumed_study_equals_an_uninterrupted_one(tmp_path):
     spec = StudySpec(runs=9, methods=('kalman_two_position', 'single'), duration_s=90.0, seed=8, chunk=3,
                      every=30, params=SHORT)
@@ -133,6 +136,7 @@ def test_resumed_study_equals_an_uninterrupted_one(tmp_path):
                   progress=False)
 
 
+@pytest.mark.reproducibility
 def test_every_engine_gives_the_same_result(tmp_path):
     spec = StudySpec(runs=8, methods=('kalman_two_position', 'kalman'), duration_s=60.0, seed=2, chunk=4,
                      every=20, params=SHORT)
@@ -143,6 +147,7 @@ def test_every_engine_gives_the_same_result(tmp_path):
     assert _outputs(tmp_path / 'serial') == _outputs(tmp_path / 'pool') == _outputs(tmp_path / 'dask')
 
 
+@pytest.mark.reproducibility
 def test_study_is_reproducible_with_a_seed(tmp_path):
     args = dict(n=6, methods=['kalman_two_position', 'double'], duration_s=120.0, block=4, every=20,
                 params=SHORT)
