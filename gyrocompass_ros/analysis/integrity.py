@@ -99,6 +99,17 @@ CASES = [
     Case('multi-position: gap at the second turn start', alignment=MULTI, fault='gap_turn2_start'),
     Case('multi-position: second turn unseen in a gap', alignment={**MULTI, 'max_gap_s': 30.0},
          fault='gap_turn2'),
+    # the classes an independent check found outside the list (issue 19)
+    Case('swing 0.5 deg / 1.5 s (3 samples), latitude 45', {'latitude_deg': 45.0, 'swing_amplitude_deg': 0.5,
+                                                             'swing_period_s': 1.5}),
+    Case('swing 0.5 deg / 1.5 s, multi-position', {'latitude_deg': 45.0, 'swing_amplitude_deg': 0.5,
+                                                   'swing_period_s': 1.5}, MULTI),
+    Case('swing 0.5 deg / 0.75 s (aliased to 1.5 s)', {'latitude_deg': 45.0, 'swing_amplitude_deg': 0.5,
+                                                       'swing_period_s': 0.75}),
+    Case('swing 3 s at a step of 1 s', {'swing_amplitude_deg': 0.5, 'swing_period_s': 3.0, 'step_s': 1.0}),
+    Case('angle sensor noise 1 arcmin, multi-position', {'gimbal_noise_arcmin': 1.0}, MULTI),
+    Case('angle sensor noise 2 arcmin', {'gimbal_noise_arcmin': 2.0}),
+    Case('latitude 45, alignment told 60', {'latitude_deg': 45.0}, {'latitude_deg': 60.0}),
 ]
 
 
@@ -145,18 +156,19 @@ def _messages(s, k: int, fault: str, rng):
 
 
 def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int = 11,
-             schedule: dict | None = None) -> CaseResult:
+             schedule: dict | None = None, method: str = 'kalman_two_position') -> CaseResult:
     """Run one case over ``n_runs`` random headings; count what a consumer would see.
 
     ``schedule`` overrides the case's Kalman schedule (e.g. :data:`MULTI` runs the matrix
-    multi-position); a case that sets its own keeps it.
+    multi-position); a case that sets its own keeps it.  ``method`` is any of the
+    estimators (the matrix runs the two-position filter).
     """
     base, ap = case.params()
     if schedule:
         ap = ap.replace(**{k: v for k, v in schedule.items() if k not in case.alignment})
     runs = scenario(base, n_runs, seed=seed)
     model = PlatformModel(runs)
-    est = make_estimator(ap, n_runs, 'kalman_two_position')
+    est = make_estimator(ap, n_runs, method)
     gate = InputGate(ap)
     rng = np.random.default_rng(seed + 1)
     n = int(round(duration_s / model.h)) + 1
@@ -220,7 +232,8 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
     n2, p2 = at(120.0)
     n15, p15 = at(duration_s)
     rejected = {**{k: v for k, v in gate.rejected.items() if v}, 'unmatched': gate.unmatched,
-                'innovation': est.rejected['innovation'], 'estimator_restarts': est.restarts}
+                'innovation': getattr(est, 'rejected', {}).get('innovation', 0),
+                'estimator_restarts': est.restarts}
     ratio = np.where(valid, np.abs(err) / sig, 0.0)
     k, b = np.unravel_index(np.argmax(ratio), ratio.shape)
     worst = (float(t[k]), float(err[k, b] / DEG), float(sig[k, b] / DEG))

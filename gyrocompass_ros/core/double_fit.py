@@ -19,8 +19,9 @@ measured readings), which keeps the noise amplification of a free fit away.
 The platform is not still in azimuth: the azimuth loop (time constant ``tau``) makes it
 follow the vehicle's swing with a residual of a few hundredths of a degree.  That motion
 rotates the residual tilt (early on, 2 deg of it), and through ``k_n`` it shakes ``V`` by
-metres per second; :class:`SwingTracker` takes it from the gimbal reading (the loop
-commands the rate ``w = -(reading - command) / tau``) and the fit rotates its tilt
+metres per second; :class:`SwingTracker` takes it from the gimbal reading (the digital
+loop turns the platform after each reading at ``w = -(reading - command) (1 -
+exp(-h / tau)) / h``, ``core.platform``) and the fit rotates its tilt
 estimate by the platform's own azimuth rate, as the simulator does (``core.platform``:
 the tilt turns at ``chi' - az'``): ``w`` less what the loop balances, the tilt's
 coupling into the azimuth channel ``u_eta ax - u_xi ay`` (from the fit's own tilt and
@@ -44,6 +45,7 @@ from . import kalman_batch as kb
 from . import kalman_model as km
 from . import linalg as la
 from .params import AlignmentParams
+from .platform import azimuth_loop_gain, loop_motion
 from .angles import wrap_pi
 from .units import DEG, EARTH_RATE
 
@@ -59,8 +61,12 @@ _C_F[1, 5], _C_F[1, 7] = -1.0, 1.0
 class SwingTracker:
     """The platform's small azimuth motion under the azimuth loop, from the gimbal reading.
 
-    The loop commands the rate ``w = -(reading - command) / tau``; the platform turns at
-    ``w`` less the azimuth drift and tilt coupling the loop balances (subtracted by
+    The loop is digital (``core.platform``): after each reading it turns the platform at
+    the rate ``w = -(reading - command) (1 - exp(-h / tau)) / h`` over the step, so the
+    motion between two consecutive readings is the first one's ``w`` times the step,
+    exactly; across a gap the loop's commands from the unseen readings are not known,
+    and the parabola through the last three readings' rates stands in for them.  The platform turns at ``w``
+    less the azimuth drift and tilt coupling the loop balances (subtracted by
     :meth:`PositionFit.update`).  The balanced part is the slow mean of ``w``
     (first-order, ``SWING_MEAN_S``, started at 0, the drift's prior mean).  Integrating
     ``w`` less its mean gives the platform's azimuth motion; less *its* slow mean, the
@@ -74,14 +80,21 @@ class SwingTracker:
         Slow mean of ``residual**2`` (what an estimate blind to the swing would suffer).
     """
 
-    def __init__(self, tau: float, batch: int):
+    def __init__(self, tau: float, step_s: float, batch: int):
         self.tau = tau
+        self.h = step_s
+        self.gain = float(azimuth_loop_gain(tau, step_s)) if tau > 0 else 0.0
         self.rate_mean = np.zeros(batch)
         self.theta = np.zeros(batch)
         self.theta_mean = np.zeros(batch)
         self.mean_square = np.zeros(batch)
         self.rate_square = np.zeros(batch)
-        self._w = self._w0 = self._dt = None
+        self._w = None
+        self.doubt = np.zeros(batch)  # of the last turn returned [rad] (a gap: the unseen readings' commands)
+        self.unseen_var = np.zeros(batch)   # what the gaps' doubt leaves in the residual [rad^2]
+        self._w_bound = np.zeros(batch)
+        self._w_before = None         # the rate at the reading before the previous one, and how long before
+        self._dt_before = None
         self.time = 0.0
 
     @property
@@ -104,29 +117,33 @@ class SwingTracker:
     def update(self, dt: float, gimbal_angle, command: float) -> np.ndarray:
         """Take a reading ``dt`` after the previous one; return the platform's turn over it [rad].
 
-        The turn is the integral of the loop's rate over the interval, by the parabola
-        through the last three readings (the trapezoid's ``h^3 w'' / 12`` is 1% of the
-        swing's step); what the loop balances (~1e-6 rad/s) is left in it, since a slow
-        mean of ``w`` would leak more of the swing than that (a 3 deg / 60 s swing: NEES
-        5 instead of 0.8); :meth:`PositionFit.update` takes out its model of it.
+        The loop's own motion (:func:`core.platform.loop_motion`): the previous reading's
+        rate over one step, and across a gap the unseen readings' rates interpolated.  What the loop
+        balances (~1e-6 rad/s) is left in it; :meth:`PositionFit.update` takes out its
+        model of it.
         """
         if self.tau <= 0:
             return np.zeros_like(self.theta)
-        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) / self.tau
+        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) * (self.gain / self.h)
         if self._w is None or dt <= 0:
-            self._w, self._dt = w, None
+            self._w = w
+            self.doubt = np.zeros_like(self.theta)
             return np.zeros_like(self.theta)
-        step = 0.5 * (self._w + w) * dt
-        if self._dt is not None:                    # the parabola's correction
-            c = ((w - self._w) / dt - (self._w - self._w0) / self._dt) / (dt + self._dt)
-            step = step - dt ** 3 * c / 6.0
-        self._w0, self._w, self._dt = self._w, w, dt
+        step = loop_motion(self._w, w, dt, self.h, self._w_before, self._dt_before)
+        w_prev = self._w
+        self._w_before, self._dt_before, self._w = w_prev, dt, w
+        # across a gap the unseen readings' commands are a guess, off by up to the rate's
+        # recent bound over the unseen time; the residual keeps that doubt until its slow
+        # mean has taken it in
+        self._w_bound = np.maximum(np.maximum(np.abs(w_prev), np.abs(w)), self._w_bound * np.exp(-dt / 60.0))
+        self.doubt = self._w_bound * max(dt - self.h, 0.0) if dt > 1.5 * self.h else np.zeros_like(w)
         a = 1.0 - np.exp(-dt / SWING_MEAN_S)
-        self.rate_mean += (w - self.rate_mean) * a
+        self.unseen_var = self.unseen_var * (1.0 - a) ** 2 + self.doubt ** 2
+        self.rate_mean += (w_prev - self.rate_mean) * a
         self.theta += step - self.rate_mean * dt
         self.theta_mean += (self.theta - self.theta_mean) * a
         self.mean_square += (self.residual ** 2 - self.mean_square) * a
-        self.rate_square += ((w - self.rate_mean) ** 2 - self.rate_square) * a
+        self.rate_square += ((w_prev - self.rate_mean) ** 2 - self.rate_square) * a
         self.time += dt
         return step
 
@@ -250,7 +267,7 @@ class PositionFit:
         u = self.earth_rate()
         return u[:, 1] * self.x[:, 0] - u[:, 0] * self.x[:, 1]
 
-    def update(self, t: float, tilt, velocity, turn) -> None:
+    def update(self, t: float, tilt, velocity, turn, turn_doubt=None) -> None:
         """Propagate to ``t`` and fit the readings.
 
         ``turn`` [rad] per run is what the azimuth loop commanded over the interval (the
@@ -258,7 +275,9 @@ class PositionFit:
         azimuth motion at all).  The platform turns by that less the azimuth drift ``e_z``
         (a state) and the tilt's coupling ``u_eta ax - u_xi ay`` that the loop balances
         (``az' = coupling + e_z - az / tau``; the platform's rate is ``chi' - az'``,
-        ``core.platform``), and the tilt turns with it.
+        ``core.platform``), and the tilt turns with it.  ``turn_doubt`` [rad] per run is
+        the turn's own uncertainty (across a gap of the readings), process noise along
+        the state's change per radian of turn.
         """
         if self.x is None:
             self.start(t, tilt, velocity)
@@ -281,9 +300,13 @@ class PositionFit:
                 grad[:, 1] -= u[:, 0]
                 grad[:, self.i_ez] += 1.0
                 Fb = F + angle[:, None, None] * DF
-                J = Fb - dt * la.rows(x, DF)[:, :, None] * grad[:, None, :]
+                dxda = la.rows(x, DF)                    # d x' / d angle
+                J = Fb - dt * dxda[:, :, None] * grad[:, None, :]
                 self.x = la.rows(x, Fb)
                 self.P = la.sandwich(J, self.P, Q)
+                if turn_doubt is not None and np.any(turn_doubt):
+                    self.P = self.P + (np.asarray(turn_doubt, float) ** 2)[:, None, None] \
+                        * dxda[:, :, None] * dxda[:, None, :]
             self.t = t
         z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
@@ -347,7 +370,7 @@ def heading_from_forcing(f1: np.ndarray, f2: np.ndarray, cov: np.ndarray):
     chi1 = np.arctan2(-d[:, 0], d[:, 1])
     r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
     J = np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
-    var = np.einsum('bi,bij,bj->b', J, np.broadcast_to(cov, (d.shape[0], 2, 2)), J)
+    var = la.quadratic(J, cov)
     return chi1, var
 
 

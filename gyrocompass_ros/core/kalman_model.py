@@ -371,10 +371,10 @@ def _two_position_predict_py(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound,
         for i in range(na):
             for j in range(n):
                 Fa[i, j] += DFx[i] * g[j]
-        # the motion the trapezoid does not see: its error, the reading noise, a gap
+        # the motion the readings do not give: the trapezoid's error, the reading noise, a gap
         doubt2 = (abs(w1[b] - 2 * w0[b] + wm[b]) * dt3_over_12h2) ** 2
         doubt2 = doubt2 + loop2
-        doubt2 = doubt2 + (w_bound[b] * gap) ** 2 / 3
+        doubt2 = doubt2 + (w_bound[b] * gap) ** 2
         _cov_predict_rows(P[b], Fa, na, d, Q, doubt2, DFx, W, P_out[b])
 
 

@@ -10,7 +10,8 @@ order: each entry over ``k`` ascending, as a dot product is written.  The loops 
 compiled with numba (no fast-math, so no reassociation and no fused multiply-add).
 
 * :func:`rows` -- ``x M^T`` per run (a batch of states through a shared or per-run matrix);
-* :func:`sandwich` -- ``J P J^T + Q`` per run, exactly symmetric;
+* :func:`sandwich` -- ``J P J^T + Q`` per run, exactly symmetric; :func:`quadratic` --
+  ``J C J^T`` of a gradient per run;
 * :func:`matmul`, :func:`solve` and :func:`expm` -- for the model matrices (transitions,
   Van Loan).
 """
@@ -41,6 +42,24 @@ def sandwich(J: np.ndarray, P: np.ndarray, Q: np.ndarray | None = None) -> np.nd
     Q3 = np.zeros((1, m, m)) if Q is None else np.ascontiguousarray(Q, dtype=float).reshape(-1, m, m)
     out = np.empty((max(J3.shape[0], P3.shape[0], Q3.shape[0]), m, m))
     _sandwich_kernel(J3, P3, Q3, out)
+    return out
+
+
+def quadratic(J: np.ndarray, C: np.ndarray) -> np.ndarray:
+    """``J C J^T`` per run for a gradient ``J`` (B, m) and ``C`` (m, m) or (1 or B, m, m) -> (B,).
+
+    Elementwise over the runs, summed in a fixed order (``einsum`` picks its loops by the
+    operands' strides, which a broadcast covariance changes).
+    """
+    J = np.asarray(J, float)
+    C = np.asarray(C, float)
+    C = C[None] if C.ndim == 2 else C
+    out = np.zeros(J.shape[0])
+    for i in range(J.shape[1]):
+        row = np.zeros(J.shape[0])
+        for j in range(J.shape[1]):
+            row = row + C[:, i, j] * J[:, j]
+        out = out + J[:, i] * row
     return out
 
 

@@ -213,15 +213,22 @@ class AlignmentParams(Schema):
                                  'window_s)',
                                  choices=DOUBLE_ESTIMATES, read_only=True)
 
+    # what the estimators' linear model of eq. 1 is good for, whatever the sensors' noise:
+    # a noise-free platform does not make a linearised filter exact
+    MODEL_TILT_SIGMA_RAD = 1e-7
+    MODEL_VELOCITY_SIGMA_M_S = 1e-3
+
     @property
     def tilt_sigma(self) -> float:
-        """The tilt reading std the filter assumes [rad] (its own, or the sensor's)."""
-        return self.tilt_sigma_rad or self.tilt_noise_rad or 1e-9
+        """The tilt reading std the filter assumes [rad] (its own, or the sensor's; at least the
+        model's fidelity, ``MODEL_TILT_SIGMA_RAD``)."""
+        return max(self.tilt_sigma_rad or self.tilt_noise_rad, self.MODEL_TILT_SIGMA_RAD)
 
     @property
     def velocity_sigma(self) -> float:
-        """The velocity reading std the filter assumes [m/s] (its own, or the sensor's)."""
-        return self.velocity_sigma_m_s or self.velocity_noise_m_s or 1e-6
+        """The velocity reading std the filter assumes [m/s] (its own, or the sensor's; at least
+        the model's fidelity, ``MODEL_VELOCITY_SIGMA_M_S``)."""
+        return max(self.velocity_sigma_m_s or self.velocity_noise_m_s, self.MODEL_VELOCITY_SIGMA_M_S)
 
     @property
     def index_times_s(self) -> list[float]:

@@ -14,7 +14,7 @@ platform axes (x to azimuth chi+90 deg, y to chi, z up)::
 
     ax' = -Vy/R + u_z ay - u_x + ex - (chi' - az') ay
     ay' =  Vx/R - u_z ax - u_y + ey + (chi' - az') ax
-    az' =  u_y ax - u_x ay + ez - az / tau
+    az' =  u_y ax - u_x ay + ez + q_k          (q_k: the azimuth loop's command over step k)
     Vx' = -k_u g (ay + eps_a) - k_n ay'
     Vy' =  k_u g (ax + eps_a) + k_n ax'
 
@@ -24,12 +24,11 @@ with ``u_xi = -u cos(lat) sin(chi)``, ``u_eta = u cos(lat) cos(chi)``,
 writes their small-angle form ``u_xi + u_eta az``, ``u_eta - u_xi az``).  The
 ``(chi' - az')`` terms are the rotation of the
 (space-fixed) tilt vector in platform axes while the platform turns about its own
-vertical at ``chi' - az'`` (indexing, the swing residual, and its own azimuth motion
-under drift and the hold loop); they vanish at rest and are what the paper's eq. 1
-omits (a product of small angles unless the platform turns).  ``chi`` is the azimuth of
-the reference basis: vehicle course
-+ the indexing angle + the residual of the vehicle swing; the platform's own azimuth
-is ``chi - az`` (``az`` is a counter-clockwise rotation, azimuths are clockwise).
+vertical at ``chi' - az'`` (indexing, and its own azimuth motion under drift and the
+hold loop); they vanish at rest and are what the paper's eq. 1 omits (a product of
+small angles unless the platform turns).  ``chi`` is the azimuth of the reference
+basis: vehicle course + the indexing angle; the platform's own azimuth is ``chi - az``
+(``az`` is a counter-clockwise rotation, azimuths are clockwise).
 
 Error sources and their models (all documented in README):
 
@@ -38,19 +37,29 @@ Error sources and their models (all documented in README):
   exp(-2 mu h)) w``, started from its stationary distribution and held over a step;
 * accelerometer bias ``eps_a`` (same on both axes, as in the paper) and white
   measurement noise on the tilt and integrator readings;
-* azimuth channel: the platform is held to the vehicle by the angle sensor through a
-  first-order loop with time constant ``tau`` (the ``- az / tau`` term).  With
-  ``azimuth_free`` no loop holds it: the platform keeps its azimuth in space, sees
-  none of the vehicle swing, and drifts at ``ez`` (``az`` grows without bound).  The
-  same loop is how the vehicle swing ``psi = psi0 + A sin(2 pi t / T + phase)`` reaches
-  the platform: it follows the loop's
-  steady-state response, of amplitude ``A / sqrt(1 + (2 pi tau / T)^2)`` (1 deg, 8 s,
-  tau = 30 s: 0.042 deg, 24x smaller), and the azimuth drift ``ez`` leaves a bounded
-  offset ``ez tau`` (0.0025 deg for 0.3 deg/h) instead of growing without end;
+* azimuth channel: the platform is held to the vehicle by a *digital* first-order loop
+  on the angle sensor, with time constant ``tau``: at each sample ``k`` it reads the
+  sensor (the reading that is published, noise included), and over the step that
+  follows turns the platform at the constant rate that removes ``1 - exp(-h / tau)``
+  of the reading's offset from the nominal angle ``e_k``:
+  ``q_k = e_k (1 - exp(-h / tau)) / h`` (``az`` grows by ``e_k (1 - exp(-h/tau))``).
+  So the platform's motion between two readings is a known function of the first,
+  whatever the vehicle does between them, and an alignment that knows ``tau`` and
+  ``h`` follows it exactly (``core.estimators``); a continuous loop would leave the
+  motion between samples unknown, and a swing of a few samples per period (or one
+  aliased to it) misread.  The vehicle swing ``psi = psi0 + A sin(2 pi t / T +
+  phase)`` reaches the platform through the loop: about ``A / sqrt(1 + (2 pi tau /
+  T)^2)`` of it for a well-sampled swing (1 deg, 8 s, tau = 30 s: 0.042 deg, 24x
+  smaller); the azimuth drift ``ez`` leaves a bounded offset ``ez tau`` (0.0025 deg
+  for 0.3 deg/h).  With ``azimuth_free`` no loop holds it: the platform keeps its
+  azimuth in space, sees none of the vehicle swing, and drifts at ``ez`` (``az`` grows
+  without bound);
 * 180 deg indexing at the gimbal slew rate, over a whole number of steps
   (:func:`turn_steps`); the angle sensor + servo stop the turn at a true angle
   ``180 deg + delta``, ``delta`` uniform in +-``indexing_error``, while the sensor
-  reads the nominal angle.  The gimbal reading carries white noise; its reported
+  reads the nominal angle.  The start position has such an error too (drawn at reset):
+  the platform was indexed there before the alignment began.  The gimbal reading
+  carries white noise; its reported
   rate is that of the step that ends at the sample (so a sample says whether the
   platform turned since the previous one).
 
@@ -133,16 +142,14 @@ class PlatformModel:
             _stack(r, 'gimbal_noise_arcmin') * ARCMIN], axis=1)
         self.alpha0 = np.stack([_stack(r, 'initial_tilt_x_deg'), _stack(r, 'initial_tilt_y_deg'),
                                 _stack(r, 'initial_azimuth_error_deg')], axis=1) * DEG
-        # vehicle swing and its smoothed residual on the platform
+        # the vehicle swing, and the digital azimuth loop: the share of the reading's
+        # offset it removes per step (a free platform is not held: it sees none of the swing)
         self.swing_A = _stack(r, 'swing_amplitude_deg') * DEG
         self.swing_w = 2.0 * np.pi / _stack(r, 'swing_period_s')
         self.swing_phase = _stack(r, 'swing_phase_deg') * DEG
-        wtau = self.swing_w * _stack(r, 'azimuth_stabilisation_tau_s')
         free = np.array([p.azimuth_free for p in r], bool)
-        # a free platform is not held to the vehicle: it sees none of the swing
-        self.swing_gain = np.where(free, 0.0, 1.0 / np.sqrt(1.0 + wtau ** 2))
-        self.az_hold = np.where(free, 0.0, 1.0 / _stack(r, 'azimuth_stabilisation_tau_s'))
-        self.swing_lag = np.arctan(wtau)
+        self.loop_gain = np.where(free, 0.0, azimuth_loop_gain(_stack(r, 'azimuth_stabilisation_tau_s'),
+                                                               self.h))
         self.turn_duration = np.array([turn_steps(p.slew_rate_deg_s, p.step_s) * p.step_s for p in r])
         self.index_err = _stack(r, 'indexing_error_arcmin') * ARCMIN
         self.reset()
@@ -158,6 +165,7 @@ class PlatformModel:
         init_rng = [np.random.default_rng(s[2]) for s in seqs]
         self.y = np.zeros((self.B, 5))
         self.y[:, :3] = self.alpha0
+        self.loop_rate = np.zeros(self.B)    # the azimuth loop's rate q over the step ending now
         self.eps_tilde = self.sigma_gm[:, None] * np.array(
             [g.standard_normal(3) for g in init_rng])
         # indexing: true angle ramps from idx_from to idx_to starting at idx_t0
@@ -167,6 +175,11 @@ class PlatformModel:
         self.idx_t0 = np.full(self.B, -np.inf)
         self.err_from = np.zeros(self.B)     # sensor error (true - reading) before the turn
         self.err_to = np.zeros(self.B)       # ... and after it
+        # the start position has its own angle-sensor + servo error, as every later one:
+        # the platform was indexed there before the alignment began
+        for i, g in enumerate(self._event_rng):
+            self.err_from[i] = self.err_to[i] = self.idx_from[i] = self.idx_to[i] = \
+                self.index_err[i] * g.uniform(-1.0, 1.0)
         self._noise = np.empty((self.B, 0, _N_NOISE))
         self._noise_k = 0
         self._w = None
@@ -189,19 +202,22 @@ class PlatformModel:
         return self.idx_from + span * progress, rate, progress
 
     def _swing(self, t):
-        """Vehicle swing (psi - psi0) and the platform's residual of it, with rates."""
+        """Vehicle swing ``psi - psi0`` and its rate."""
         wt = self.swing_w * t + self.swing_phase
-        veh = self.swing_A * np.sin(wt)
-        veh_rate = self.swing_A * self.swing_w * np.cos(wt)
-        res = self.swing_A * self.swing_gain * np.sin(wt - self.swing_lag)
-        res_rate = self.swing_A * self.swing_gain * self.swing_w * np.cos(wt - self.swing_lag)
-        return veh, veh_rate, res, res_rate
+        return self.swing_A * np.sin(wt), self.swing_A * self.swing_w * np.cos(wt)
 
     def _basis(self, t, interval_mid=None):
         """Azimuth chi of the reference basis and its rate at time t."""
         idx, idx_rate, _ = self._index_angle(t, interval_mid)
-        _, _, res, res_rate = self._swing(t)
-        return self.psi0 + idx + res, idx_rate + res_rate
+        return self.psi0 + idx, idx_rate
+
+    def _loop_command(self, w) -> np.ndarray:
+        """The azimuth loop's rate ``q`` (into ``az'``) over the step from now, from the
+        reading it takes now (noise ``w``): the reading's offset from the nominal angle,
+        ``-az - swing + noise``, times the loop's gain, over the step."""
+        veh, _ = self._swing(self.t)
+        offset = -self.y[:, 2] - veh + self.noise_std[:, 4] * w[:, 7]
+        return self.loop_gain * offset / self.h
 
     # ------------------------------------------------------------------ dynamics
     def earth_rate(self, t: float, interval_mid=None):
@@ -210,10 +226,11 @@ class PlatformModel:
         return -self.u_N * np.sin(chi), self.u_N * np.cos(chi), chi_rate
 
     def derivative(self, t: float, y: np.ndarray, eps: np.ndarray, interval_mid=None,
-                   basis=None) -> np.ndarray:
+                   basis=None, loop_rate=0.0) -> np.ndarray:
         """Right-hand side of eq. 1 for state ``y = [ax, ay, az, Vx, Vy]`` (B, 5).
 
-        ``basis`` may pass ``earth_rate(t, interval_mid)`` already computed.
+        ``basis`` may pass ``earth_rate(t, interval_mid)`` already computed; ``loop_rate``
+        is the azimuth loop's ``q`` over the step.
         """
         u_xi, u_eta, chi_rate = basis if basis is not None else self.earth_rate(t, interval_mid)
         ax, ay, az, vx, vy = y.T
@@ -222,7 +239,7 @@ class PlatformModel:
         c, s = np.cos(az), np.sin(az)
         u_x = u_xi * c + u_eta * s
         u_y = u_eta * c - u_xi * s
-        daz = u_y * ax - u_x * ay + eps[:, 2] - self.az_hold * az
+        daz = u_y * ax - u_x * ay + eps[:, 2] + loop_rate
         turn = chi_rate - daz                  # the platform's own azimuth rate
         dax = -vy / self.R + self.u_z * ay - u_x + eps[:, 0] - turn * ay
         day = vx / self.R - self.u_z * ax - u_y + eps[:, 1] + turn * ax
@@ -253,20 +270,19 @@ class PlatformModel:
         for _ in range(n):
             w = self._current_noise()
             t = self.t
-            _rk4_kernel(self.y, self.eps_tilde, w, t, t + h / 2, t + h, h, self.R, self.g, c,
-                        self.idx_from, self.idx_to, self.idx_t0)
+            _rk4_kernel(self.y, self.eps_tilde, w, t, t + h / 2, t + h, h, self.R, self.g, c, self.noise_std,
+                        self.idx_from, self.idx_to, self.idx_t0, self.loop_rate)
             self._w = None
             self.k += 1
             self.t = self.k * h
 
     def _kernel_constants(self) -> np.ndarray:
-        """Per-run constants of the compiled step, (B, 18), in :func:`_rk4_kernel`'s order."""
+        """Per-run constants of the compiled step, (B, 16), in :func:`_rk4_kernel`'s order."""
         c = getattr(self, '_kc', None)
         if c is None:
             c = self._kc = np.ascontiguousarray(np.column_stack([
-                self.u_N, self.u_z, self.k_u, self.k_n, self.psi0, self.eps_bar, self.eps_a, self.az_hold,
-                self.swing_A, self.swing_w, self.swing_phase, self.swing_gain, self.swing_lag,
-                self.turn_duration, self.gm_phi, self.gm_q]))
+                self.u_N, self.u_z, self.k_u, self.k_n, self.psi0, self.eps_bar, self.eps_a, self.loop_gain,
+                self.swing_A, self.swing_w, self.swing_phase, self.turn_duration, self.gm_phi, self.gm_q]))
         self.y = np.ascontiguousarray(self.y)
         self.eps_tilde = np.ascontiguousarray(self.eps_tilde)
         return c
@@ -278,13 +294,15 @@ class PlatformModel:
             w = self._current_noise()
             eps = self.eps_bar + self.eps_tilde
             t, y = self.t, self.y
+            q = self._loop_command(w)
             mid = t + h / 2
             at_mid = self.earth_rate(mid, mid)                      # shared by stages 2 and 3
-            k1 = self.derivative(t, y, eps, basis=self.earth_rate(t, mid))
-            k2 = self.derivative(mid, y + h / 2 * k1, eps, basis=at_mid)
-            k3 = self.derivative(mid, y + h / 2 * k2, eps, basis=at_mid)
-            k4 = self.derivative(t + h, y + h * k3, eps, basis=self.earth_rate(t + h, mid))
+            k1 = self.derivative(t, y, eps, basis=self.earth_rate(t, mid), loop_rate=q)
+            k2 = self.derivative(mid, y + h / 2 * k1, eps, basis=at_mid, loop_rate=q)
+            k3 = self.derivative(mid, y + h / 2 * k2, eps, basis=at_mid, loop_rate=q)
+            k4 = self.derivative(t + h, y + h * k3, eps, basis=self.earth_rate(t + h, mid), loop_rate=q)
             self.y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            self.loop_rate = q
             self.eps_tilde = self.gm_phi[:, None] * self.eps_tilde + self.gm_q[:, None] * w[:, :3]
             self._w = None
             self.k += 1
@@ -333,7 +351,8 @@ class PlatformModel:
                    platform_azimuth=np.empty(B), drift=np.empty((B, 3)), alpha=np.empty((B, 3)),
                    true_velocity=np.empty((B, 2)))
         _sample_kernel(self.y, self.eps_tilde, w, self.t, self.t - self.h / 2, c, self.noise_std,
-                       self.idx_from, self.idx_to, self.idx_t0, self.err_from, self.err_to, *out.values())
+                       self.idx_from, self.idx_to, self.idx_t0, self.err_from, self.err_to, self.loop_rate,
+                       *out.values())
         return Sample(t=self.t, **out)
 
     def _sample_numpy(self) -> Sample:
@@ -344,8 +363,8 @@ class PlatformModel:
         alpha = self.y[:, :3]
         vel = self.y[:, 3:5]
         idx, idx_rate, progress = self._index_angle(t)
-        veh, veh_rate, res, res_rate = self._swing(t)
-        chi_p = self.psi0 + idx + res - alpha[:, 2]
+        veh, veh_rate = self._swing(t)
+        chi_p = self.psi0 + idx - alpha[:, 2]
         psi = self.psi0 + veh
         sensor_err = self.err_from + (self.err_to - self.err_from) * progress
         gimbal_true = chi_p - psi
@@ -354,7 +373,7 @@ class PlatformModel:
             tilt=alpha[:, :2] + self.eps_a[:, None] + std[:, 0:2] * w[:, 3:5],
             velocity=vel + std[:, 2:4] * w[:, 5:7],
             gimbal_angle=gimbal_true - sensor_err + std[:, 4] * w[:, 7],
-            gimbal_rate=idx_rate + res_rate - veh_rate,
+            gimbal_rate=idx_rate - self.loop_rate - veh_rate,
             turning=idx_rate != 0.0,
             vehicle_heading=psi,
             platform_azimuth=chi_p,
@@ -382,20 +401,23 @@ except ImportError:                    # pragma: no cover - numba is pinned in r
     _njit = None
 
 
-def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, idx_from, idx_to, idx_t0):
-    """One RK4 step of every run, in place: ``y`` (B, 5), ``eps_tilde`` (B, 3).
+def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, idx_to, idx_t0, loop_rate):
+    """One RK4 step of every run, in place: ``y`` (B, 5), ``eps_tilde`` (B, 3), ``loop_rate`` (B,).
 
-    Per run, exactly the arithmetic of ``PlatformModel.earth_rate``/``derivative`` and
-    ``_step_numpy`` in the same order (no fast-math, so no reassociation or fused
-    multiply-adds); ``c`` holds the run's constants (``_kernel_constants``).
+    Per run, exactly the arithmetic of ``PlatformModel.earth_rate``/``derivative``,
+    ``_loop_command`` and ``_step_numpy`` in the same order (no fast-math, so no
+    reassociation or fused multiply-adds); ``c`` holds the run's constants
+    (``_kernel_constants``), ``std`` the noise levels.
     """
     B = y.shape[0]
     k = np.empty((4, 5))
     for b in range(B):
         u_N, u_z, k_u, k_n, psi0 = c[b, 0], c[b, 1], c[b, 2], c[b, 3], c[b, 4]
         e0, e1, e2 = c[b, 5] + eps_tilde[b, 0], c[b, 6] + eps_tilde[b, 1], c[b, 7] + eps_tilde[b, 2]
-        eps_a, az_hold = c[b, 8], c[b, 9]
-        amp, sw, phase, gain, lag, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13], c[b, 14], c[b, 15]
+        eps_a, gain = c[b, 8], c[b, 9]
+        amp, sw, phase, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13]
+        q = gain * (-y[b, 2] - amp * np.sin(sw * t + phase) + std[b, 4] * w[b, 7]) / h
+        loop_rate[b] = q
         span = idx_to[b] - idx_from[b]
         t0 = idx_t0[b]
         ramp = (mid > t0) and (mid < t0 + dur)
@@ -407,12 +429,8 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, idx_from, idx_to,
                 # basis azimuth and rate at tau (turn rate of the step's midpoint)
                 prog = (tau - t0) / dur
                 prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
-                idx = idx_from[b] + span * prog
-                wt = sw * tau + phase
-                res = amp * gain * np.sin(wt - lag)
-                res_rate = amp * gain * sw * np.cos(wt - lag)
-                chi = psi0 + idx + res
-                chi_rate = idx_rate + res_rate
+                chi = psi0 + (idx_from[b] + span * prog)
+                chi_rate = idx_rate
                 u_xi = -u_N * np.sin(chi)
                 u_eta = u_N * np.cos(chi)
             if s == 0:
@@ -427,7 +445,7 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, idx_from, idx_to,
             ca, sa = np.cos(az), np.sin(az)
             u_x = u_xi * ca + u_eta * sa
             u_y = u_eta * ca - u_xi * sa
-            daz = u_y * ax - u_x * ay + e2 - az_hold * az
+            daz = u_y * ax - u_x * ay + e2 + q
             turn = chi_rate - daz
             dax = -vy / R + u_z * ay - u_x + e0 - turn * ay
             day = vx / R - u_z * ax - u_y + e1 + turn * ax
@@ -439,19 +457,19 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, idx_from, idx_to,
         for i in range(5):
             y[b, i] = y[b, i] + h / 6.0 * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
         for i in range(3):
-            eps_tilde[b, i] = c[b, 16] * eps_tilde[b, i] + c[b, 17] * w[b, i]
+            eps_tilde[b, i] = c[b, 14] * eps_tilde[b, i] + c[b, 15] * w[b, i]
 
 
 _rk4_kernel = None if _njit is None else _njit(cache=True, nogil=True)(_rk4_kernel_py)
 
 
-def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0, err_from, err_to,
+def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0, err_from, err_to, loop_rate,
                       tilt, velocity, gimbal_angle, gimbal_rate, turning, vehicle_heading, platform_azimuth,
                       drift, alpha, true_velocity):
     """Readings and truth of every run at ``t`` into the output arrays (``_sample_numpy``'s arithmetic)."""
     for b in range(y.shape[0]):
         psi0, eps_a = c[b, 4], c[b, 8]
-        amp, sw, phase, gain, lag, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13], c[b, 14], c[b, 15]
+        amp, sw, phase, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13]
         span = idx_to[b] - idx_from[b]
         t0 = idx_t0[b]
         prog = (t - t0) / dur
@@ -462,9 +480,7 @@ def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0,
         wt = sw * t + phase
         veh = amp * np.sin(wt)
         veh_rate = amp * sw * np.cos(wt)
-        res = amp * gain * np.sin(wt - lag)
-        res_rate = amp * gain * sw * np.cos(wt - lag)
-        chi_p = psi0 + idx + res - y[b, 2]
+        chi_p = psi0 + idx - y[b, 2]
         psi = psi0 + veh
         sensor_err = err_from[b] + (err_to[b] - err_from[b]) * prog
         tilt[b, 0] = y[b, 0] + eps_a + std[b, 0] * w[b, 3]
@@ -472,7 +488,7 @@ def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0,
         velocity[b, 0] = y[b, 3] + std[b, 2] * w[b, 5]
         velocity[b, 1] = y[b, 4] + std[b, 3] * w[b, 6]
         gimbal_angle[b] = (chi_p - psi) - sensor_err + std[b, 4] * w[b, 7]
-        gimbal_rate[b] = idx_rate + res_rate - veh_rate
+        gimbal_rate[b] = idx_rate - loop_rate[b] - veh_rate
         turning[b] = idx_rate != 0.0
         vehicle_heading[b] = psi
         platform_azimuth[b] = chi_p
@@ -484,6 +500,41 @@ def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0,
 
 
 _sample_kernel = None if _njit is None else _njit(cache=True, nogil=True)(_sample_kernel_py)
+
+
+def azimuth_loop_gain(tau_s, step_s: float):
+    """Share of the reading's offset the digital azimuth loop removes per step: ``1 - exp(-h / tau)``
+    (a first-order loop of time constant ``tau``, stable for any step)."""
+    return -np.expm1(-step_s / np.asarray(tau_s, float))
+
+
+def loop_motion(w_prev, w_now, dt: float, h: float, w_before=None, dt_before: float | None = None):
+    """The digital azimuth loop's motion over ``dt`` from a reading to the next one received [rad].
+
+    After each reading the loop turns the platform at that reading's rate ``w`` for one
+    step ``h``: between consecutive readings the motion is ``w_prev dt``, exactly.  Across
+    a gap the rates of the unseen readings (``h`` apart) are interpolated by the parabola
+    through the last three received readings' (``w_before`` ``dt_before`` before the
+    previous one), or the line through the two without a third.  That guess is only as
+    good as the swing is slow beside the gap; its doubt is the caller's (the rate's
+    recent bound over the unseen time, ``dt - h``).
+    """
+    n = max(1, int(round(dt / h)))
+    if n == 1:
+        return w_prev * dt
+    motion = w_prev * h
+    for j in range(1, n):
+        x = j * h
+        seg = h if j < n - 1 else dt - (n - 1) * h
+        if w_before is None or not dt_before:
+            w = w_prev + (w_now - w_prev) * (x / dt)
+        else:
+            b = dt_before
+            w = (w_before * (x * (x - dt) / (b * (b + dt)))
+                 + w_prev * ((x + b) * (x - dt) / (-b * dt))
+                 + w_now * ((x + b) * x / ((dt + b) * dt)))
+        motion = motion + w * seg
+    return motion
 
 
 def turn_steps(slew_rate_deg_s: float, step_s: float) -> int:

@@ -37,19 +37,19 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 #                   drift x, drift y [deg/h]); nan: never / no estimate
 STORED = {
     'paper_double': {
-        'double': (0.000611, 0.028996, 899.0, 899.0, 2.995824, 3.007409),
-        'kalman_two_position': (-0.018682, 0.037885, 555.5, 553.5, 2.992721, 3.004532),
-        'kalman_consistent': (32.550438, 24.333558, math.nan, math.nan, 0.927460, -0.480419),
-        'single': (32.385086, 21.747446, math.nan, math.nan, math.nan, math.nan),
+        'double': (0.008960, 0.033639, 899.0, 899.0, 2.995159, 3.007115),
+        'kalman_two_position': (-0.013900, 0.037102, 555.5, 553.5, 2.991798, 3.003945),
+        'kalman_consistent': (32.533667, 24.318521, math.nan, math.nan, 0.928938, -0.481934),
+        'single': (32.379489, 21.748630, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
-        'kalman_two_position': (0.062755, 0.040354, 58.5, 60.0, 3.016683, 3.006330),
-        'double': (0.022283, 0.036747, 300.0, 300.0, 3.008500, 3.012553),
-        'kalman_consistent': (32.755769, 24.414911, math.nan, math.nan, 0.924788, -0.477107),
+        'kalman_two_position': (0.068597, 0.038063, 58.5, 60.0, 3.015585, 3.007871),
+        'double': (0.037873, 0.040498, 300.0, 300.0, 3.008694, 3.012994),
+        'kalman_consistent': (32.478109, 24.039422, math.nan, math.nan, 0.936943, -0.488979),
     },
     'heading250_two_position': {
-        'kalman_two_position': (0.063737, 0.046950, 60.5, 60.0, 3.015865, 3.003014),
-        'kalman_consistent': (-33.846157, 26.594327, math.nan, math.nan, -0.563057, 0.771798),
+        'kalman_two_position': (0.051073, 0.044948, 60.0, 60.0, 3.014868, 3.004828),
+        'kalman_consistent': (-34.001659, 27.071052, math.nan, math.nan, -0.551184, 0.759627),
     },
 }
 ANGLE_TOL = 2e-6        # deg and deg/h: the stored numbers have 6 decimals

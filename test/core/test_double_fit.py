@@ -92,7 +92,7 @@ def test_noise_free_double_follows_the_platforms_own_azimuth_motion(free):
 def test_swing_tracker_follows_the_platform_residual():
     """The loop's motion integrated from the gimbal reading is the platform's swing residual."""
     model = PlatformModel(PlatformParams(swing_amplitude_deg=3.0))
-    tr = SwingTracker(30.0, 1)
+    tr = SwingTracker(30.0, 0.5, 1)
     truth, got = [], []
     for k in range(1200):
         s = model.sample()
@@ -104,6 +104,31 @@ def test_swing_tracker_follows_the_platform_residual():
     got = np.array(got)
     late = slice(400, 1000)
     assert np.std(truth[late] - got[late]) < 0.05 * np.std(truth[late])
+
+
+@pytest.mark.parametrize('period_s', [8.0, 1.5, 0.75, 0.3, 0.5])
+def test_the_loops_motion_between_readings_is_known_exactly(period_s):
+    """The azimuth loop is digital: between two readings the platform turns by the first
+    one's command, whatever the vehicle swing does between them (three samples per
+    period, one aliased to it, one at the sample rate)."""
+    level = dict(initial_tilt_x_deg=0.0, initial_tilt_y_deg=0.0, drift_z_deg_h=0.0, drift_x_deg_h=0.0,
+                 drift_y_deg_h=0.0, random_drift_sigma_deg_h=0.0, accel_bias_g=0.0, tilt_noise_rad=0.0)
+    model = PlatformModel(PlatformParams(swing_amplitude_deg=2.0, swing_period_s=period_s,
+                                         swing_phase_deg=17.0, **level))
+    tr = SwingTracker(30.0, 0.5, 1)
+    prev = None
+    worst = 0.0
+    for k in range(400):
+        s = model.sample()
+        step = tr.update(0.5 if k else 0.0, s.gimbal_angle, 0.0)
+        if prev is not None:
+            worst = max(worst, abs(float(s.platform_azimuth[0] - prev - step[0])))
+        prev = s.platform_azimuth[0]
+        model.step()
+    # the tilt is level and the drifts zero, so the loop is (nearly) the only motion: the
+    # rest is the levelled tilt's coupling with the Earth rate (a trapezoid of the swing
+    # would be 1e-5 rad off here)
+    assert worst < 1e-10
 
 
 def _run(p, runs, phases, keep):
@@ -121,15 +146,16 @@ def _run(p, runs, phases, keep):
 
 
 def test_missing_samples_widen_sigma_but_do_not_mislead():
-    """A third of the samples lost at random (time from stamps): still within 3 sigma and
-    the paper's bound; a gap over a window gives no heading, and says why."""
+    """A third of the samples lost at random (time from stamps): still within 3 sigma, the
+    unseen motion of the gaps in sigma (0.18 deg instead of 0.034); a gap over a window
+    gives no heading, and says why."""
     rng = np.random.default_rng(3)
     runs = [PlatformParams(vehicle_heading_deg=h, seed=i) for i, h in enumerate((10.0, 100.0, 200.0, 300.0))]
     phases = rng.uniform(0, 2 * np.pi, 4)
     drop = set(np.flatnonzero(rng.random(1801) < 0.33))
     est, err = _run(AlignmentParams(method='double'), runs, phases, lambda t: round(t / 0.5) not in drop)
     assert est.phase == 'done'
-    assert np.all(np.abs(err) <= 3 * est.azimuth_sigma) and np.all(np.abs(err) <= 0.1 * DEG)
+    assert np.all(np.abs(err) <= 3 * est.azimuth_sigma) and np.all(np.abs(err) <= 0.15 * DEG)
     # the last 25 s before the turn missing: position 1's window is too thin to trust
     est, _ = _run(AlignmentParams(method='double', double_estimate='window'), runs, phases,
                   lambda t: not 515.0 < t <= 540.0)

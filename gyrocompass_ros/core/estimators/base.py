@@ -20,6 +20,8 @@ from ..units import ARCMIN, DEG, EARTH_RATE
 # the gimbal turns at the slew rate; the vehicle swing moves the reading far slower
 _TURN_RATE_FRACTION = 0.5
 UNALIGNED_SIGMA = np.pi   # sigma reported before an estimate exists
+MODEL_HEADING_SIGMA = 1e-3 * DEG   # the estimators' model fidelity in heading, whatever the noise
+READING_MARGIN = 1.5               # the white gimbal reading's sigma, as published in the heading's
 
 
 def _median(a) -> float:
@@ -74,7 +76,9 @@ class Estimator:
         Azimuth of the platform y axis in its current position [rad] (nan before an
         estimate exists).
     azimuth_sigma : ndarray (B,)
-        Its standard deviation [rad].
+        The standard deviation of the heading it gives with the current reading
+        (:meth:`heading`) [rad]: the platform azimuth's, the gimbal reading noise's, and
+        at least the model's fidelity (:data:`MODEL_HEADING_SIGMA`).
     drift, drift_sigma : ndarray (B, 2)
         Horizontal systematic drift estimates and sigmas, platform axes [rad/s].
     phase : str
@@ -105,8 +109,17 @@ class Estimator:
         self.slew = p.slew_rate_deg_s * DEG
         self.n_turn = turn_steps(p.slew_rate_deg_s, p.step_s)
         self.turn_duration = self.n_turn * p.step_s
-        self.index_sigma = p.indexing_error_arcmin * ARCMIN / 2.0 / np.sqrt(3.0)
+        # double's heading carries the mean of two positions' sensor errors, each uniform
+        # within the indexing error: sigma = bound / sqrt(3) / sqrt(2)
+        self.index_sigma = p.indexing_error_arcmin * ARCMIN / np.sqrt(6.0)
         self.jitter = p.azimuth_jitter_deg * DEG
+        # the heading subtracts the current gimbal reading: its noise is in the heading's
+        # sigma, and so is what the linearised model is good for (a noise-free platform
+        # does not make the estimate exact).  The reading's error is drawn anew for every
+        # message, so over the thousands a run publishes its largest reaches ~4 of its
+        # sigmas: it enters at READING_MARGIN times its sigma, which keeps every message
+        # of a run within 4 published sigmas (DESIGN.md section 7 counts each message)
+        self.reading_var = (READING_MARGIN * p.gimbal_noise_arcmin * ARCMIN) ** 2 + MODEL_HEADING_SIGMA ** 2
         self.events: list[str] = []
         self.restarts = 0
         self.reset()
@@ -133,6 +146,7 @@ class Estimator:
         self.drift = np.full((self.B, 2), np.nan)
         self.drift_sigma = np.full((self.B, 2), np.inf)
         self.time_aligned = None
+        self._earth_rate_reported = False
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -225,6 +239,55 @@ class Estimator:
         if self.time_aligned is None and np.all(self.azimuth_sigma < self.p.aligned_sigma_deg * DEG):
             self.time_aligned = self.elapsed
             self.phase = 'aligned'
+
+    # |u| more than this many sigmas from u cos(latitude_deg): the settings contradict the data
+    EARTH_RATE_GATE = 5.0
+
+    def _watch_motion(self, dt: float, gimbal_angle, command: float) -> np.ndarray:
+        """For the estimators that take the platform as still: the runs that have turned
+        more than the jitter they allow (4 ``azimuth_jitter_deg``) since they (re)started.
+
+        The platform's motion under its azimuth loop comes from the gimbal reading
+        (:class:`core.double_fit.SwingTracker`, less its slow drift balance): an initial
+        azimuth error being pulled in, a swing larger than told.  The caller starts those
+        runs again (:meth:`_motion_restarted`); their estimate mixed two orientations.
+        """
+        from ..double_fit import SwingTracker
+        if self.p.azimuth_free:
+            return np.zeros(self.B, bool)
+        if getattr(self, '_motion', None) is None:
+            self._motion = SwingTracker(self.p.azimuth_stabilisation_tau_s, self.p.step_s, self.B)
+            self._motion_ref = np.zeros(self.B)
+        self._motion.update(dt, gimbal_angle, command)
+        moved = np.abs(self._motion.theta - self._motion_ref)
+        return moved > 4.0 * self.jitter + 5.0 * np.sqrt(self.reading_var)
+
+    def _motion_restarted(self, runs) -> None:
+        """Runs ``runs`` start again: their motion counts from now."""
+        self._motion_ref = np.where(runs, self._motion.theta, self._motion_ref)
+
+    def _check_earth_rate(self, magnitude, variance) -> np.ndarray:
+        """Runs whose estimated horizontal Earth rate contradicts the latitude they were told.
+
+        A levelled platform sees ``u cos(lat)``: once its magnitude is measured (its sigma
+        below a fifth of it), a magnitude :attr:`EARTH_RATE_GATE` sigmas from the told
+        latitude's says the setting is wrong, and the heading computed with it cannot be
+        trusted.  The first time, :attr:`events` says so with the latitude the data imply.
+        """
+        m = np.asarray(magnitude, float)
+        sd = np.sqrt(np.maximum(np.asarray(variance, float), 0.0) + (1e-3 * self.u_N) ** 2)
+        measured = sd < 0.2 * self.u_N
+        bad = measured & (np.abs(m - self.u_N) > self.EARTH_RATE_GATE * sd)
+        if bad.any() and not self._earth_rate_reported:
+            self._earth_rate_reported = True
+            k = int(np.flatnonzero(bad)[0])
+            implied = np.degrees(np.arccos(min(m[k] / EARTH_RATE, 1.0)))
+            self.events.append(
+                f'the Earth rate the platform sees ({m[k] / self.u_N:.3f} of u cos(latitude), as at '
+                f'latitude {implied:.1f} deg) contradicts latitude_deg = {self.p.latitude_deg:g}'
+                + ('' if self.B == 1 else f' ({int(bad.sum())} of {self.B} runs)')
+                + ': heading published as unknown')
+        return bad
 
     def heading(self, gimbal_angle) -> np.ndarray:
         """Vehicle heading, clockwise from north in [0, 2 pi): platform azimuth - gimbal."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import double_fit as _df
+from .. import linalg as la
 from ..angles import wrap_pi
 from ..units import DEG, EARTH_RADIUS
 from .base import UNALIGNED_SIGMA, Estimator
@@ -46,17 +47,29 @@ class SingleGyrocompass(Estimator):
         self._win = []
 
     def update(self, t, tilt, velocity, gimbal_angle, gimbal_rate):
+        dt = 0.0 if self.t0 is None else t - self.t
         self.t0 = t if self.t0 is None else self.t0
         self.t = t
+        if self.position is None:
+            self._track_turn(gimbal_rate, gimbal_angle)        # the position it rests in
         n = max(1, int(round(self.p.window_s / self.p.step_s)))
+        moved = self._watch_motion(dt, gimbal_angle, self.position)
+        if moved.any():                    # the window mixes two orientations: start it again
+            self._win = []
+            self._motion_restarted(moved)
         self._win.append(np.asarray(velocity, float))
         del self._win[:-n]
         if self.elapsed < self.p.position1_time_s - self.p.window_s:
             return
         v = np.mean(self._win, axis=0)
         self.platform_azimuth = np.arctan2(v[:, 1], v[:, 0])
-        # the east drift is indistinguishable from heading: sigma is the drift prior's
-        self.azimuth_sigma = np.full(self.B, np.arctan(self.p.drift_prior_deg_h * DEG / 3600.0 / self.u_N))
+        # the east drift is indistinguishable from heading: sigma is the drift prior's, and
+        # what the window has not settled (V's change across it, against |V|)
+        drift = np.arctan(self.p.drift_prior_deg_h * DEG / 3600.0 / self.u_N)
+        trend = np.hypot(*(self._win[-1] - self._win[0]).T) / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-30)
+        full = len(self._win) >= n
+        self.azimuth_sigma = np.where(full, np.minimum(np.sqrt(drift ** 2 + trend ** 2 + self.reading_var),
+                                                       UNALIGNED_SIGMA), UNALIGNED_SIGMA)
         self.phase = 'position1'
 
 
@@ -112,7 +125,8 @@ class DoubleGyrocompass(Estimator):
 
     def _swing_tracker(self) -> _df.SwingTracker:
         """A tracker of the platform's swing residual (none on a free platform: tau 0)."""
-        return _df.SwingTracker(0.0 if self.p.azimuth_free else self.p.azimuth_stabilisation_tau_s, self.B)
+        return _df.SwingTracker(0.0 if self.p.azimuth_free else self.p.azimuth_stabilisation_tau_s,
+                                self.p.step_s, self.B)
 
     def _fail(self, why: str) -> None:
         self.phase = 'failed'
@@ -143,7 +157,7 @@ class DoubleGyrocompass(Estimator):
             return
         if self.turn_started is None:                # position 1
             turn = self.swing.update(dt, gimbal_angle, self.position)
-            self.fit1.update(t, tilt, velocity, turn)
+            self.fit1.update(t, tilt, velocity, turn, self.swing.doubt)
             self._recent.append((e, velocity))
             while self._recent and self._recent[0][0] <= e - W + 1e-9:
                 self._recent.pop(0)
@@ -170,7 +184,7 @@ class DoubleGyrocompass(Estimator):
             self.fit2.update(t, tilt, velocity, None)
         else:
             turn = self.swing.update(dt, gimbal_angle, command)
-            self.fit2.update(t, tilt, velocity, turn)
+            self.fit2.update(t, tilt, velocity, turn, self.swing.doubt)
         e2 = e - self.turn_ended
         if self.phase == 'turning':
             self.phase = 'position2'
@@ -213,7 +227,8 @@ class DoubleGyrocompass(Estimator):
         tau_loop = not self.p.azimuth_free
         if self.mode == 'fit':
             chi1, var = chi_fit, var_fit
-            swing = self.swing.leakage() if tau_loop else np.zeros(self.B)
+            swing = (np.sqrt(self.swing.leakage() ** 2 + self.swing.unseen_var) if tau_loop
+                     else np.zeros(self.B))
             now = self.swing.residual if tau_loop else 0.0
             drift, dvar = fsum, np.diagonal(Cs, axis1=-2, axis2=-1)
             self.terms = {'fit': np.sqrt(var_fit)}
@@ -224,7 +239,7 @@ class DoubleGyrocompass(Estimator):
                 ez, J, C = self.fit2.heading_drift_cov(f1, f2)
                 now = -age * ez
                 J[:, 2] = -age
-                var = np.einsum('bi,bij,bj->b', J, C, J)
+                var = la.quadratic(J, C)
                 azd, azd_var = age * np.sqrt(C[:, 2, 2]), 0.0
         else:
             v1, v2 = self.w1.mean, self.w2.mean
@@ -252,11 +267,18 @@ class DoubleGyrocompass(Estimator):
                           azimuth_drift=np.broadcast_to(azd, (self.B,)).copy())
         self.platform_azimuth = wrap_pi(chi1 + np.pi + now)          # now in position 2
         self.drift = drift
-        sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd_var)
+        sigma = np.sqrt(var + index ** 2 + swing ** 2 + azd_var + self.reading_var)
         # the linearised sigma holds only while the doubt is small beside 2u: past a fifth
         # of it (a window still full of transient, a fit not yet converged) the heading is
         # published as unknown rather than with a confident sigma
         self.azimuth_sigma = np.where(np.isfinite(sigma) & (sigma < _LINEAR_SIGMA), sigma, UNALIGNED_SIGMA)
+        # f2 - f1 = 2 u: its magnitude checks the latitude
+        d = f2 - f1
+        r = np.maximum(np.sqrt(np.sum(d ** 2, axis=1)), 1e-30)
+        g = d / r[:, None] / 2.0
+        var_m = la.quadratic(g, Cd)
+        wrong = self._check_earth_rate(r / 2.0, var_m)
+        self.azimuth_sigma = np.where(wrong, UNALIGNED_SIGMA, self.azimuth_sigma)
         self.drift_sigma = np.sqrt(np.broadcast_to(dvar, (self.B, 2)))
         self._mark_aligned()
         self.phase = 'done'

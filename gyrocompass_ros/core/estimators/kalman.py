@@ -11,6 +11,7 @@ from .. import kalman_batch as kb
 from .. import kalman_model as km
 from ..angles import wrap_pi
 from ..params import AlignmentParams
+from ..platform import azimuth_loop_gain, loop_motion
 from ..units import ARCMIN, DEG
 from .base import UNALIGNED_SIGMA, Estimator, TurnStep, is_turning
 
@@ -90,6 +91,7 @@ class KalmanEstimator(Estimator):
         self.name = 'kalman_two_position' if two_position else f'kalman_{self.variant}'
         self.n = km.N_TWO_POSITION if two_position else km.N_STATE
         self.follow_loop = not p.azimuth_free
+        self._loop_gain = float(azimuth_loop_gain(p.azimuth_stabilisation_tau_s, p.step_s))
         self._transitions: dict = {}
         self.Rm = km.measurement_noise(p)
         # the angle sensor's error in a position: uniform within the indexing error
@@ -119,6 +121,7 @@ class KalmanEstimator(Estimator):
         super().reset()
         self._gimbal = None
         self._w_prev = None
+        self._dt_prev = None
         self._w_bound = np.zeros(self.B)      # recent bound of the loop rate [rad/s]
         self.x = None      # (B, n) states
         self.P = None      # (B, n, n) covariances
@@ -209,6 +212,15 @@ class KalmanEstimator(Estimator):
                 return
             self.t = t
             step = self._track_turn(gimbal_rate, gimbal_angle)
+            if not self.two_position:
+                moved = self._watch_motion(dt, gimbal_angle, self.command)
+                if moved.any():
+                    self._motion_restarted(moved)
+                    self._restart(f'the platform turned more than 4 azimuth_jitter_deg '
+                                  f'({4 * self.p.azimuth_jitter_deg:g} deg) under its azimuth loop',
+                                  moved, sample)
+                    if self.t0 is None or self.x is None:
+                        return
             if step.start_unknown and self.two_position:
                 self._restart('the turn began inside a gap of the input', sample=sample)
                 return
@@ -293,26 +305,30 @@ class KalmanEstimator(Estimator):
         # ns and model times in float seconds, a rounding apart, propagate alike
         dt = round(dt * 1e6) * 1e-6
         # the azimuth motion over the interval besides the nominal turn (which is in F):
-        # the loop's (trapezoid of its rate at the two readings, from the gimbal), less
-        # the azimuth drift (a state) and the tilt's coupling into the azimuth channel,
-        # and during a turn the new position's sensor error, spread at its constant rate
-        if self.follow_loop:
-            w0 = self._loop_rate(self._gimbal, self.command_prev)
-            w1 = self._loop_rate(gimbal_angle, self.command)
-            wm = w0 if self._w_prev is None else self._w_prev
-            self._w_prev = w0
-            self._w_bound = np.maximum(np.maximum(np.abs(w0), np.abs(w1)), self._w_bound * np.exp(-dt / 60.0))
-        else:
-            w0 = w1 = wm = np.zeros(self.B)
-        # what the trapezoid does not see: its error dt^3 w'' / 12 (w'' from the rate's
-        # second difference), the reading noise through 1/tau, and over a gap the motion
-        # between the readings (up to the recent bound of the rate)
+        # the loop's, less the azimuth drift (a state) and the tilt's coupling into the
+        # azimuth channel, and during a turn the new position's sensor error, spread at
+        # its constant rate.  The loop is digital (core.platform): after a reading it turns
+        # the platform at a rate set by that reading, so between consecutive readings the
+        # motion is the previous reading's rate times the interval, exactly.  Across a gap
+        # the unseen readings' commands are interpolated (core.platform.loop_motion), and
+        # their doubt is the rate's recent bound over the unseen time, with the reading
+        # noise through the loop
         h = self.p.step_s
         loop2, gap = 0.0, 0.0
         if self.follow_loop:
-            tau = self.p.azimuth_stabilisation_tau_s
-            loop2 = (self.p.gimbal_noise_arcmin * ARCMIN / tau * dt) ** 2 / 2
-            gap = max(dt - 1.5 * h, 0.0)
+            w0 = self._loop_rate(self._gimbal, self.command_prev)
+            w1 = w0
+            if dt > 1.5 * h:
+                w_now = self._loop_rate(gimbal_angle, self.command)
+                w1 = loop_motion(w0, w_now, dt, h, self._w_prev, self._dt_prev) / dt
+                loop2 = (self.p.gimbal_noise_arcmin * ARCMIN * self._loop_gain / h * dt) ** 2 / 2
+                gap = dt - h
+                self._w_bound = np.maximum(self._w_bound, np.abs(w_now))
+            self._w_prev, self._dt_prev = w0, dt
+            self._w_bound = np.maximum(np.abs(w0), self._w_bound * np.exp(-dt / 60.0))
+            w0 = wm = w1
+        else:
+            w0 = w1 = wm = np.zeros(self.B)
         # one compiled loop over the runs (km.two_position_predict); the numpy path is its
         # reference (equal to rounding)
         out = None
@@ -364,7 +380,7 @@ class KalmanEstimator(Estimator):
         doubt2 = (np.abs(w1 - 2 * w0 + wm) * dt ** 3 / (12 * h ** 2)) ** 2
         if self.follow_loop:
             doubt2 = doubt2 + loop2
-            doubt2 = doubt2 + (self._w_bound * gap) ** 2 / 3
+            doubt2 = doubt2 + (self._w_bound * gap) ** 2
         Q = Q + doubt2[:, None, None] * DFx[:, :, None] * DFx[:, None, :]
         return kb.predict_each(x, self.P, TFT, cols, Q)
 
@@ -393,8 +409,9 @@ class KalmanEstimator(Estimator):
         self.P[:, :, j] = 0.0
 
     def _loop_rate(self, gimbal_angle, command: float) -> np.ndarray:
-        """Platform azimuth rate the azimuth loop commands: -(gimbal - command) / tau."""
-        return wrap_pi(gimbal_angle - command) / -self.p.azimuth_stabilisation_tau_s
+        """Platform azimuth rate the digital azimuth loop commands over the step after a reading:
+        ``-(gimbal - command) (1 - exp(-h / tau)) / h`` (``core.platform``)."""
+        return wrap_pi(gimbal_angle - command) * (-self._loop_gain / self.p.step_s)
 
     def _publish_estimate(self):
         x = self.x
@@ -410,12 +427,12 @@ class KalmanEstimator(Estimator):
             delta = done * x[:, km.I_DELTA] + (1.0 - done) * x[:, km.I_DELTA_OLD]
         self.platform_azimuth = np.arctan2(-u_xi, u_eta) - delta
         floor2 = (1e-3 * self.u_N) ** 2            # |u|^2 below it: no estimate yet, sigma huge
-        jitter = 0.0 if self.two_position else self.jitter
+        jitter2 = (0.0 if self.two_position else self.jitter ** 2) + self.reading_var
         i_new, i_old = (km.I_DELTA, km.I_DELTA_OLD) if self.two_position else (-1, -1)
         if _publish_kernel is not None:            # one loop over the runs, the arithmetic below
             B = self.B
             self.azimuth_sigma, self.drift, self.drift_sigma = np.empty(B), np.empty((B, 2)), np.empty((B, 2))
-            _publish_kernel(x, self.P, i_new, -done, i_old, -(1.0 - done), floor2, jitter ** 2,
+            _publish_kernel(x, self.P, i_new, -done, i_old, -(1.0 - done), floor2, jitter2,
                             self.inflation, UNALIGNED_SIGMA, self.azimuth_sigma, self.drift, self.drift_sigma)
         else:
             r2 = np.maximum(u_xi ** 2 + u_eta ** 2, floor2)
@@ -435,9 +452,21 @@ class KalmanEstimator(Estimator):
             # no Earth-rate estimate yet (u = 0 at the first sample): the heading is undefined,
             # not known to the jitter (J = 0 there would mark the filter aligned at t = 0)
             var = np.where(u_xi ** 2 + u_eta ** 2 < floor2, UNALIGNED_SIGMA ** 2, var)
-            self.azimuth_sigma = np.minimum(np.sqrt(var + jitter ** 2) * self.inflation, UNALIGNED_SIGMA)
+            self.azimuth_sigma = np.minimum(np.sqrt(var + jitter2) * self.inflation, UNALIGNED_SIGMA)
             self.drift = x[:, km.DRIFT].copy()
             self.drift_sigma = np.sqrt(np.diagonal(P, axis1=1, axis2=2)[:, km.DRIFT]).copy()
+        if self.two_position:
+            # the two-position filter measures u itself: its magnitude checks the latitude
+            m2 = u_xi ** 2 + u_eta ** 2
+            m = np.sqrt(np.maximum(m2, floor2))
+            P = self.P
+            gx, gy = u_xi / m, u_eta / m
+            var = (gx * gx * P[:, km.I_U_XI, km.I_U_XI] + 2 * gx * gy * P[:, km.I_U_XI, km.I_U_ETA]
+                   + gy * gy * P[:, km.I_U_ETA, km.I_U_ETA])
+            wrong = self._check_earth_rate(m, np.where(m2 < floor2, np.inf, var))   # no estimate: no test
+            if wrong.any():
+                self.inconsistent = self.inconsistent | wrong
+                self.azimuth_sigma = np.where(wrong, UNALIGNED_SIGMA, self.azimuth_sigma)
         if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
 
