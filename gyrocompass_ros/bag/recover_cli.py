@@ -1,12 +1,18 @@
-"""``recover``: rewrite the readable part of an unfinished bag as a new, complete bag.
+"""``recover``: rewrite the readable part of an unfinished or damaged bag as a new, complete bag.
 
     ros2 run gyrocompass_ros recover bags/rec_20250101_120000
     recover bags/rec_20250101_120000 --output /tmp/fixed --compression zstd
 
 A recorder killed with SIGKILL (or stopped by a full disk) leaves no ``metadata.yaml``
-and a last ``.mcap`` without summary; everything written up to then is copied into
-``<bag>_recovered`` (the source is left as it is).  A missing, non-regular or
-non-MCAP input is one line on stderr and exit status 1.
+and a last ``.mcap`` without summary; a damaged bag has chunks or records that cannot
+be read.  Everything intact is copied into ``<bag>_recovered`` (the source is left as it
+is): damaged chunks and records are skipped and reading resumes at the next valid chunk.
+The first line says how many messages came back of how many ("5650 of 5711 messages
+recovered; chunk 1 of bag_0.mcap unreadable"), then the count per topic, one ``lost:``
+line per unreadable part and one ``warning:`` line per disagreement with
+``metadata.yaml`` (whose file list is followed when there is one).  Exit status 0 when
+something was recovered; 1, with one line on stderr, when nothing could be (a missing,
+non-regular or unreadable input).
 """
 from __future__ import annotations
 
@@ -14,7 +20,7 @@ import argparse
 import sys
 
 from .errors import BagError
-from .reader import recover_bag
+from .recover import recover_bag
 from .writer import COMPRESSIONS
 
 
@@ -33,11 +39,13 @@ def main(argv=None) -> int:
     except BagError as exc:
         print(f'recover: {exc}', file=sys.stderr)
         return 1
-    print(f'{report.output}: {report.message_count} messages recovered')
+    print(report.summary())
     for topic, count in report.topic_counts.items():
         print(f'  {topic}: {count}')
-    if report.damaged_files:
-        print(f"  ended early (cut or damaged): {', '.join(report.damaged_files)}")
+    for loss in report.losses:
+        print(f'  lost: {loss}')
+    for warning in report.warnings:
+        print(f'  warning: {warning}')
     return 0
 
 

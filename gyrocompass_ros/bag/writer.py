@@ -116,7 +116,7 @@ class BagWriter:
     by :meth:`close`, which writes the MCAP summaries and ``metadata.yaml``; use it as
     a context manager.  Chunks are written out at least every ``flush_interval_s`` of
     wall time, so when the writing process is killed everything written until then
-    can be recovered with :func:`gyrocompass_ros.bag.reader.recover_bag`.
+    can be recovered with :func:`gyrocompass_ros.bag.recover.recover_bag`.
 
     Parameters
     ----------
@@ -314,7 +314,7 @@ class BagWriter:
         """Give up the bag without finishing it: close the file, write nothing more.
 
         The bag is then what a killed writer leaves (no summary, no ``metadata.yaml``),
-        for :func:`~gyrocompass_ros.bag.reader.recover_bag`.
+        for :func:`~gyrocompass_ros.bag.recover.recover_bag`.
         """
         stream, self._stream, self._mcap = self._stream, None, None
         if stream is not None:

@@ -172,14 +172,36 @@ def test_a_fifo_is_not_a_bag(fifo):
     assert time.monotonic() - start < 5
 
 
-def test_a_fifo_inside_a_bag_directory_is_refused(tmp_path):
+def test_a_fifo_inside_a_bag_directory_is_refused_or_not_read(tmp_path):
+    """A FIFO the metadata does not name is never opened (a warning names it); in a bag
+    without metadata (a killed recording, every *.mcap is read) it is refused."""
     bag = tmp_path / 'bag'
     BagWriter(bag).close()
     os.mkfifo(bag / 'bag_1.mcap')
-    with pytest.raises(BagError, match='regular file'):
-        BagReader(bag)
+    with BagReader(bag) as reader:
+        assert reader.warnings == [f'{bag}: bag_1.mcap not in metadata.yaml: not read']
+    (bag / 'metadata.yaml').unlink()
     with pytest.raises(BagError, match='regular file'):
         recover_bag(bag)
+
+
+@pytest.mark.parametrize('kind', ['fifo', 'directory'])
+def test_a_non_regular_file_the_metadata_names_is_refused(tmp_path, kind):
+    """metadata.yaml naming data.bin, a FIFO (it hung analyze, and the player past SIGTERM)
+    or a directory: one error line from the reader, recover, analyze and the player."""
+    bag = tmp_path / 'bag'
+    BagWriter(bag).close()
+    info = (bag / 'metadata.yaml').read_text().replace('bag_0.mcap', 'data.bin')
+    (bag / 'metadata.yaml').write_text(info)
+    os.mkfifo(bag / 'data.bin') if kind == 'fifo' else (bag / 'data.bin').mkdir()
+    for call in (BagReader, recover_bag):
+        with pytest.raises(BagError, match='data.bin: .*must be a regular file'):
+            call(bag)
+    one_line_error(run_module('gyrocompass_ros.analysis.analyze', str(bag), '--no-plots'),
+                   'data.bin', 'regular file')
+    pytest.importorskip('rclpy')
+    one_line_error(run_module('gyrocompass_ros.nodes.player', '--ros-args', '-p', f'bag:={bag}'),
+                   'data.bin', 'regular file')
 
 
 def test_a_directory_named_mcap_is_a_bag_error(tmp_path):
