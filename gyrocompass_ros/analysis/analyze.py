@@ -15,8 +15,11 @@ and, with ``--csv``, the time series.
 A bag cannot be told to turn: each method follows the recorded turn (see
 :func:`gyrocompass_ros.analysis.bag_replay.bag_schedule` for how the schedules fit it).
 
-Bad input -- a missing path, a truncated or corrupt bag, a bag without the sensor
-topics, a params file that is refused -- is one line on stderr and exit status 1.
+Bad input -- a missing path, a truncated or corrupt bag, a bag file or params file that
+is not a regular file (a FIFO would block), a bag without the sensor topics, a params
+file that is refused -- is one line on stderr and exit status 1.  Where the bag's
+``metadata.yaml`` disagrees with its data files (counts, topics, times), a warning line
+on stderr says so; the analysis uses the data.
 
     analyze bags/paper_double
     analyze bags/paper_two_position --method kalman_two_position double --csv --out /tmp/a
@@ -33,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag import BagError
+from ..bag import BagError, require_regular_file
 from ..core.estimators import make_estimator
 from ..core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
 from ..core.procedure import Trace
@@ -320,6 +323,8 @@ def parse_args(argv):
 
 def load_params(args) -> AlignmentParams:
     """The alignment parameters of the params file (node ``alignment``) and the options."""
+    if args.params_file:
+        require_regular_file(Path(args.params_file), 'a params file')     # a FIFO would block
     values = load_yaml(args.params_file, 'alignment') if args.params_file else {}
     if args.kalman_variant:
         values = {**values, 'kalman_variant': args.kalman_variant}
@@ -337,6 +342,9 @@ def main(argv=None) -> int:
     methods = METHODS if 'all' in args.method else tuple(dict.fromkeys(args.method))
     try:
         p = load_params(args)
+    except BagError as exc:                  # not a regular file
+        print(f'{PROG}: {exc}', file=sys.stderr)
+        return 1
     except (OSError, ValueError) as exc:     # ParameterError, YAML errors
         print(f'{PROG}: {args.params_file}: {one_line(exc)}', file=sys.stderr)
         return 1
@@ -350,6 +358,8 @@ def main(argv=None) -> int:
     except BagError as exc:
         print(f'{PROG}: {one_line(exc)}', file=sys.stderr)
         return 1
+    for warning in streams.warnings:
+        print(f'{PROG}: warning: {warning}', file=sys.stderr)
     print('\n'.join(describe_bag(streams, p)))
     print()
     print(table(streams, results))

@@ -87,6 +87,9 @@ class BagStreams:
         Sensor messages with a non-finite value and gimbal messages without the
         ``azimuth`` joint's angle and rate (left out, as the alignment node leaves them
         out).
+    warnings : tuple of str
+        Where the bag's ``metadata.yaml`` disagrees with its data files
+        (:attr:`~gyrocompass_ros.bag.BagReader.warnings`).
     """
 
     path: Path
@@ -103,6 +106,7 @@ class BagStreams:
     unmatched: int = 0
     ignored: int = 0
     rejected: int = 0
+    warnings: tuple = ()
 
     def __len__(self) -> int:
         return len(self.stamp_ns)
@@ -221,6 +225,7 @@ def read_streams(path, namespace: str | None = None,
         If the bag cannot be read, lacks a sensor topic or has no complete sample.
     """
     with BagReader(path) as reader:
+        warnings = tuple(reader.warnings)
         try:
             topics = find_topics({t: m.msgtype for t, m in reader.topics.items()}, namespace)
         except BagError as exc:
@@ -272,7 +277,7 @@ def read_streams(path, namespace: str | None = None,
         truth_drift=column('truth_drift', 3) if 'truth_drift' in rows else None,
         live_heading=column('live_heading', 2) if 'live_heading' in rows else None,
         live_drift=column('live_drift', 2) if 'live_drift' in rows else None,
-        unmatched=unmatched, ignored=ignored, rejected=rejected)
+        unmatched=unmatched, ignored=ignored, rejected=rejected, warnings=warnings)
 
 
 # ---------------------------------------------------------------- the bag's turn

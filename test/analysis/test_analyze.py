@@ -8,6 +8,9 @@ live alignment output change with them: regenerate the bags and update both.
 """
 import dataclasses
 import math
+import os
+import re
+import shutil
 import struct
 import subprocess
 import sys
@@ -394,6 +397,34 @@ def test_a_refused_params_file_is_one_line(tmp_path, capsys):
     assert analyze.main([str(BAGS / 'paper_two_position'), '--params-file', str(params)]) == 1
     [line] = capsys.readouterr().err.strip().splitlines()
     assert 'latitude_deg' in line and line.startswith('analyze: ')
+
+
+def test_a_params_file_that_is_a_fifo_is_one_line(tmp_path, capsys):
+    params = tmp_path / 'p.yaml'
+    os.mkfifo(params)
+    assert analyze.main([str(BAGS / 'paper_two_position'), '--params-file', str(params)]) == 1
+    [line] = capsys.readouterr().err.strip().splitlines()
+    assert line == f'analyze: {params}: not a regular file (FIFO, socket or device?); ' \
+        'a params file must be a regular file'
+
+
+def test_metadata_claims_are_warnings_and_the_data_is_analysed(tmp_path, capsys):
+    """A metadata.yaml claiming 99,999 messages per topic: the same table, and warnings."""
+    bag = tmp_path / 'bag'
+    shutil.copytree(BAGS / 'paper_two_position', bag)
+    text = (bag / 'metadata.yaml').read_text()
+    (bag / 'metadata.yaml').write_text(re.sub(r'message_count: \d+', 'message_count: 99999', text))
+    assert analyze.main([str(BAGS / 'paper_two_position'), '--no-plots', '--method', 'double']) == 0
+    honest = capsys.readouterr()
+    assert analyze.main([str(bag), '--no-plots', '--method', 'double']) == 0
+    lied = capsys.readouterr()
+    table = [line for line in lied.out.splitlines() if line.startswith('double')]
+    assert table and table == [line for line in honest.out.splitlines() if line.startswith('double')]
+    assert honest.err == ''
+    warnings = lied.err.strip().splitlines()
+    assert warnings[0] == f'analyze: warning: {bag / "metadata.yaml"}: claims 99999 messages; ' \
+        'the data files hold 5711'
+    assert len(warnings) == 1 + 10          # the total, and each of the ten topics
 
 
 def test_a_step_other_than_the_bag_s_is_refused(tmp_path, capsys):
