@@ -70,6 +70,7 @@ class PlayerParams(Schema):
 
 
 TICK_S = 0.001
+TICK_BUDGET = 500        # most messages one tick publishes, so a signal is seen between ticks
 VOLATILE_DEPTH = 1000
 CLOCK_QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -141,6 +142,8 @@ recorded spacing divided by rate, with the QoS the original publishers offered
             raise ValueError("parameter 'bag' is required: the bag directory or .mcap file")
 
         self._reader = BagReader(bag)
+        for warning in self._reader.warnings:
+            self.get_logger().warning(warning)
         try:
             self._topics = self._replayed_topics(topics)
             self._matched = dict.fromkeys(self._topics, 0)
@@ -174,9 +177,14 @@ recorded spacing divided by rate, with the QoS the original publishers offered
         self._reader.close()
 
     def wait_for_acks(self, timeout_s: float = 2.0) -> None:
-        """Wait until reliable subscribers have acknowledged everything published."""
+        """Wait until reliable subscribers have acknowledged everything published, at most
+        ``timeout_s`` in all."""
+        deadline = time.monotonic() + timeout_s
         for pub in self._replay_publishers.values():
-            pub.wait_for_all_acked(Duration(nanoseconds=int(timeout_s * 1e9)))
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * 1e9)))
 
     def _on_matched(self, topic):
         def on_matched(info):
@@ -223,7 +231,8 @@ recorded spacing divided by rate, with the QoS the original publishers offered
         now = time.monotonic()
         playback_ns = self._bag_t0 + int((now - self._wall_t0) * self._rate * 1e9)
         due = []
-        while self._next is not None and self._next.timestamp_ns <= playback_ns:
+        while (self._next is not None and self._next.timestamp_ns <= playback_ns
+               and len(due) < TICK_BUDGET):
             due.append(self._next)
             self._next = next(self._messages, None)
         if self._clock_pub is not None and (

@@ -21,6 +21,7 @@ Example
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 from typing import Callable, TypeVar
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -278,20 +279,29 @@ class StopSignals:
     rclpy's own handlers shut the context down at once, from the signal: a timer or
     callback in flight then fails (``publisher's context is invalid``).  With these,
     the spin loop notices the event between callbacks and the node is destroyed
-    before the context is shut down.  The previous handlers come back on exit.
+    before the context is shut down.  While :attr:`interrupting` is set (no spin loop
+    yet, e.g. a node constructor reading a bag), a signal raises KeyboardInterrupt as
+    well, so nothing that blocks there outlives it.  The previous handlers come back
+    on exit.
     """
 
     def __init__(self):
         import threading
 
         self.stop = threading.Event()
+        self.interrupting = False
         self._previous = {}
+
+    def _handle(self, *_) -> None:
+        self.stop.set()
+        if self.interrupting:
+            raise KeyboardInterrupt
 
     def __enter__(self) -> 'StopSignals':
         import signal
 
         for signum in (signal.SIGINT, signal.SIGTERM):
-            self._previous[signum] = signal.signal(signum, lambda *_: self.stop.set())
+            self._previous[signum] = signal.signal(signum, self._handle)
         return self
 
     def __exit__(self, *exc) -> None:
@@ -315,6 +325,10 @@ def init_rclpy(name: str, args=None) -> bool:
             # rcl's refusal is two lines without the reason; say it in one
             print(f"{name}: parameter '{token[:-2]}' has no value (for an empty string "
                   f"write -p \"{token}''\")", file=sys.stderr)
+            return False
+        if before == '--params-file' and not Path(token).is_file():     # a FIFO would block rcl
+            kind = 'no such file' if not Path(token).exists() else 'not a regular file'
+            print(f'{name}: params file {token}: {kind}', file=sys.stderr)
             return False
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -357,7 +371,11 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
             return 1
         node = None
         try:
-            node = node_class()
+            signals.interrupting = True          # constructing: a signal ends it at once
+            try:
+                node = node_class()
+            finally:
+                signals.interrupting = False
             warn_unknown_parameters(node)
             executor = SingleThreadedExecutor()
             executor.add_node(node)

@@ -113,3 +113,49 @@ def test_player_stops_cleanly(tmp_path, small_bag):
     runs.mkdir()
     stress(node('player', '-p', f'bag:={small_bag}', '-p', 'rate:=1000.0', '-p', 'loop:=true',
                 '-p', 'publish_clock:=true'), 'playing', 6, runs)
+
+
+BLOCKED_CONSTRUCTOR = """
+import sys
+from rclpy.node import Node
+from gyrocompass_ros.nodes.ros_params import run_node
+
+class Blocked(Node):
+    SCHEMAS = ()
+    USAGE = 'a node whose constructor blocks in open(), as a FIFO named by a bag made the player'
+
+    def __init__(self):
+        super().__init__('blocked')
+        print('constructing', file=sys.stderr, flush=True)
+        open(sys.argv[1], 'rb')          # a FIFO nobody writes: blocks until a signal ends it
+
+sys.exit(run_node(Blocked, 'blocked'))
+"""
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_node_blocked_in_its_constructor_stops_on_the_signal(tmp_path, signum):
+    """run_node's guarantee holds before any spin: a constructor blocked in I/O (Python
+    retries open() after a handler that only sets a flag) ends at the signal, exit 0."""
+    fifo = tmp_path / 'fifo'
+    os.mkfifo(fifo)
+    rc, text = stop_at_random([sys.executable, '-c', BLOCKED_CONSTRUCTOR, str(fifo)],
+                              'constructing', 0.0, signum, tmp_path)
+    assert rc == 0 and 'Traceback' not in text, text
+
+
+@pytest.mark.parametrize('signum', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_player_waiting_for_subscribers_stops(tmp_path, small_bag, signum):
+    rc, text = stop_at_random(node('player', '-p', f'bag:={small_bag}', '-p', 'wait_for_subscribers:=5'),
+                              'waiting for 5 subscriptions', 0.0, signum, tmp_path)
+    assert rc == 0 and 'Traceback' not in text, text
+
+
+def test_a_params_file_that_is_a_fifo_is_one_line(tmp_path):
+    """rcl would block opening it (and end with two lines and exit 1 at a signal)."""
+    fifo = tmp_path / 'params.yaml'
+    os.mkfifo(fifo)
+    proc = subprocess.run(node('player', '--params-file', str(fifo)), capture_output=True, text=True,
+                          timeout=STOP_TIMEOUT_S, cwd=tmp_path)
+    assert proc.returncode == 1
+    assert proc.stderr.strip() == f'player: params file {fifo}: not a regular file'
