@@ -166,7 +166,7 @@ def recover_bag(path, output=None, *, compression: str = 'none') -> RecoveryRepo
     warnings += [f'{p}: named in metadata.yaml but missing' for p in files.missing]
     base = path if path.is_dir() else path.with_suffix('')
     output = Path(output) if output is not None else base.with_name(base.name + '_recovered')
-    losses, damaged, scans = [], [], []
+    losses, damaged, scans, unusable = [], [], [], 0
     with BagWriter(output, compression=compression,
                    custom_data={'recovered_from': str(path)}) as writer:
         try:
@@ -175,6 +175,7 @@ def recover_bag(path, output=None, *, compression: str = 'none') -> RecoveryRepo
                 scan = scan_mcap(source, copy)
                 scans.append(scan)
                 file_losses = _describe(scan) + copy.losses()
+                unusable += sum(copy.unusable.values())
                 losses += file_losses
                 warnings += [f'{source.name}: {d}' for d in scan.damage if not d.lossy]
                 if file_losses or scan.lossy or copy.unusable:
@@ -186,6 +187,9 @@ def recover_bag(path, output=None, *, compression: str = 'none') -> RecoveryRepo
     if writer.message_count == 0:
         shutil.rmtree(output, ignore_errors=True)
         why = losses[0] if losses else 'the files hold no message'
+        if unusable:
+            why = (f'{unusable} intact messages, but no readable record defines their channels; '
+                   f'{why}')
         raise BagError(f'{path}: nothing recovered ({why})')
     expected = [s.expected_count for s in scans]
     total = None if None in expected or files.missing else sum(expected)
