@@ -263,7 +263,7 @@ class _Walk:
             found = self._next_chunk(pos + 1)
             return self.data_end if found is None else found
         after, counted = self._message_indexes(end)
-        self.scan.damage.append(Damage(what, reason, counted or None if lost is None else lost))
+        self.scan.damage.append(Damage(what, reason, (counted or None) if lost is None else lost))
         if self._plausible(after):
             return after
         return self._resync(pos + 1, after, f'no record follows chunk {self.chunk_number}')
@@ -281,9 +281,9 @@ class _Walk:
 
     def _next_chunk(self, start: int) -> int | None:
         """The first valid chunk at or after ``start``: from the summary's chunk index if
-        there is one, else by scanning for a consistent chunk header that passes its CRC."""
+        it has one, else by scanning for a consistent chunk header that passes its CRC."""
         found = next((c for c in self.chunk_starts if c >= start and self._valid_chunk(c)), None)
-        if found is not None or self.chunk_starts:
+        if found is not None:
             return found
         buf, limit = self.buf, self.data_end - RECORD_HEAD.size - CHUNK_HEAD.size
         i = start
