@@ -355,8 +355,11 @@ restart, node options at once."""
                                       f'the estimator propagates over the gap')
         for event in self.estimator.events:
             # a lost estimate is an error; a gap or an inconsistency restarts by design
-            log = self.get_logger().error if 'not finite' in event else self.get_logger().warning
-            log(f'alignment {event}')
+            # (one call site per severity: rclpy refuses two severities from one line)
+            if 'not finite' in event:
+                self.get_logger().error(f'alignment {event}')
+            else:
+                self.get_logger().warning(f'alignment {event}')
             self.last_restart = event
         self.estimator.events.clear()
         if self.estimator.restarts != restarts:
@@ -490,12 +493,15 @@ restart, node options at once."""
         if stale == self._stale:
             return False
         for topic in sorted(stale - self._stale):
+            why = (f'no usable message for {self.options.stale_timeout_s:g} s (sim) or '
+                   f'{self.options.stale_wall_timeout_s:g} s (wall)')
             # a stream that stops after the result (a finite simulation, a bag's end) is
-            # not an error: the result stands
-            log = self.get_logger().warning if self.aligned else self.get_logger().error
-            log(f'{topic} is {"stopped" if self.aligned else "stale"}: no usable message for '
-                f'{self.options.stale_timeout_s:g} s (sim) or '
-                f'{self.options.stale_wall_timeout_s:g} s (wall)')
+            # not an error: the result stands.  One call site per severity: rclpy raises
+            # ValueError when one call site logs at two severities (issue 18)
+            if self.aligned:
+                self.get_logger().warning(f'{topic} is stopped: {why}')
+            else:
+                self.get_logger().error(f'{topic} is stale: {why}')
         for topic in sorted(self._stale - stale):
             self.get_logger().info(f'{topic} is back')
         self._stale = stale

@@ -236,10 +236,14 @@ at once."""
         """Log the achieved real-time factor; a warning if it falls short of the request."""
         self._last_log = self._wall_s()
         achieved = self.achieved_real_time_factor()
-        short = achieved < 0.9 * self._pacer.factor
-        log = self.get_logger().warning if short else self.get_logger().info
-        log(f'{what}: t = {self.model.t:.1f} s, real-time factor {achieved:.1f} (requested '
-            f'{self._pacer.factor:g}{", cannot keep up" if short else ""})')
+        line = (f'{what}: t = {self.model.t:.1f} s, real-time factor {achieved:.1f} (requested '
+                f'{self._pacer.factor:g}')
+        # one call site per severity: rclpy raises ValueError when one call site logs at
+        # two severities (a run that falls short after keeping up, issue 18)
+        if achieved < 0.9 * self._pacer.factor:
+            self.get_logger().warning(line + ', cannot keep up)')
+        else:
+            self.get_logger().info(line + ')')
 
     # ------------------------------------------------------------------ publishing
     def _publish(self, s: Sample) -> None:

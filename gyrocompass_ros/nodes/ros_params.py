@@ -341,8 +341,8 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
     closes (``node.close()`` if it has one), destroys it and shuts down: exit status 0,
     or ``exit_status(node)``, no traceback, whatever callback was in flight.  An
     exception of ``errors`` (a refused start-up parameter by default) is one log line
-    at ``level`` and exit status 1, and so is an argument rcl refuses (e.g. an
-    unreadable params file).
+    at ``level`` (``'fatal'`` or ``'error'``) and exit status 1, and so is an argument
+    rcl refuses (e.g. an unreadable params file).
     """
     import sys
 
@@ -366,7 +366,11 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
             if after_spin is not None:
                 after_spin(executor, node)
         except errors as exc:
-            getattr(rclpy.logging.get_logger(name), level)(str(exc))
+            # one call site per severity (rclpy refuses two severities from one line)
+            if level == 'error':
+                rclpy.logging.get_logger(name).error(str(exc))
+            else:
+                rclpy.logging.get_logger(name).fatal(str(exc))
             return 1
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
