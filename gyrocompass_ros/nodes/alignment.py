@@ -44,12 +44,12 @@ from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
+from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.time import Time
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import Trigger
@@ -71,7 +71,7 @@ from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
 
 NODE_NAME = 'alignment'
 STATUS_NAME = ALIGNMENT_STATUS
@@ -212,6 +212,7 @@ restart, node options at once."""
         self._diag_timer = self.create_timer(self.options.diagnostics_period_s, self._on_diag_timer)
         self.create_timer(WALL_TICK_S, self._on_wall_timer, clock=self._wall)
         self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.clock_guard = guard_clock(self)    # a negative /clock is refused, not a ValueError
 
         self.get_logger().info(
             f'alignment by {self.estimator.name} at latitude {self.params.latitude_deg} deg, '
@@ -372,7 +373,10 @@ restart, node options at once."""
             self.index.want(self.estimator.elapsed)
         if self.index.wanted:
             self._command_index()
-        self._publish_estimate(Time(nanoseconds=r.stamp_ns).to_msg(), r.gimbal_angle)
+        # the sample's own stamp, whatever it is: rclpy's Time refuses a negative one
+        # (ValueError), and a stamp the input gate let through must not end the node
+        sec, nanosec = divmod(r.stamp_ns, 1_000_000_000)
+        self._publish_estimate(TimeMsg(sec=sec, nanosec=nanosec), r.gimbal_angle)
         if (self.phase, self.result) != before:
             self._on_phase_change(*before)
 

@@ -36,7 +36,7 @@ from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.qos import sensor_qos
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
 
 NODE_NAME = 'platform_simulator'
 TRUTH_VARIANCE = 1e-12          # rad^2 on the truth orientation (it is exact)
@@ -155,6 +155,7 @@ at once."""
         self._last_log = self._pacer.wall0
         self.create_timer(TICK_S, self._tick, clock=self._wall)
         self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.clock_guard = guard_clock(self)    # with use_sim_time (a /** file sets it for all)
         self.get_logger().info(
             f'platform at latitude {self.physics.latitude_deg} deg, heading '
             f'{self.physics.vehicle_heading_deg} deg, step {self.model.h} s, real-time factor '

@@ -44,7 +44,7 @@ from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.bag.writer import COMPRESSIONS
 from gyrocompass_ros.contract import CONTRACT_TOPICS
 from gyrocompass_ros.core.schema import Schema, param
-from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, run_node
 
 NODE_NAME = 'recorder'
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
@@ -170,6 +170,7 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(o.flush_period_s, self._flush, clock=steady)
         self._discovery = self.create_timer(o.discovery_period_s, self._discover, clock=steady)
+        self.clock_guard = guard_clock(self)    # on sim time a negative /clock is refused
         self.get_logger().info(f'recording into {self.bag_path}')
         self._discover()
 

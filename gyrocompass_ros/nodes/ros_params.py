@@ -324,6 +324,52 @@ def init_rclpy(name: str, args=None) -> bool:
     return True
 
 
+CLOCK_REPORT_EVERY = 100      # a refused /clock message is logged the first time and every 100th
+
+
+class ClockGuard:
+    """The ``/clock`` callback :func:`guard_clock` installs; ``refused`` counts the
+    messages it dropped."""
+
+    def __init__(self, node, callback):
+        self._node, self._callback = node, callback
+        self.refused = 0
+
+    def __call__(self, msg) -> None:
+        if msg.clock.sec < 0:
+            self.refused += 1
+            if self.refused == 1 or self.refused % CLOCK_REPORT_EVERY == 0:
+                self._node.get_logger().warning(
+                    f'/clock message at {msg.clock.sec} s {msg.clock.nanosec} ns refused '
+                    f'(a negative time); {self.refused} so far, the clock keeps its last time')
+            return
+        self._callback(msg)
+
+
+def guard_clock(node) -> ClockGuard | None:
+    """Drop ``/clock`` messages that rclpy cannot turn into a time, with a warning.
+
+    rclpy's ``TimeSource.clock_callback`` builds ``Time.from_msg(msg.clock)``, which
+    raises ``ValueError`` for a negative time; the exception leaves the executor and
+    ends whichever node runs on sim time (the alignment, a recorder on sim time), from
+    one message of any ``/clock`` publisher.  The guard replaces that callback on the
+    node's time source (the subscription it has now, and any it makes when
+    ``use_sim_time`` is set later) by a :class:`ClockGuard`, which refuses such a message
+    and passes the others on unchanged.  Calling it again returns the same guard; without
+    rclpy's private attributes it does nothing and returns None.
+    """
+    source = getattr(node, '_time_source', None)
+    callback = getattr(source, 'clock_callback', None)
+    if callback is None or isinstance(callback, ClockGuard):
+        return callback
+    guard = ClockGuard(node, callback)
+    source.clock_callback = guard
+    subscription = getattr(source, '_clock_sub', None)
+    if subscription is not None:
+        subscription.callback = guard
+    return guard
+
+
 def spin_until_stopped(executor, stop, done=None, poll_s: float = SIGNAL_POLL_S) -> None:
     """Spin ``executor`` until the event ``stop`` is set, ``done()`` is true or the
     context is shut down."""
@@ -336,7 +382,8 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
     """``main()`` of a node built from schema parameters (ros2/demos style).
 
     ``-h``/``--help`` prints the usage from ``node_class.SCHEMAS`` and returns 0.
-    Spins ``node_class()`` until SIGINT/SIGTERM, shutdown or ``done(node)``, calls
+    Spins ``node_class()`` (its ``/clock`` guarded: :func:`guard_clock`) until
+    SIGINT/SIGTERM, shutdown or ``done(node)``, calls
     ``after_spin(executor, node)`` (e.g. to drain what the subscriptions hold), then
     closes (``node.close()`` if it has one), destroys it and shuts down: exit status 0,
     or ``exit_status(node)``, no traceback, whatever callback was in flight.  An
@@ -358,6 +405,7 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
         node = None
         try:
             node = node_class()
+            guard_clock(node)
             warn_unknown_parameters(node)
             executor = SingleThreadedExecutor()
             executor.add_node(node)
