@@ -142,6 +142,7 @@ at once."""
         self._heading_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
         self._drift_pub = self._publisher(Vector3Stamped, TRUTH_DRIFT_TOPIC, qos)
         self._all_matched_since: float | None = None
+        self._reported_matched: dict[str, int] | None = None   # as last logged, once started
         self.create_service(Trigger, INDEX_SERVICE, self._on_index)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
 
@@ -221,7 +222,9 @@ at once."""
                 self.get_logger().info('subscribers matched: ' + ', '.join(
                     f'{t} {n}' for t, n in self._matched.items()))
             self._started = True
+            self._reported_matched = dict(self._matched)
             self._pacer.anchor(self.options.real_time_factor, now, self.model.t)
+        self._report_subscribers()
         due = self._pacer.due(now)
         while not self.finished and self.model.t <= due and self._wall_s() - now < TICK_S:
             self._publish(self.model.sample())
@@ -232,6 +235,21 @@ at once."""
             self.model.step()
         if now - self._last_log >= LOG_PERIOD_S and not self.finished:
             self._log_rate('running')
+
+    def _report_subscribers(self) -> None:
+        """One line when the DDS-matched subscriptions change after the start: a warning
+        when a topic has lost its last subscriber (a peer gone), an info line otherwise (one
+        back, one more); the simulator publishes on either way."""
+        if self._reported_matched is None or self._matched == self._reported_matched:
+            return
+        before, self._reported_matched = self._reported_matched, dict(self._matched)
+        counts = ', '.join(f'{t} {n}' for t, n in self._reported_matched.items())
+        gone = [t for t, n in self._reported_matched.items() if n == 0 and before.get(t, 0) > 0]
+        if gone:
+            self.get_logger().warning(f'no subscriber left on {", ".join(gone)} at t = '
+                                      f'{self.model.t:.1f} s; publishing on (subscribers: {counts})')
+        else:
+            self.get_logger().info(f'subscribers changed at t = {self.model.t:.1f} s: {counts}')
 
     def _log_rate(self, what: str) -> None:
         """Log the achieved real-time factor; a warning if it falls short of the request."""

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -164,6 +165,7 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
         self._lock = threading.Lock()
         self._wanted = {self.resolve_topic_name(t) for t in (o.topics or CONTRACT_TOPICS)}
         self._recorded = {}
+        self._publisher_counts: dict[str, int] = {}   # DDS-matched publishers per topic
         self.context.on_shutdown(self.close)
         # housekeeping runs on wall time: with use_sim_time the node clock stands still
         # until the first /clock, and a simulator waiting for subscribers sends none
@@ -254,8 +256,24 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
             return
         self._recorded[topic] = self.create_subscription(
             msg_class, topic, self._writer_callback(topic),
-            adapted_qos(profiles, self._depth), raw=True)
+            adapted_qos(profiles, self._depth), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(matched=self._matched_callback(topic)))
         self.get_logger().info(f"recording '{topic}' ({msgtype})")
+
+    def _matched_callback(self, topic: str):
+        """Report a recorded topic that loses its last publisher, or gets one back; the
+        subscription stays, so a publisher that comes back is recorded again.  Info lines:
+        a recorded run's publishers all leave at its end."""
+        def on_matched(info) -> None:
+            before = self._publisher_counts.get(topic)
+            self._publisher_counts[topic] = info.current_count
+            count = self._writer.topic_counts.get(topic, 0)
+            if info.current_count == 0 and before:
+                self.get_logger().info(f"'{topic}' has no publisher left after {count} "
+                                       f'messages; recording on')
+            elif info.current_count > 0 and before == 0:
+                self.get_logger().info(f"'{topic}' has a publisher again ({count} messages so far)")
+        return on_matched
 
     def _writer_callback(self, topic: str):
         clock, write, lock = self.get_clock(), self._writer.write, self._lock
