@@ -15,6 +15,7 @@ from test_alignment_node import diag_values, q_heading, rig, seconds, wait_diag 
 rclpy = pytest.importorskip('rclpy')
 
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
 
 from gyrocompass_ros.core.angles import wrap_pi  # noqa: E402
 
@@ -140,3 +141,63 @@ def test_unaligned_stream_stopping_is_an_error(rig, executor):
     assert d.status[0].level == DiagnosticStatus.ERROR
     assert np.isfinite(node.estimator.azimuth_sigma[0])
     assert not seconds(feeder.headings[-1].header.stamp) > 10.0
+
+
+def replay_offline(zero: float, at: int, n: int):
+    """The rig's run without ROS (core InputGate + estimator, the turn commanded when the
+    schedule wants it, as the node does): gimbal angle ``zero`` at sample ``at``.  Returns
+    the heading after every sample, the estimator's restarts and events."""
+    from gyrocompass_ros.core.estimators import make_estimator
+    from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
+    from gyrocompass_ros.core.platform import PlatformModel
+    from gyrocompass_ros.core.readings import InputGate
+
+    model = PlatformModel(PlatformParams())
+    params = AlignmentParams(method='kalman_two_position')
+    est, gate = make_estimator(params), InputGate(params)
+    headings, events = [], []
+    for k in range(n):
+        s = model.sample()
+        angle = zero if k == at else float(s.gimbal_angle[0])
+        stamp = round(s.t * 1e9)
+        gate.offer('tilt', stamp, 'platform', tuple(s.tilt[0]))
+        gate.offer('velocity', stamp, 'platform', tuple(s.velocity[0]))
+        r = gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0])))
+        r.feed(est)
+        if est.wants_index():
+            model.command_index()
+        events += est.events
+        est.events.clear()
+        headings.append(float(est.heading(r.gimbal_angle)[0]))
+        model.step()
+    return np.array(headings), est.restarts, events
+
+
+def test_negative_zero_gimbal_reading_is_zero(rig, executor):
+    """Issue 18 item 4: a gimbal reading of -0.0 restarts the filter twice "where 0 would be
+    fine".  It is not the sign: -0.0 and 0.0 give bit-identical runs (offline), as does any
+    reading near 0 while the platform rests at 180 deg: the gimbal shows another position
+    than the one followed, so the alignment restarts (a turn unseen, by design), and again
+    at the next true reading.  Through the node -- -0.0 survives DDS as -0.0 -- the same."""
+    at, n = 140, 150                                      # 70 s: in position 2 (turn 40-58 s)
+    plus, minus = replay_offline(0.0, at, n), replay_offline(-0.0, at, n)
+    assert np.array_equal(plus[0], minus[0], equal_nan=True) and plus[1:] == minus[1:]
+    near = replay_offline(1e-9, at, n)
+    assert near[1] == plus[1] == 2 and all('turned unseen' in e for e in plus[2])
+
+    node, feeder = rig({'method': 'kalman_two_position'})
+    seen = []
+    node.create_subscription(JointState, 'platform/gimbal',
+                             lambda m: seen.append(m.position[0]), 5000)
+    truth = Truth()
+    for k in range(n):                    # each sample fed before the next (a restart resets
+        fed = node.gate.fed               # node.samples, so count the input gate's)
+        s = feeder.model.sample()
+        truth[round(s.t * 1e9)] = float(s.vehicle_heading[0])
+        feeder.publish_model(**({'gimbal': (-0.0, s.gimbal_rate[0])} if k == at else {}))
+        assert spin_until(executor, lambda: node.gate.fed > fed, 20.0), f'sample {k} not taken'
+    assert spin_until(executor, lambda: len(seen) == n, 10.0)
+    assert math.copysign(1.0, seen[at]) == -1.0 and seen[at] == 0.0
+    assert node.estimator.restarts == 2 and node.restarts == 2
+    assert 'turned unseen' in node.last_restart
+    assert misleading(feeder, truth) == []
