@@ -18,8 +18,11 @@
 # Per loss rate it prints: messages the simulator published and the second host
 # received per topic, when the alignment commanded the turn (and how many calls it took)
 # and when the turn was made (gimbal rate), the heading error against sim/truth and the
-# published sigma at the end, and the alignment's final status.  Every process runs
-# under `timeout`; the namespaces are removed on exit.
+# published sigma at the end, the alignment's final status, and how the two nodes ended
+# (their exit status after the SIGINT that ends the run: 0, or 1 if one died before;
+# "alive" means it still ran when stopped; any traceback in their logs is counted).
+# Every process runs under `timeout`; the namespaces (named after this script's pid, so
+# two runs on one machine do not meet) are removed on exit.
 set -euo pipefail
 
 [ "$(id -u)" -eq 0 ] || { echo "two_hosts.sh: needs root (network namespaces, nftables)" >&2; exit 1; }
@@ -30,7 +33,8 @@ DURATION="${DURATION:-300.0}"
 STEP=0.5                                   # step_s of config/paper.yaml
 PARAMS="$GC_ROOT/config/paper.yaml"
 OUT="${OUT:-$(mktemp -d /tmp/two_hosts.XXXXXX)}"
-NS_A=gc_host_a NS_B=gc_host_b
+NS_A="gc_host_a_$$" NS_B="gc_host_b_$$"
+VETH_A="gcva$$" VETH_B="gcvb$$"             # interface names: at most 15 characters
 IP_A=10.213.0.1 IP_B=10.213.0.2
 WALL_LIMIT=$(python3 -c "print(int(60 + 3 * $DURATION / $RTF))")   # seconds per run, at most
 
@@ -58,11 +62,11 @@ setup() {   # setup LOSS
   cleanup
   ip netns add "$NS_A"
   ip netns add "$NS_B"
-  ip link add gc_veth_a type veth peer name gc_veth_b
-  ip link set gc_veth_a netns "$NS_A"
-  ip link set gc_veth_b netns "$NS_B"
+  ip link add "$VETH_A" type veth peer name "$VETH_B"
+  ip link set "$VETH_A" netns "$NS_A"
+  ip link set "$VETH_B" netns "$NS_B"
   local ns dev ip
-  for spec in "$NS_A gc_veth_a $IP_A" "$NS_B gc_veth_b $IP_B"; do
+  for spec in "$NS_A $VETH_A $IP_A" "$NS_B $VETH_B $IP_B"; do
     read -r ns dev ip <<<"$spec"
     ip -n "$ns" link set lo up
     ip -n "$ns" addr add "$ip/24" dev "$dev"
@@ -88,8 +92,8 @@ run() {   # run LOSS -> one table row
     -p stale_wall_timeout_s:=30.0 >"$dir/alignment.log" 2>&1 &
   local align=$!
   ip netns exec "$NS_B" "${common[@]}" ROS_STATIC_PEERS="$IP_A" timeout "$WALL_LIMIT" \
-    "$PY" "$GC_ROOT/scripts/two_hosts_monitor.py" --duration "$DURATION" \
-    --timeout "$((WALL_LIMIT - 10))" >"$dir/monitor.json" 2>"$dir/monitor.log" &
+    "$PY" "$GC_ROOT/scripts/two_hosts_monitor.py" --duration "$DURATION" --step "$STEP" \
+    --timeout "$((WALL_LIMIT - 30))" --drain 20 >"$dir/monitor.json" 2>"$dir/monitor.log" &
   local monitor=$!
   ip netns exec "$NS_A" "${common[@]}" ROS_STATIC_PEERS="$IP_B" timeout "$WALL_LIMIT" \
     "$PY" -m gyrocompass_ros.nodes.platform_simulator --ros-args --params-file "$PARAMS" \
@@ -97,17 +101,24 @@ run() {   # run LOSS -> one table row
     -p wait_settle_s:=2.0 >"$dir/simulator.log" 2>&1 &
   local sim=$!
   wait "$monitor" || true
+  local align_end=alive sim_end=alive status
+  kill -0 "$align" 2>/dev/null || align_end=dead
+  kill -0 "$sim" 2>/dev/null || sim_end=dead
   kill -INT "$align" "$sim" 2>/dev/null || true
-  wait "$align" "$sim" 2>/dev/null || true
-  "$PY" - "$loss" "$dir" "$DURATION" "$STEP" <<'EOF'
+  status=0; wait "$align" || status=$?; align_end="$align_end, exit $status"
+  status=0; wait "$sim" || status=$?; sim_end="$sim_end, exit $status"
+  "$PY" - "$loss" "$dir" "$DURATION" "$STEP" "$align_end" "$sim_end" <<'EOF'
 import json, re, sys
 from pathlib import Path
 loss, d, duration, step = sys.argv[1], Path(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+align_end, sim_end = sys.argv[5], sys.argv[6]
+tracebacks = sum((d / f).read_text().count('Traceback') for f in ('alignment.log', 'simulator.log'))
+ended = f'  alignment {align_end}, simulator {sim_end}, tracebacks {tracebacks}'
 published = int(round(duration / step)) + 1
 try:
     m = json.loads((d / 'monitor.json').read_text().strip().splitlines()[-1])
 except (IndexError, ValueError):
-    print(f'{loss:>4}%  monitor produced nothing (logs in {d})')
+    print(f'{loss:>4}%  monitor produced nothing (logs in {d}){ended}')
     sys.exit(0)
 align = (d / 'alignment.log').read_text()
 calls = re.findall(r'commanding the 180 deg turn at t = ([\d.]+) s', align)
@@ -125,8 +136,9 @@ print(f"{loss:>4}%  published {published}/topic  received [{rx}]  heading msgs "
       f"served at {served[0] if served else 'n/a'} s, made at {fmt(m['turn_made_s'], '.1f')} s  "
       f"error {fmt(m['error_deg'], '+.3f')} deg  sigma {fmt(m['sigma_deg'], '.3f')} deg  "
       f"at {fmt(m['error_stamp_s'], '.1f')} s  result {diag.get('result', '?')}  "
-      f"samples {diag.get('samples', '?')} unmatched {diag.get('unmatched_samples', '?')}"
-      + ('  TIMED OUT' if m['timed_out'] else ''))
+      f"samples {diag.get('samples', '?')} unmatched {diag.get('unmatched_samples', '?')} "
+      f"restarts {diag.get('restarts', '?')}" + ('  TIMED OUT' if m['timed_out'] else '')
+      + ('' if m.get('drained') else '  (not drained: late messages missing)') + ended)
 EOF
 }
 

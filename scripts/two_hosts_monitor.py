@@ -4,10 +4,13 @@
 Subscribes (like the alignment node, from the other namespace) to the simulator's
 topics and to the alignment's heading and diagnostics, until the alignment's heading
 reaches ``--duration`` of simulation time or ``--timeout`` wall seconds pass; then
-prints one JSON line: messages received per topic, when the turn was made (first
-gimbal sample with a non-zero rate), the last heading's error against
-``sim/truth/heading`` at the nearest received stamp, its sigma, and the alignment's
-last ``/diagnostics`` values.
+drains for up to ``--drain`` seconds, until every simulator topic has all its
+``duration / step + 1`` messages and a diagnostics message reports the last sample
+(under loss, reliable DDS repairs what this host lost a heartbeat period -- 3 s -- later,
+so the last messages and diagnostics seen at the end are late); then prints one JSON line:
+messages received per topic, when the turn was made (first gimbal sample with a non-zero
+rate), the last heading's error against ``sim/truth/heading`` at the nearest received
+stamp, its sigma, and the alignment's last ``/diagnostics`` values.
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--duration', type=float, required=True)
     parser.add_argument('--timeout', type=float, required=True)
+    parser.add_argument('--step', type=float, default=0.5, help="the simulator's step_s")
+    parser.add_argument('--drain', type=float, default=20.0)
     args = parser.parse_args(argv)
 
     import rclpy
@@ -94,9 +99,21 @@ def main(argv=None) -> int:
     try:
         while time.monotonic() < deadline and state['stamp'] < args.duration - 0.25:
             rclpy.spin_once(node, timeout_sec=0.05)
-        end = time.monotonic() + 1.0          # the last diagnostics and truth
-        while time.monotonic() < end:
+        expected = int(round(args.duration / args.step)) + 1
+        topics = ('/clock', 'platform/tilt', 'platform/integrator_velocity', 'platform/gimbal',
+                  'sim/truth/heading', 'sim/truth/gyro_drift')
+
+        def drained() -> bool:
+            try:
+                last = float(state['diag'].get('stamp_s', ''))
+            except ValueError:                # no sample yet: ''
+                return False
+            return (all(received[t] >= expected for t in topics)
+                    and last >= args.duration - args.step / 2)
+        end = time.monotonic() + args.drain   # the last diagnostics and truth
+        while time.monotonic() < end and not drained():
             rclpy.spin_once(node, timeout_sec=0.05)
+        state['drained'] = drained()
     except KeyboardInterrupt:
         pass
     # the error at the last stamp with both a heading and its truth (the vehicle swings
@@ -113,6 +130,7 @@ def main(argv=None) -> int:
         'error_stamp_s': at * 1e-9 if at is not None else None,
         'sigma_deg': math.degrees(sigma) if sigma is not None else None,
         'diagnostics': state['diag'], 'timed_out': state['stamp'] < args.duration - 0.25,
+        'drained': state.get('drained', False),
     }))
     node.destroy_node()
     rclpy.try_shutdown()
