@@ -11,6 +11,7 @@ its call site with rclpy (issue 18's crash: one call site, two severities).  All
 are deadlines on something observable.
 """
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -42,7 +43,7 @@ STOP_S = 20.0
 
 
 class NodeProcess:
-    """A node executable on the test's domain id and namespace; its stderr collected."""
+    """A node executable on the test's domain id and namespace; what it prints is collected."""
 
     def __init__(self, module, context, where, params, cwd):
         ns = where['namespace']
@@ -84,7 +85,7 @@ class NodeProcess:
     def interrupt(self):
         """SIGINT; the exit status and everything it printed."""
         assert self.alive(), f'{self.name} ended before SIGINT:\n{self.text[-3000:]}'
-        self.proc.send_signal(subprocess.signal.SIGINT)
+        self.proc.send_signal(signal.SIGINT)
         try:
             self.proc.wait(timeout=STOP_S)
         finally:
@@ -122,7 +123,7 @@ def assert_clean_exit(proc):
 # ---------------------------------------------------------------------------- alignment
 class LifeFeeder(Feeder):
     """The platform for the alignment (test_alignment_node's feeder); ``platform/index``
-    is served only while ``serving`` (a peer that can go away)."""
+    is served only after :meth:`serve_index` (a peer that can be away)."""
 
     def __init__(self, context, where):
         super().__init__(context, where)
