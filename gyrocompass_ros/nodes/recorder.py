@@ -268,7 +268,9 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
             before = self._publisher_counts.get(topic)
             self._publisher_counts[topic] = info.current_count
             count = self._writer.topic_counts.get(topic, 0)
-            if info.current_count == 0 and before:
+            if before is None:
+                self.get_logger().debug(f"'{topic}': {info.current_count} publisher(s) matched")
+            elif info.current_count == 0 and before:
                 self.get_logger().info(f"'{topic}' has no publisher left after {count} "
                                        f'messages; recording on')
             elif info.current_count > 0 and before == 0:

@@ -15,6 +15,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 
@@ -82,6 +83,10 @@ class NodeProcess:
         assert self.alive(), f'{self.name} ended (status {self.proc.returncode}):\n{self.text[-3000:]}'
         assert ok, f'{self.name} never logged {text!r} x{times}:\n{self.text[-3000:]}'
 
+    def wait_for_once(self, executor, text, timeout_s):
+        """Spin until ``text`` is logged or ``timeout_s`` passed (a poll of ``send_until``)."""
+        spin_until(executor, lambda: self.count(text) >= 1 or not self.alive(), timeout_s)
+
     def interrupt(self):
         """SIGINT; the exit status and everything it printed."""
         assert self.alive(), f'{self.name} ended before SIGINT:\n{self.text[-3000:]}'
@@ -111,6 +116,18 @@ def start(ros_context, private_ns, tmp_path):
     yield make
     for proc in procs:
         proc.kill()
+
+
+def send_until(executor, proc, send, text, timeout_s=10.0):
+    """``send()`` until the node logs ``text``: a node that publishes /clock itself (the
+    simulator, the player) overwrites a foreign /clock in its time source's one-message
+    queue, so one message may never be taken."""
+    deadline = time.monotonic() + timeout_s
+    while proc.count(text) == 0:
+        assert time.monotonic() < deadline, f'{proc.name} never logged {text!r}'
+        send()
+        proc.wait_for_once(executor, text, 0.2)
+    proc.wait_for(executor, text, 0.0)
 
 
 def assert_clean_exit(proc):
@@ -148,6 +165,16 @@ class LifeFeeder(Feeder):
             assert spin_until(executor, lambda: len(self.drifts) >= want, 20.0), \
                 f'samples not taken ({len(self.drifts)} of {want})'
 
+    def start(self, executor, timeout_s=START_S):
+        """Publish samples one at a time until the node takes one: a writer matches its
+        readers before they match it, and what it sends meanwhile a volatile reader never
+        gets (the node starts at a later stamp then, as it may)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.drifts:
+            assert time.monotonic() < deadline, 'the node takes no sample'
+            self.publish_model()
+            spin_until(executor, lambda: self.drifts, 1.0)
+
     def status(self):
         (status,) = [s for s in self.diags[-1].status if s.name == 'alignment']
         return status
@@ -180,17 +207,20 @@ def test_alignment_life(start, ros_context, executor, private_ns):
         proc.text[-3000:]
     proc.wait_for(executor, 'alignment by kalman_two_position', START_S)
 
-    feeder.feed(executor, 10)                                 # 0 .. 4.5 s
+    feeder.start(executor)
+    feeder.feed(executor, 10)                                 # .. about 5 s
     wait_status(executor, feeder, proc, lambda s: 'aligning' in s.message)
     # inputs stop before a result: ERROR stale, logged as an error
     st = wait_status(executor, feeder, proc, lambda s: s.message.startswith('stale'))
     assert level(st) == DiagnosticStatus.ERROR[0]
     proc.wait_for(executor, 'is stale', 5.0)
     # they resume; the turn is due at 40 s with nobody serving platform/index
-    feeder.feed(executor, 70)                                 # .. 39.5 s
-    feeder.feed(executor, 2, chunk=1)
+    feeder.feed(executor, int(round((39.5 - feeder.model.t) / 0.5)) + 1)   # .. 39.5 s
     proc.wait_for(executor, 'is back', 5.0)
-    proc.wait_for(executor, 'not available', 10.0)
+    while proc.count('not available') == 0:                 # 40 s after its first sample
+        assert feeder.model.t < 60.0, 'the turn was never wanted'
+        feeder.feed(executor, 1, chunk=1)
+        proc.wait_for_once(executor, 'not available', 0.2)
     feeder.serve_index(True)                                  # the peer is back
     feeder.feed(executor, 20)                                 # the retry at 45 s is served
     assert feeder.index_calls == 1
@@ -275,7 +305,7 @@ def test_simulator_life(start, ros_context, executor, private_ns):
     watcher = Watcher(ros_context, private_ns)
     executor.add_node(watcher)
     proc = start('platform_simulator', use_sim_time='true', real_time_factor=20.0,
-                 wait_for_subscribers=1, wait_settle_s=0.0)
+                 wait_for_subscribers=1)
     proc.wait_for(executor, 'platform at latitude', START_S)
     watcher.subscribe(True)
     proc.wait_for(executor, 'subscribers matched', START_S)
@@ -291,9 +321,9 @@ def test_simulator_life(start, ros_context, executor, private_ns):
                       10.0), 'the simulator did not step on without its subscriber'
     # a foreign /clock jumps forward, back and to a time rclpy cannot read
     assert spin_until(executor, lambda: watcher.clock_matched.count >= 1, 10.0)  # its time source
-    for sec in (1_000_000, 3, -1):
+    for sec in (1_000_000, 3):
         watcher.send_clock(sec)
-    proc.wait_for(executor, '/clock message at -1 s 0 ns refused', 10.0)
+    send_until(executor, proc, lambda: watcher.send_clock(-1), '/clock message at -1 s 0 ns refused')
     n = len(watcher.stamps)
     assert spin_until(executor, lambda: len(watcher.stamps) >= n + 10, 10.0)
     tail = watcher.stamps[n - 1:]
@@ -361,7 +391,7 @@ def test_recorder_life(start, ros_context, executor, private_ns, tmp_path):
     proc = start('recorder', use_sim_time='true', output_dir=str(bag),
                  topics="['platform/tilt', '/clock']", flush_period_s=0.1, discovery_period_s=0.1)
     topic = f"{private_ns['namespace']}/platform/tilt"
-    proc.wait_for(executor, f"recording '{topic}'", START_S)
+    proc.wait_for(executor, f"'{topic}': 1 publisher(s) matched", START_S)   # its side too
     assert spin_until(executor, lambda: source.matched.count >= 1
                       and source.clock_matched.count >= 2, 10.0)   # the recorder and its clock
     for k, clock_s in enumerate((100.0, 0.5, 5000.0)):  # the clock jumps back, then forward
@@ -441,9 +471,9 @@ def test_player_life(start, ros_context, executor, private_ns, tmp_path):
     listener.subscribe(True)
     assert spin_until(executor, lambda: len(listener.values) >= n + 60, 10.0)
     assert spin_until(executor, lambda: listener.clock_matched.count >= 1, 10.0)
-    for sec in (1_000_000, -1):
-        listener.clock_pub.publish(Clock(clock=TimeMsg(sec=sec)))
-    proc.wait_for(executor, '/clock message at -1 s 0 ns refused', 10.0)
+    listener.clock_pub.publish(Clock(clock=TimeMsg(sec=1_000_000)))
+    send_until(executor, proc, lambda: listener.clock_pub.publish(Clock(clock=TimeMsg(sec=-1))),
+               '/clock message at -1 s 0 ns refused')
     listener.subscribe(False)
     loops = proc.count('looping')
     proc.wait_for(executor, 'looping', 10.0, times=loops + 2)
