@@ -198,7 +198,8 @@ def test_alignment_life(start, ros_context, executor, private_ns):
     """Inputs before a result stop (ERROR stale) and come back; the platform/index server
     is away when the turn is due (retried) and comes back; aligned; the inputs stop after
     the result (WARN inputs stopped: the crash of issue 18 happened here); /clock jumps
-    forward (a gap: restart) and back (restart); a negative /clock is refused; SIGINT."""
+    forward (a gap: restart) and back (restart); the clock stops while the inputs go on
+    (refused as ahead of the clock, reported); a negative /clock is refused; SIGINT."""
     feeder = LifeFeeder(ros_context, private_ns)
     executor.add_node(feeder)
     proc = start('alignment', use_sim_time='true', method='kalman_two_position',
@@ -253,6 +254,17 @@ def test_alignment_life(start, ros_context, executor, private_ns):
     assert spin_until(executor, lambda: any(
         diag_values(d)['samples'] == '10' and diag_values(d)['phase'] == 'position1'
         for d in feeder.diags[seen:]), 10.0), [diag_values(d)['samples'] for d in feeder.diags[seen:]]
+    # the clock stops while the inputs go on (5.0 .. 9.5 s): beyond max_future_s (2 s) ahead
+    # of the last /clock (4.5 s) the messages are refused, and the node says so
+    for _ in range(10):
+        s = feeder.model.sample()
+        feeder.publish(s.t, tilt=s.tilt[0], velocity=s.velocity[0],
+                       gimbal=(s.gimbal_angle[0], s.gimbal_rate[0]), clock=False)
+        feeder.model.step()
+    proc.wait_for(executor, 'ahead of the clock', 10.0)
+    wait_status(executor, feeder, proc, lambda s: diag_values(feeder.diags[-1])['rejected_future']
+                == '18')                                    # 7.0 .. 9.5 s, three topics each
+    feeder.feed(executor, 4, chunk=1)                         # the clock is back: taken again
     # a /clock rclpy cannot read (negative), and the inputs stop again
     feeder.pubs['/clock'].publish(Clock(clock=TimeMsg(sec=-1)))
     proc.wait_for(executor, '/clock message at -1 s 0 ns refused', 10.0)
