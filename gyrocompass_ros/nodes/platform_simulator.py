@@ -36,7 +36,7 @@ from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.nodes.qos import sensor_qos
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
 
 NODE_NAME = 'platform_simulator'
 TRUTH_VARIANCE = 1e-12          # rad^2 on the truth orientation (it is exact)
@@ -142,6 +142,7 @@ at once."""
         self._heading_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
         self._drift_pub = self._publisher(Vector3Stamped, TRUTH_DRIFT_TOPIC, qos)
         self._all_matched_since: float | None = None
+        self._reported_matched: dict[str, int] | None = None   # as last logged, once started
         self.create_service(Trigger, INDEX_SERVICE, self._on_index)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
 
@@ -155,6 +156,7 @@ at once."""
         self._last_log = self._pacer.wall0
         self.create_timer(TICK_S, self._tick, clock=self._wall)
         self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.clock_guard = guard_clock(self)    # with use_sim_time (a /** file sets it for all)
         self.get_logger().info(
             f'platform at latitude {self.physics.latitude_deg} deg, heading '
             f'{self.physics.vehicle_heading_deg} deg, step {self.model.h} s, real-time factor '
@@ -220,7 +222,9 @@ at once."""
                 self.get_logger().info('subscribers matched: ' + ', '.join(
                     f'{t} {n}' for t, n in self._matched.items()))
             self._started = True
+            self._reported_matched = dict(self._matched)
             self._pacer.anchor(self.options.real_time_factor, now, self.model.t)
+        self._report_subscribers()
         due = self._pacer.due(now)
         while not self.finished and self.model.t <= due and self._wall_s() - now < TICK_S:
             self._publish(self.model.sample())
@@ -232,14 +236,33 @@ at once."""
         if now - self._last_log >= LOG_PERIOD_S and not self.finished:
             self._log_rate('running')
 
+    def _report_subscribers(self) -> None:
+        """One line when the DDS-matched subscriptions change after the start: a warning
+        when a topic has lost its last subscriber (a peer gone), an info line otherwise (one
+        back, one more); the simulator publishes on either way."""
+        if self._reported_matched is None or self._matched == self._reported_matched:
+            return
+        before, self._reported_matched = self._reported_matched, dict(self._matched)
+        counts = ', '.join(f'{t} {n}' for t, n in self._reported_matched.items())
+        gone = [t for t, n in self._reported_matched.items() if n == 0 and before.get(t, 0) > 0]
+        if gone:
+            self.get_logger().warning(f'no subscriber left on {", ".join(gone)} at t = '
+                                      f'{self.model.t:.1f} s; publishing on (subscribers: {counts})')
+        else:
+            self.get_logger().info(f'subscribers changed at t = {self.model.t:.1f} s: {counts}')
+
     def _log_rate(self, what: str) -> None:
         """Log the achieved real-time factor; a warning if it falls short of the request."""
         self._last_log = self._wall_s()
         achieved = self.achieved_real_time_factor()
-        short = achieved < 0.9 * self._pacer.factor
-        log = self.get_logger().warning if short else self.get_logger().info
-        log(f'{what}: t = {self.model.t:.1f} s, real-time factor {achieved:.1f} (requested '
-            f'{self._pacer.factor:g}{", cannot keep up" if short else ""})')
+        line = (f'{what}: t = {self.model.t:.1f} s, real-time factor {achieved:.1f} (requested '
+                f'{self._pacer.factor:g}')
+        # one call site per severity: rclpy raises ValueError when one call site logs at
+        # two severities (a run that falls short after keeping up, issue 18)
+        if achieved < 0.9 * self._pacer.factor:
+            self.get_logger().warning(line + ', cannot keep up)')
+        else:
+            self.get_logger().info(line + ')')
 
     # ------------------------------------------------------------------ publishing
     def _publish(self, s: Sample) -> None:

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -44,7 +45,7 @@ from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.bag.writer import COMPRESSIONS
 from gyrocompass_ros.contract import CONTRACT_TOPICS
 from gyrocompass_ros.core.schema import Schema, param
-from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, run_node
 
 NODE_NAME = 'recorder'
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
@@ -164,12 +165,14 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
         self._lock = threading.Lock()
         self._wanted = {self.resolve_topic_name(t) for t in (o.topics or CONTRACT_TOPICS)}
         self._recorded = {}
+        self._publisher_counts: dict[str, int] = {}   # DDS-matched publishers per topic
         self.context.on_shutdown(self.close)
         # housekeeping runs on wall time: with use_sim_time the node clock stands still
         # until the first /clock, and a simulator waiting for subscribers sends none
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.create_timer(o.flush_period_s, self._flush, clock=steady)
         self._discovery = self.create_timer(o.discovery_period_s, self._discover, clock=steady)
+        self.clock_guard = guard_clock(self)    # on sim time a negative /clock is refused
         self.get_logger().info(f'recording into {self.bag_path}')
         self._discover()
 
@@ -253,8 +256,26 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
             return
         self._recorded[topic] = self.create_subscription(
             msg_class, topic, self._writer_callback(topic),
-            adapted_qos(profiles, self._depth), raw=True)
+            adapted_qos(profiles, self._depth), raw=True,
+            event_callbacks=SubscriptionEventCallbacks(matched=self._matched_callback(topic)))
         self.get_logger().info(f"recording '{topic}' ({msgtype})")
+
+    def _matched_callback(self, topic: str):
+        """Report a recorded topic that loses its last publisher, or gets one back; the
+        subscription stays, so a publisher that comes back is recorded again.  Info lines:
+        a recorded run's publishers all leave at its end."""
+        def on_matched(info) -> None:
+            before = self._publisher_counts.get(topic)
+            self._publisher_counts[topic] = info.current_count
+            count = self._writer.topic_counts.get(topic, 0)
+            if before is None:
+                self.get_logger().debug(f"'{topic}': {info.current_count} publisher(s) matched")
+            elif info.current_count == 0 and before:
+                self.get_logger().info(f"'{topic}' has no publisher left after {count} "
+                                       f'messages; recording on')
+            elif info.current_count > 0 and before == 0:
+                self.get_logger().info(f"'{topic}' has a publisher again ({count} messages so far)")
+        return on_matched
 
     def _writer_callback(self, topic: str):
         clock, write, lock = self.get_clock(), self._writer.write, self._lock
