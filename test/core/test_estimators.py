@@ -116,3 +116,15 @@ def test_double_refuses_a_turn_before_its_window_is_full_and_uses_the_last_windo
         assert est.phase == 'done' and est.w1.n == int(p.window_s / p.step_s)
         err = np.abs(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading)) / DEG
         assert np.all(err <= 3 * est.azimuth_sigma / DEG)   # an early turn: worse, and it says so
+
+
+def test_nis_bound_is_scipy_chi2_ppf_bit_for_bit():
+    """The monitor's bound comes from scipy.special (scipy.stats costs a node half a second
+    to import); it must be chi2.ppf's value exactly."""
+    from scipy.stats import chi2
+
+    from gyrocompass_ros.core.estimators.kalman import _nis_bound
+
+    for confidence in (0.95, 0.999):
+        for dof in (1, 2, 4, 60, 120, 121, 240, 7200, 10**5):
+            assert _nis_bound(confidence, dof) == float(chi2.ppf(confidence, dof) / dof)

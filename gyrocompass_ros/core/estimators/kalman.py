@@ -5,7 +5,7 @@ from collections import Counter
 from functools import lru_cache
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import gammaincinv
 
 from .. import kalman_batch as kb
 from .. import kalman_model as km
@@ -17,8 +17,11 @@ from .base import UNALIGNED_SIGMA, Estimator, TurnStep, is_turning
 
 @lru_cache(maxsize=None)
 def _nis_bound(confidence: float, dof: int) -> float:
-    """Upper bound of a chi-square variable with ``dof`` degrees of freedom, over ``dof``."""
-    return float(chi2.ppf(confidence, dof) / dof)
+    """Upper bound of a chi-square variable with ``dof`` degrees of freedom, over ``dof``.
+
+    ``2 gammaincinv(dof / 2, confidence)`` is what ``scipy.stats.chi2.ppf`` computes (bit
+    for bit), without importing scipy.stats (half a second of a node's start)."""
+    return float(2.0 * gammaincinv(dof / 2, confidence) / dof)
 
 
 class KalmanEstimator(Estimator):
