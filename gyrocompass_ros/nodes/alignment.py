@@ -70,6 +70,7 @@ from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
 from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.schema import Schema, param
+from gyrocompass_ros.core.warmup import warm_up_estimator
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 
@@ -174,6 +175,10 @@ restart, node options at once."""
         self.options = declare_schema(self, AlignmentNodeParams)
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.estimator = make_estimator(self.params)
+        # compile the estimator's kernels, or load them from numba's cache, before any
+        # subscription exists: a simulator waiting for subscribers starts once matched
+        self.warm_up = warm_up_estimator(self.params)
+        self.get_logger().info(f'{self.estimator.name} kernels ready in {self.warm_up}')
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         self.received: Counter[str] = Counter()

@@ -35,6 +35,7 @@ from gyrocompass_ros.core.params import PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.schema import Schema, param
+from gyrocompass_ros.core.warmup import warm_up_platform
 from gyrocompass_ros.nodes.qos import sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema, run_node
 
@@ -130,6 +131,10 @@ at once."""
         super().__init__(NODE_NAME, **kwargs)
         self.physics = declare_schema(self, PlatformParams)
         self.options = declare_schema(self, SimulatorNodeParams)
+        # the model's kernels compiled (or loaded from numba's cache) before the first
+        # publisher exists, so t = 0 is not late by a compilation
+        self.warm_up = warm_up_platform(self.physics)
+        self.get_logger().debug(f'platform kernels ready in {self.warm_up}')
 
         qos = sensor_qos(self.options.qos_depth)
         self._matched: dict[str, int] = {}     # DDS-matched subscriptions per publisher
