@@ -1,9 +1,12 @@
 """The package builds with colcon and installs where `ros2 run` / `ros2 launch` look."""
 import configparser
+import math
 import os
 import py_compile
+import signal
 import subprocess
 import sys
+import uuid
 from pathlib import Path
 
 import pytest
@@ -85,3 +88,77 @@ def test_package_xml_declares_the_rosdep_keys_that_exist():
 
     depends = {e.text for e in ET.parse(REPO / 'package.xml').getroot().iter('exec_depend')}
     assert {'python3-filterpy-pip', 'python3-rosbags-pip', 'mcap-ros2-support'} <= depends
+
+
+def _installed_env(install: Path, **extra) -> dict:
+    """The environment of a program run from the install space (numba's cache: the install's)."""
+    env = dict(os.environ, PYTHONPATH=str(_site_packages(install)), **extra)
+    if 'NUMBA_CACHE_DIR' not in extra:
+        env.pop('NUMBA_CACHE_DIR', None)
+    return env
+
+
+def test_install_leaves_every_kernel_compiled_for_the_first_start(install):
+    """colcon build compiles the numba kernels into the installed package's __pycache__
+    (setup.py's install_lib), so a first start loads them: nothing is compiled."""
+    assert list((_site_packages(install) / PACKAGE / 'core').rglob('*.nbi')), 'no numba cache installed'
+    proc = subprocess.run(
+        [sys.executable, '-c', 'from gyrocompass_ros.core.warmup import warm_up_all; '
+         'r = warm_up_all(); print(r.loaded, r.compiled)'],
+        capture_output=True, text=True, timeout=120, cwd=install, env=_installed_env(install))
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    loaded, compiled = map(int, proc.stdout.split())
+    assert loaded > 0 and compiled == 0
+
+
+@pytest.mark.ros
+def test_first_start_without_a_kernel_cache_is_ready_when_matched(install, ros_context, executor,
+                                                                 tmp_path):
+    """Issue 17: the installed simulator waits for the alignment's subscriptions and then
+    runs 150 s at 40x (3.75 s of wall time).  Started with an empty numba cache, the
+    alignment compiles its kernels for seconds; it must do so before it subscribes, or
+    the run is over before it takes its first sample, its turn is refused ("simulation
+    finished") and it ends stale instead of aligned."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    from conftest import spin_until
+
+    ns = f'/cold_{uuid.uuid4().hex[:12]}'
+    remaps = ['-r', f'/clock:={ns}/clock', '-r', f'/diagnostics:={ns}/diagnostics']
+    args = ['--ros-args', '-r', f'__ns:={ns}', *remaps]
+    env = _installed_env(install, NUMBA_CACHE_DIR=str(tmp_path / 'numba'),      # empty: cold
+                         ROS_DOMAIN_ID=str(ros_context.get_domain_id()))
+    exe = install / 'lib' / PACKAGE
+    node = Node('cold_start_observer', context=ros_context, namespace=ns, cli_args=['--ros-args', *remaps])
+    headings, statuses = [], []
+    node.create_subscription(Imu, 'alignment/heading', headings.append, QoSProfile(
+        depth=1000, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    node.create_subscription(DiagnosticArray, '/diagnostics',
+                             lambda m: statuses.extend(s for s in m.status if s.name == 'alignment'), 100)
+    executor.add_node(node)
+    procs = [subprocess.Popen([str(exe / 'platform_simulator'), *args, '-p', 'real_time_factor:=40.0',
+                               '-p', 'duration_s:=150.0', '-p', 'wait_for_subscribers:=1'],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
+             subprocess.Popen([str(exe / 'alignment'), *args, '-p', 'use_sim_time:=true',
+                               '-p', 'method:=kalman_two_position'],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)]
+    try:
+        def last_sample_taken():
+            return headings and headings[-1].header.stamp.sec >= 150
+        def status_of_every_sample():       # 150 s at 0.5 s: 301 samples
+            return statuses and {kv.key: kv.value for kv in statuses[-1].values}['samples'] == '301'
+        done = spin_until(executor, last_sample_taken, 120.0)
+        spin_until(executor, status_of_every_sample, 30.0)
+    finally:
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
+        errors = [proc.communicate(timeout=30)[1] for proc in procs]
+    log = errors[1]
+    assert done, f'the alignment never took the sample at 150 s:\n{log[-3000:]}'
+    final = {kv.key: kv.value for kv in statuses[-1].values}
+    assert final['result'] == 'aligned' and 'simulation finished' not in log, (final, log[-3000:])
+    assert headings[-1].orientation_covariance[8] < math.radians(0.1) ** 2
+    assert ' 0 compiled' not in log, 'the kernels were not compiled: not a cold start'
