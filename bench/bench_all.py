@@ -40,8 +40,9 @@ def bench_dds(factor: float) -> None:
                 node.destroy_node()
     finally:
         context.try_shutdown()
-    print(f'  {result.t_end:.0f} s of sim time in {result.wall_s:.2f} s wall: real-time factor '
-          f'{result.real_time_factor:.1f} (requested {factor:g}), messages lost {sum(result.lost.values())}, '
+    print(f'  {result.t_end:.0f} s of sim time in {result.wall_s - result.start_s:.2f} s wall from t = 0 '
+          f'({result.start_s:.2f} s before it): real-time factor {result.real_time_factor:.1f} '
+          f'(requested {factor:g}), messages lost {sum(result.lost.values())}, '
           f'final error {result.error_deg:+.3f} deg, sigma {result.sigma_deg:.3f} deg')
 
 

@@ -1,28 +1,23 @@
-"""Where one sample's time goes in the alignment node, and its start-to-ready time
-(prints figures; asserts nothing).
+"""Where one sample's time goes in the alignment node, in the main job, and how long a
+node takes to be ready (prints figures; asserts nothing).
 
-    python bench/bench_node.py                        # the three main-job methods, 930 s each
+    python bench/bench_node.py                        # the node alone, three methods, 930 s each
     python bench/bench_node.py --methods double --duration 300
-    python bench/bench_node.py --start                # start-to-ready, cold and warm
     python bench/bench_node.py --main-job             # the main job's process per step, by node
+    python bench/bench_node.py --start                # start-to-ready, cold and warm
 
-**Start-to-ready** (``--start``): the wall time from starting an ``alignment`` process
-(``python -m gyrocompass_ros.nodes.alignment``) to the end of its constructor (its
-subscriptions exist: the stamp of its last start-up log line), and to its subscription
-of ``platform/integrator_velocity`` being matched by a publisher in this process (what a
-simulator with ``wait_for_subscribers`` waits for; DDS discovery adds to it, at times
-the 3 s of a missed announcement).  Cold: numba's cache is empty (``NUMBA_CACHE_DIR`` a
-fresh directory), so the node compiles its kernels before it subscribes; warm: the next
-starts, which load them.  The node's own log line says how long its kernels took.
+Times are this thread's CPU time (``time.thread_time_ns``), so neither other processes on
+the machine nor idle waits count: the figures are what a sample costs, and they hold on
+a loaded machine (a wall-clock figure moved by 2x here when other work shared the cores).
+A stage's time is exclusive: it does not count the stages it calls.
 
-The alignment node runs alone in a ``SingleThreadedExecutor`` over real DDS (one process,
-Fast DDS delivers in-process).  The feeder is the real ``platform_simulator`` node, not
-spun by its wall timer: the bench steps its model and publishes one step at a time
-(``/clock``, the three sensor topics and the truth, as the simulator does), then spins the
-alignment's executor until the node has taken that sample, and times only that spin.  The
-simulator's ``platform/index`` service is served between steps, so the node commands its
-turn as in the main job.  The node's methods are wrapped with timers (exclusive times:
-a stage does not count what it calls):
+**The node alone** (default): the alignment node runs in its own ``SingleThreadedExecutor``
+over real DDS (one process, Fast DDS delivers in-process).  The feeder is the real
+``platform_simulator`` node, not spun by its wall timer: the bench steps its model and
+publishes one step at a time (``/clock``, the three sensor topics and the truth, as the
+simulator does), then spins the alignment's executor until the node has taken that
+sample, and times only that spin.  The simulator's ``platform/index`` service is served
+between steps, so the node commands its turn as in the main job.  Stages:
 
 - ``rclpy: executor``: building the wait set, waiting, dispatching (what is left of the spin);
 - ``rclpy: take + deserialise``: ``Executor._take_subscription`` (CDR -> Python message);
@@ -36,7 +31,20 @@ a stage does not count what it calls):
 - ``diagnostics``: ``_publish_diagnostics`` (snapshot, status, KeyValues, publish) and the
   timers that call it (stale check).
 
-Figures move with the machine's load (2 cores here); run it on a quiet machine.
+**The main job** (``--main-job``): ``main_job.runner.run_method`` as ``scripts/main_job`` runs
+it (simulator, alignment, monitor and recorder in one executor, at ``--real-time-factor``),
+per step: each node's callbacks, rclpy's take and executor, the pace governor; and the
+run's real-time factor and losses as the main job reports them.
+
+**Start-to-ready** (``--start``): the wall time from starting an ``alignment`` process
+(``python -m gyrocompass_ros.nodes.alignment``) to the end of its constructor (its
+subscriptions exist: the stamp of its last start-up log line), and to its subscription
+of ``platform/integrator_velocity`` being matched by a publisher in this process (what a
+simulator with ``wait_for_subscribers`` waits for; DDS discovery adds to it, at times
+the 3 s of a missed announcement).  Cold: numba's cache is empty (``NUMBA_CACHE_DIR`` a
+fresh directory), so the node compiles its kernels before it subscribes; warm: the next
+starts, which load them.  The node's own log line says how long its kernels took.  These
+are wall times: run them on a quiet machine.
 """
 from __future__ import annotations
 
@@ -68,8 +76,13 @@ METHODS = ('double', 'kalman_two_position', 'kalman')
 RCLPY_EXECUTOR = 'rclpy: executor'
 
 
+# The bench's clock: this thread's CPU time, so that other processes sharing the machine
+# (preemption) and idle waits do not count; the figures are what a sample costs.
+CLOCK_NS = time.thread_time_ns
+
+
 class Stages:
-    """Exclusive wall time per stage of nested, wrapped calls [ns]."""
+    """Exclusive CPU time of this thread per stage of nested, wrapped calls [ns]."""
 
     def __init__(self):
         self.ns: Counter[str] = Counter()
@@ -77,7 +90,7 @@ class Stages:
         self._stack: list[int] = []
 
     def wrap(self, stage: str, fn):
-        perf = time.perf_counter_ns
+        perf = CLOCK_NS
         stack, ns, calls = self._stack, self.ns, self.calls
 
         @functools.wraps(fn)       # rclpy reads the callback's signature
@@ -147,19 +160,19 @@ def run(method: str, duration_s: float, stages: Stages) -> dict:
             sample = sim.model.sample()
             sim._publish(sample)                 # the simulator's own messages
             fed = node.gate.fed + node.gate.unmatched
-            t0 = time.perf_counter_ns()
+            t0 = CLOCK_NS()
             while node.gate.fed + node.gate.unmatched == fed:
                 node_exec.spin_once(timeout_sec=1.0)
-            spin_ns += time.perf_counter_ns() - t0
+            spin_ns += CLOCK_NS() - t0
             steps += 1
             if sim.finished:
                 break
             sim_exec.spin_once(timeout_sec=0)     # platform/index, if called
             sim.model.step()
-        t0 = time.perf_counter_ns()
+        t0 = CLOCK_NS()
         for _ in range(20):                       # what the last sample left ready
             node_exec.spin_once(timeout_sec=0)
-        spin_ns += time.perf_counter_ns() - t0
+        spin_ns += CLOCK_NS() - t0
         node_ns = sum(stages.ns.values())
         out = {stage: stages.ns[stage] / steps / 1e3 for stage in ORDER if stage != RCLPY_EXECUTOR}
         out[RCLPY_EXECUTOR] = (spin_ns - node_ns) / steps / 1e3
@@ -211,16 +224,16 @@ def bench_main_job(methods, record: bool, factor: float) -> None:
             governor = stages.wrap('main job: governor', governor)
         stages.reset()
         cpu = time.thread_time()
-        wall = run(executor, simulator, alignment, monitor, timeout_s, governor)
+        wall, start = run(executor, simulator, alignment, monitor, timeout_s, governor)
         steps = simulator.published['platform/tilt']
-        figures.update({k: v / steps / 1e3 for k, v in stages.ns.items()},
-                       steps=steps, wall=wall / steps * 1e6, cpu=(time.thread_time() - cpu) / steps * 1e6)
-        return wall
+        figures.update({k: v / steps / 1e3 for k, v in stages.ns.items()}, steps=steps,
+                       wall=(wall - start) / steps * 1e6, cpu=(time.thread_time() - cpu) / steps * 1e6)
+        return wall, start
 
     runner.run = timed_run
     options = runner.DemoOptions(real_time_factor=factor, methods=tuple(methods))
     print(f'main job at {factor:g}x ({"recorder running" if record else "no recorder"}), '
-          'microseconds per step (wall; a stage excludes what it calls)')
+          'CPU microseconds per step (a stage excludes what it calls)')
     rows = ('simulator', 'alignment', 'monitor', 'recorder', 'rclpy: take + deserialise', 'rclpy: /clock',
             'rclpy: executor', 'main job: governor')
     table = {}
@@ -240,8 +253,7 @@ def bench_main_job(methods, record: bool, factor: float) -> None:
     print(f"{'':<30}" + ''.join(f'{m:>22}' for m in methods))
     for row in rows:
         print(f'{row:<30}' + ''.join(f'{table[m].get(row, 0.0):22.1f}' for m in methods))
-    print(f"{'(rclpy: executor includes idle waits)':<30}")
-    print(f"{'wall per step':<30}" + ''.join(f"{table[m]['wall']:22.1f}" for m in methods))
+    print(f"{'wall per step (from t = 0)':<30}" + ''.join(f"{table[m]['wall']:22.1f}" for m in methods))
     print(f"{'main thread CPU per step':<30}" + ''.join(f"{table[m]['cpu']:22.1f}" for m in methods))
     print(f"{'real-time factor (main job)':<30}" + ''.join(f"{table[m]['rtf']:22.1f}" for m in methods))
     print(f"{'messages lost':<30}" + ''.join(f"{table[m]['lost']:22d}" for m in methods))
@@ -323,8 +335,8 @@ def main(argv=None) -> int:
     stages = Stages()
     instrument(stages)
     results = {m: run(m, args.duration, stages) for m in methods}
-    print(f'alignment node, one sample (one step of {args.duration:g} s of the paper case), '
-          f'microseconds per sample')
+    print(f'alignment node alone, one sample (one step of {args.duration:g} s of the paper case), '
+          f'CPU microseconds per sample')
     print(f"{'stage':<30}" + ''.join(f'{m:>22}' for m in methods))
     for stage in (*ORDER, 'total'):
         print(f'{stage:<30}' + ''.join(f'{results[m][stage]:22.1f}' for m in methods))

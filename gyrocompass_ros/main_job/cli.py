@@ -62,10 +62,10 @@ def main(argv=None) -> int:
             if i == 0:
                 simulator, alignment, monitor, _ = nodes
                 print_table(method, run_table(monitor, options.every_s))
-                print(f'wall time {result.wall_s:.2f} s, achieved real-time factor '
-                      f'{result.real_time_factor:.1f} (requested {options.real_time_factor:g}; '
-                      f'simulator held back {result.holds} times for the alignment), '
-                      f'over DDS ({get_rmw_implementation_identifier()})')
+                print(f'wall time {result.wall_s:.2f} s ({result.start_s:.2f} s before t = 0), achieved '
+                      f'real-time factor {result.real_time_factor:.1f} from t = 0 (requested '
+                      f'{options.real_time_factor:g}; simulator held back {result.holds} times for the '
+                      f'alignment), over DDS ({get_rmw_implementation_identifier()})')
                 print_messages(simulator, alignment, monitor)
             for node in nodes:
                 if node is not None:

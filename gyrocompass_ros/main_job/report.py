@@ -37,9 +37,10 @@ class RunResult:
     time_to_twice_s: float      # the same for 2 BOUND_DEG
     result: str
     index: str
-    real_time_factor: float     # sim time / wall time of the whole run
+    real_time_factor: float     # sim time / wall time from t = 0 published to the run's end
     holds: int                  # times the governor held the simulator back
-    wall_s: float
+    wall_s: float               # the whole run, its start included
+    start_s: float              # wall time until t = 0 was published (discovery, the wait)
     lost: dict[str, int]
     finished: bool
     bag: str = ''
@@ -76,7 +77,7 @@ def lost_messages(simulator: PlatformSimulator, alignment: AlignmentNode,
 
 
 def summarize(method: str, simulator: PlatformSimulator, alignment: AlignmentNode,
-              monitor: RunMonitor, wall_s: float, holds: int = 0) -> RunResult:
+              monitor: RunMonitor, wall_s: float, holds: int = 0, start_s: float = 0.0) -> RunResult:
     t, err = heading_errors(monitor)
     estimate = monitor.records[HEADING_TOPIC].values
     t_end = float(t[-1]) if len(t) else math.nan
@@ -90,7 +91,8 @@ def summarize(method: str, simulator: PlatformSimulator, alignment: AlignmentNod
         time_to_bound_s=time_to_bound(t, err), time_to_twice_s=time_to_bound(t, err, 2 * BOUND_DEG),
         result=alignment.result,
         index={kv.key: kv.value for kv in alignment.diagnostic_status().values}['index'],
-        real_time_factor=t_end / wall_s if wall_s > 0 else math.nan, holds=holds, wall_s=wall_s,
+        real_time_factor=t_end / (wall_s - start_s) if wall_s > start_s else math.nan, holds=holds,
+        wall_s=wall_s, start_s=start_s,
         lost=lost_messages(simulator, alignment, monitor), finished=simulator.finished)
 
 
@@ -163,17 +165,20 @@ def print_summary(results: list[RunResult], options: DemoOptions) -> None:
     print(f'paper case over DDS ({get_rmw_implementation_identifier()}), a fresh simulator per '
           f'method, {options.duration_s + options.margin_s:g} s of sim time each; error = '
           f"alignment/heading - sim/truth/heading at the last sample; sigma the estimator's; "
-          f't(<= {BOUND_DEG:g}) = first time after which |error| stays within {BOUND_DEG:g} deg')
+          f't(<= {BOUND_DEG:g}) = first time after which |error| stays within {BOUND_DEG:g} deg; '
+          f'rtf = sim time / wall time from t = 0 to the last sample taken; start = wall time '
+          f'before t = 0 (discovery, the wait for subscribers)')
     print(f"{'method':<20} {'t [s]':>6} {'heading':>8} {'error':>7} {'sigma':>7} {'aligned':>8} "
-          f"{'t(<=0.1)':>9} {'t(<=0.2)':>9} {'result':>8} {'rtf':>6} {'wall [s]':>8} {'lost':>5}")
+          f"{'t(<=0.1)':>9} {'t(<=0.2)':>9} {'result':>8} {'rtf':>6} {'start':>6} {'wall [s]':>8} "
+          f"{'lost':>5}")
 
     def when(t):
         return f'{t:9.1f}' if math.isfinite(t) else f'{"never":>9}'
     for r in results:
         print(f'{r.method:<20} {r.t_end:6.1f} {_num(r.heading_deg, 8, 3)} {_num(r.error_deg, 7, 3)} '
               f'{_num(r.sigma_deg, 7, 3)} {r.time_aligned_s or "-":>8} {when(r.time_to_bound_s)} '
-              f'{when(r.time_to_twice_s)} {r.result:>8} {r.real_time_factor:6.1f} {r.wall_s:8.2f} '
-              f'{sum(r.lost.values()):5d}')
+              f'{when(r.time_to_twice_s)} {r.result:>8} {r.real_time_factor:6.1f} {r.start_s:6.2f} '
+              f'{r.wall_s:8.2f} {sum(r.lost.values()):5d}')
     for r in results:
         print(f'  {r.method}: platform/index {r.index}; simulator held back {r.holds} times'
               + (f'; bag {r.bag}' if r.bag else ''))

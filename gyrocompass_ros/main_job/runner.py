@@ -116,25 +116,42 @@ class PaceGovernor:
         self.simulator.set_parameters([Parameter('real_time_factor', value=float(factor))])
 
 
+GOVERNOR_EVERY = 8      # spin_once calls (callbacks) between two looks of the governor
+
+
 def run(executor: SingleThreadedExecutor, simulator: PlatformSimulator, alignment: AlignmentNode,
-        monitor: RunMonitor, timeout_s: float, governor: PaceGovernor | None = None) -> float:
+        monitor: RunMonitor, timeout_s: float,
+        governor: PaceGovernor | None = None) -> tuple[float, float]:
     """Spin until the simulator finished, the alignment took every sample and the monitor
-    got everything both published; return the wall seconds."""
+    got everything both published; return the wall seconds of the whole run and of its
+    start (until the simulator published t = 0: discovery, the wait for subscribers).
+
+    The loop does little per callback (the run's pace is its cost per sample): the
+    completion test only once the simulator has finished, the governor every
+    ``GOVERNOR_EVERY`` callbacks (its limits are seconds of sim time, many samples).
+    """
     start = time.monotonic()
+    started = None
 
     def complete() -> bool:
+        if not simulator.finished:
+            return False
         received = monitor.received()
-        return (simulator.finished
-                and all(received[t] >= n for t, n in simulator.published.items())
+        return (all(received[t] >= n for t, n in simulator.published.items())
                 and alignment.samples + alignment.unmatched >= simulator.published[TILT_TOPIC]
                 and all(received[t] >= n for t, n in alignment.published.items()
                         if t != DIAGNOSTICS_TOPIC))
 
+    k = 0
     while not complete() and time.monotonic() - start < timeout_s:
         executor.spin_once(timeout_sec=0.05)
-        if governor is not None:
+        if started is None and simulator.published[TILT_TOPIC]:
+            started = time.monotonic()
+        k += 1
+        if governor is not None and k % GOVERNOR_EVERY == 0:
             governor()
-    return time.monotonic() - start
+    end = time.monotonic()
+    return end - start, (started if started is not None else end) - start
 
 
 def run_method(context: Context, options: DemoOptions, method: str, bag: Path | None):
@@ -159,9 +176,9 @@ def run_method(context: Context, options: DemoOptions, method: str, bag: Path | 
             executor.add_node(node)
         sim_s = options.duration_s + options.margin_s
         governor = PaceGovernor(simulator, alignment, options.real_time_factor)
-        wall_s = run(executor, simulator, alignment, monitor,
-                     30.0 + 3.0 * sim_s / options.real_time_factor, governor)
-        result = summarize(method, simulator, alignment, monitor, wall_s, governor.holds)
+        wall_s, start_s = run(executor, simulator, alignment, monitor,
+                              30.0 + 3.0 * sim_s / options.real_time_factor, governor)
+        result = summarize(method, simulator, alignment, monitor, wall_s, governor.holds, start_s)
         if recorder is not None:
             drain(executor, recorder)
             recorder.close()
