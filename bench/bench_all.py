@@ -35,9 +35,7 @@ def bench_dds(factor: float) -> None:
     context = runner.make_context()
     try:
         result, nodes = runner.run_method(context, options, 'kalman_two_position', None)
-        for node in nodes:
-            if node is not None:
-                node.destroy_node()
+        nodes.destroy()
     finally:
         context.try_shutdown()
     print(f'  {result.t_end:.0f} s of sim time in {result.wall_s - result.start_s:.2f} s wall from t = 0 '

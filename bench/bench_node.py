@@ -243,9 +243,7 @@ def bench_main_job(methods, record: bool, factor: float) -> None:
             for method in methods:
                 result, nodes = runner.run_method(context, options, method,
                                                   Path(out) / method if record else None)
-                for node in nodes:
-                    if node is not None:
-                        node.destroy_node()
+                nodes.destroy()
                 table[method] = dict(figures, rtf=result.real_time_factor, lost=sum(result.lost.values()))
     finally:
         context.try_shutdown()

@@ -67,9 +67,7 @@ def main(argv=None) -> int:
                       f'{options.real_time_factor:g}; simulator held back {result.holds} times for the '
                       f'alignment), over DDS ({get_rmw_implementation_identifier()})')
                 print_messages(simulator, alignment, monitor)
-            for node in nodes:
-                if node is not None:
-                    node.destroy_node()
+            nodes.destroy()
         print_summary(results, options)
         if root:
             print(f'bags: {root}/<method> (replay one with: ros2 run gyrocompass_ros player '

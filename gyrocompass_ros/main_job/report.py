@@ -16,7 +16,7 @@ from gyrocompass_ros.core.units import ARCMIN
 from gyrocompass_ros.nodes.alignment import AlignmentNode
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator
 
-from .monitor import RunMonitor
+from .monitor import Observed
 
 if TYPE_CHECKING:
     from .runner import DemoOptions
@@ -46,7 +46,7 @@ class RunResult:
     bag: str = ''
 
 
-def heading_errors(monitor: RunMonitor) -> tuple[np.ndarray, np.ndarray]:
+def heading_errors(monitor: Observed) -> tuple[np.ndarray, np.ndarray]:
     """Stamps of the truth and the alignment's error there [deg] (nan: no estimate)."""
     truth = monitor.records[TRUTH_HEADING_TOPIC].values
     estimate = monitor.records[HEADING_TOPIC].values
@@ -66,7 +66,7 @@ def time_to_bound(t: np.ndarray, err: np.ndarray, bound: float = BOUND_DEG) -> f
 
 
 def lost_messages(simulator: PlatformSimulator, alignment: AlignmentNode,
-                  monitor: RunMonitor) -> dict[str, int]:
+                  monitor: Observed) -> dict[str, int]:
     """Published minus received, per topic; ``samples fed`` for the alignment's input."""
     received = monitor.received()
     lost = {topic: n - received[topic] for topic, n in simulator.published.items()}
@@ -77,7 +77,7 @@ def lost_messages(simulator: PlatformSimulator, alignment: AlignmentNode,
 
 
 def summarize(method: str, simulator: PlatformSimulator, alignment: AlignmentNode,
-              monitor: RunMonitor, wall_s: float, holds: int = 0, start_s: float = 0.0) -> RunResult:
+              monitor: Observed, wall_s: float, holds: int = 0, start_s: float = 0.0) -> RunResult:
     t, err = heading_errors(monitor)
     estimate = monitor.records[HEADING_TOPIC].values
     t_end = float(t[-1]) if len(t) else math.nan
@@ -96,7 +96,7 @@ def summarize(method: str, simulator: PlatformSimulator, alignment: AlignmentNod
         lost=lost_messages(simulator, alignment, monitor), finished=simulator.finished)
 
 
-def run_table(monitor: RunMonitor, every_s: float) -> list[dict[str, float]]:
+def run_table(monitor: Observed, every_s: float) -> list[dict[str, float]]:
     """One row every ``every_s`` of simulation time (and the last sample): readings,
     single gyrocompassing, and the alignment's phase, heading, error and sigma."""
     rec = monitor.records
@@ -146,8 +146,8 @@ def print_table(method: str, rows) -> None:
 
 
 def print_messages(simulator: PlatformSimulator, alignment: AlignmentNode,
-                   monitor: RunMonitor) -> None:
-    """Per topic: published, received by the monitor, lost (run 1)."""
+                   monitor: Observed) -> None:
+    """Per topic: published, received by the observer (monitor or recorder), lost (run 1)."""
     received = monitor.received()
     print(f"{'topic':<30} {'published':>9} {'received':>9} {'lost':>5}")
     rows = [(t, simulator.published[t]) for t in SIMULATOR_TOPICS]

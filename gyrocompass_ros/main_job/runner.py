@@ -6,18 +6,20 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity
+from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from gyrocompass_ros.contract import DIAGNOSTICS_TOPIC, TILT_TOPIC
 from gyrocompass_ros.nodes.alignment import AlignmentNode
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator
 
-from .monitor import RunMonitor
+from .monitor import RecordedRun, RunMonitor
 from .report import summarize
 
 METHODS = ('double', 'kalman_two_position', 'kalman')
@@ -120,9 +122,9 @@ GOVERNOR_EVERY = 8      # spin_once calls (callbacks) between two looks of the g
 
 
 def run(executor: SingleThreadedExecutor, simulator: PlatformSimulator, alignment: AlignmentNode,
-        monitor: RunMonitor, timeout_s: float,
+        monitor: RunMonitor | RecordedRun, timeout_s: float,
         governor: PaceGovernor | None = None) -> tuple[float, float]:
-    """Spin until the simulator finished, the alignment took every sample and the monitor
+    """Spin until the simulator finished, the alignment took every sample and the observer
     got everything both published; return the wall seconds of the whole run and of its
     start (until the simulator published t = 0: discovery, the wait for subscribers).
 
@@ -154,38 +156,57 @@ def run(executor: SingleThreadedExecutor, simulator: PlatformSimulator, alignmen
     return end - start, (started if started is not None else end) - start
 
 
-def run_method(context: Context, options: DemoOptions, method: str, bag: Path | None):
-    """One fresh run of simulator + alignment (+ recorder) with ``method``.
+class RunNodes(NamedTuple):
+    """What a run was made of, for the caller's reports; ``destroy()`` when done."""
+    simulator: PlatformSimulator
+    alignment: AlignmentNode
+    monitor: RunMonitor | RecordedRun
+    recorder: object | None
 
-    Returns the result and the nodes (simulator, alignment, monitor, recorder or None),
-    not yet destroyed, for the caller's reports.
+    def destroy(self) -> None:
+        for node in (self.simulator, self.alignment, self.monitor, self.recorder):
+            if isinstance(node, Node):
+                node.destroy_node()
+
+
+def run_method(context: Context, options: DemoOptions, method: str, bag: Path | None):
+    """One fresh run of simulator + alignment + an observer of every topic with ``method``:
+    the recorder writing ``bag`` (its bag is what the run received), or without a bag a
+    :class:`~gyrocompass_ros.main_job.monitor.RunMonitor`.
+
+    Returns the result and the :class:`RunNodes`, not yet destroyed, for the caller's reports.
     """
     executor = SingleThreadedExecutor(context=context)
     nodes = []
     try:
-        simulator = start_simulator(context, options, subscribers=3 if bag else 2)
+        simulator = start_simulator(context, options, subscribers=2)     # alignment + observer
         nodes.append(simulator)
         alignment = start_alignment(context, options, method)
         nodes.append(alignment)
-        monitor = RunMonitor(context, simulator.options.qos_depth)
-        nodes.append(monitor)
-        recorder = start_recorder(context, bag) if bag else None
-        if recorder is not None:
+        if bag:
+            recorder = start_recorder(context, bag)
             nodes.append(recorder)
+            monitor = RecordedRun(recorder)
+        else:
+            recorder = None
+            monitor = RunMonitor(context, simulator.options.qos_depth)
+            nodes.append(monitor)
         for node in nodes:
             executor.add_node(node)
         sim_s = options.duration_s + options.margin_s
         governor = PaceGovernor(simulator, alignment, options.real_time_factor)
         wall_s, start_s = run(executor, simulator, alignment, monitor,
                               30.0 + 3.0 * sim_s / options.real_time_factor, governor)
-        result = summarize(method, simulator, alignment, monitor, wall_s, governor.holds, start_s)
         if recorder is not None:
             drain(executor, recorder)
             recorder.close()
+            monitor.load()
+        result = summarize(method, simulator, alignment, monitor, wall_s, governor.holds, start_s)
+        if recorder is not None:
             missing = sum(max(0, n - recorder.topic_counts.get(recorder.resolve_topic_name(topic), 0))
                           for node in (simulator, alignment) for topic, n in node.published.items())
             result.bag = f'{bag} ({recorder.message_count} messages, {missing} missing)'
-        return result, (simulator, alignment, monitor, recorder)
+        return result, RunNodes(simulator, alignment, monitor, recorder)
     finally:
         for node in nodes:
             executor.remove_node(node)
