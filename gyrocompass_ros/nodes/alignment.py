@@ -120,21 +120,24 @@ class AlignmentNodeParams(Schema):
 
 
 def heading_msg(stamp, frame_id: str, heading_rad: float, yaw_variance: float,
-                roll_pitch_variance: float) -> Imu:
+                roll_pitch_variance: float, msg: Imu | None = None) -> Imu:
     """``sensor_msgs/Imu`` of a vehicle heading: REP-103 ENU quaternion (yaw = pi/2 - heading),
     orientation covariance in rad^2 (roll, pitch, yaw), angular velocity and linear
-    acceleration marked not provided (covariance[0] = -1)."""
-    msg = Imu()
+    acceleration marked not provided (covariance[0] = -1).
+
+    ``msg``, a message an earlier call returned, is filled again instead of a new one
+    (publishing copies it; the node publishes one per sample)."""
+    if msg is None:
+        msg = Imu()
+        msg.angular_velocity_covariance[0] = -1.0
+        msg.linear_acceleration_covariance[0] = -1.0
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    q = heading_to_quaternion(heading_rad)
-    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = map(float, q)
-    cov = [0.0] * 9
+    o = msg.orientation
+    o.x, o.y, o.z, o.w = heading_to_quaternion(heading_rad).tolist()
+    cov = msg.orientation_covariance                # the message's own array: the other six stay 0
     cov[0] = cov[4] = max(float(roll_pitch_variance), MIN_VARIANCE)
     cov[8] = max(float(yaw_variance), MIN_VARIANCE)
-    msg.orientation_covariance = cov
-    msg.angular_velocity_covariance[0] = -1.0
-    msg.linear_acceleration_covariance[0] = -1.0
     return msg
 
 
@@ -197,6 +200,10 @@ restart, node options at once."""
         self._clear()
 
         latched = heading_qos()
+        self._heading_out = heading_msg(Time().to_msg(), self.options.frame_id, 0.0, 0.0, 0.0)
+        self._heading_deg_out = Float64()
+        self._drift_out = Vector3Stamped()
+        self._drift_out.header.frame_id = PLATFORM_FRAME
         self._heading_pub = self.create_publisher(Imu, HEADING_TOPIC, latched)
         self._heading_deg_pub = self.create_publisher(Float64, HEADING_DEG_TOPIC, latched)
         self._drift_pub = self.create_publisher(Vector3Stamped, DRIFT_TOPIC, 10)
@@ -440,19 +447,20 @@ restart, node options at once."""
             if not self.aligned:
                 sigma = max(sigma, math.radians(self.options.unaligned_sigma_deg))
             rp = math.radians(self.options.roll_pitch_sigma_deg) ** 2
+            # one message per topic, filled again at every sample (publishing copies it)
             self._heading_pub.publish(heading_msg(stamp, self.options.frame_id, heading,
-                                                  sigma ** 2, rp))
-            self._heading_deg_pub.publish(Float64(data=heading_deg(heading)))
+                                                  sigma ** 2, rp, self._heading_out))
+            self._heading_deg_out.data = heading_deg(heading)
+            self._heading_deg_pub.publish(self._heading_deg_out)
             self.published[HEADING_TOPIC] += 1
             self.published[HEADING_DEG_TOPIC] += 1
-        drift = est.drift[0]
-        if np.all(np.isfinite(drift)):
-            msg = Vector3Stamped()
+        dx, dy = est.drift[0].tolist()
+        if math.isfinite(dx) and math.isfinite(dy):
+            msg = self._drift_out
             msg.header.stamp = stamp
-            msg.header.frame_id = PLATFORM_FRAME
             # z is NaN, "not provided": the estimator interface gives the horizontal drifts
             # only (the azimuth drift is held by the azimuth loop); 0 would claim it is zero
-            msg.vector.x, msg.vector.y, msg.vector.z = float(drift[0]), float(drift[1]), math.nan
+            msg.vector.x, msg.vector.y, msg.vector.z = dx, dy, math.nan
             self._drift_pub.publish(msg)
             self.published[DRIFT_TOPIC] += 1
 
