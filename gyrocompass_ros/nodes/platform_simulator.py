@@ -91,23 +91,43 @@ class Pacer:
 
 def _vector3(stamp, frame: str, x: float, y: float, z: float) -> Vector3Stamped:
     msg = Vector3Stamped()
-    msg.header.stamp = stamp
     msg.header.frame_id = frame
-    msg.vector.x, msg.vector.y, msg.vector.z = float(x), float(y), float(z)
-    return msg
+    return _fill_vector3(msg, stamp, x, y, z)
 
 
-def truth_heading_msg(stamp, heading: float) -> Imu:
-    """``sensor_msgs/Imu`` of a true heading [rad, clockwise from north] (REP-103 ENU)."""
-    msg = Imu()
+def _fill_vector3(msg: Vector3Stamped, stamp, x: float, y: float, z: float) -> Vector3Stamped:
     msg.header.stamp = stamp
-    msg.header.frame_id = VEHICLE_FRAME
-    q = heading_to_quaternion(heading)
-    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = map(float, q)
-    msg.orientation_covariance[0::4] = [TRUTH_VARIANCE] * 3
-    msg.angular_velocity_covariance[0] = -1.0
-    msg.linear_acceleration_covariance[0] = -1.0
+    v = msg.vector
+    v.x, v.y, v.z = float(x), float(y), float(z)
     return msg
+
+
+def truth_heading_msg(stamp, heading: float, msg: Imu | None = None) -> Imu:
+    """``sensor_msgs/Imu`` of a true heading [rad, clockwise from north] (REP-103 ENU);
+    ``msg``, one an earlier call returned, is filled again instead of a new one."""
+    if msg is None:
+        msg = Imu()
+        msg.header.frame_id = VEHICLE_FRAME
+        msg.orientation_covariance[0::4] = [TRUTH_VARIANCE] * 3
+        msg.angular_velocity_covariance[0] = -1.0
+        msg.linear_acceleration_covariance[0] = -1.0
+    msg.header.stamp = stamp
+    o = msg.orientation
+    o.x, o.y, o.z, o.w = heading_to_quaternion(heading).tolist()
+    return msg
+
+
+class _Messages:
+    """The simulator's six messages of one step, made once and filled again at every step
+    (publishing copies a message, so one of each serves the whole run)."""
+
+    def __init__(self):
+        self.clock = ClockMsg()
+        self.tilt = _vector3(Time().to_msg(), PLATFORM_FRAME, 0.0, 0.0, 0.0)
+        self.velocity = _vector3(Time().to_msg(), PLATFORM_FRAME, 0.0, 0.0, 0.0)
+        self.drift = _vector3(Time().to_msg(), PLATFORM_FRAME, 0.0, 0.0, 0.0)
+        self.gimbal = JointState(name=[GIMBAL_JOINT], position=[0.0], velocity=[0.0])
+        self.heading = truth_heading_msg(Time().to_msg(), 0.0)
 
 
 class PlatformSimulator(Node):
@@ -151,6 +171,7 @@ at once."""
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
 
         self.published: Counter[str] = Counter()
+        self._out = _Messages()
         self.model = PlatformModel(self.physics)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._pacer = Pacer(self.options.real_time_factor, self._wall_s())
@@ -251,20 +272,22 @@ at once."""
         """Publish one sample; /clock first so its time is known before the readings."""
         stamp = Time(nanoseconds=round(s.t * 1e9)).to_msg()
         self._last_t = s.t
+        m = self._out
         if self._clock_pub is not None:
-            self._clock_pub.publish(ClockMsg(clock=stamp))
+            m.clock.clock = stamp
+            self._clock_pub.publish(m.clock)
             self.published[CLOCK_TOPIC] += 1
-        self._send(self._tilt_pub, TILT_TOPIC,
-                   _vector3(stamp, PLATFORM_FRAME, s.tilt[0, 0], s.tilt[0, 1], 0.0))
+        tilt, velocity = s.tilt[0].tolist(), s.velocity[0].tolist()
+        self._send(self._tilt_pub, TILT_TOPIC, _fill_vector3(m.tilt, stamp, tilt[0], tilt[1], 0.0))
         self._send(self._velocity_pub, VELOCITY_TOPIC,
-                   _vector3(stamp, PLATFORM_FRAME, s.velocity[0, 0], s.velocity[0, 1], 0.0))
-        gimbal = JointState(name=[GIMBAL_JOINT], position=[float(s.gimbal_angle[0])],
-                            velocity=[float(s.gimbal_rate[0])])
-        gimbal.header.stamp = stamp
-        self._send(self._gimbal_pub, GIMBAL_TOPIC, gimbal)
+                   _fill_vector3(m.velocity, stamp, velocity[0], velocity[1], 0.0))
+        m.gimbal.header.stamp = stamp
+        m.gimbal.position[0] = float(s.gimbal_angle[0])
+        m.gimbal.velocity[0] = float(s.gimbal_rate[0])
+        self._send(self._gimbal_pub, GIMBAL_TOPIC, m.gimbal)
         self._send(self._heading_pub, TRUTH_HEADING_TOPIC,
-                   truth_heading_msg(stamp, float(s.vehicle_heading[0])))
-        self._send(self._drift_pub, TRUTH_DRIFT_TOPIC, _vector3(stamp, PLATFORM_FRAME, *s.drift[0]))
+                   truth_heading_msg(stamp, float(s.vehicle_heading[0]), m.heading))
+        self._send(self._drift_pub, TRUTH_DRIFT_TOPIC, _fill_vector3(m.drift, stamp, *s.drift[0].tolist()))
 
     def _send(self, publisher, topic: str, msg) -> None:
         publisher.publish(msg)
