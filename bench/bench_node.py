@@ -32,7 +32,8 @@ between steps, so the node commands its turn as in the main job.  Stages:
   timers that call it (stale check).
 
 **The main job** (``--main-job``): ``main_job.runner.run_method`` as ``scripts/main_job`` runs
-it (simulator, alignment, monitor and recorder in one executor, at ``--real-time-factor``),
+it (simulator, alignment and recorder in one executor, at ``--real-time-factor``; with
+``--no-record`` the monitor node instead of the recorder, its callbacks all rclpy's),
 per step: each node's callbacks, rclpy's take and executor, the pace governor; and the
 run's real-time factor and losses as the main job reports them.
 
@@ -191,11 +192,10 @@ def run(method: str, duration_s: float, stages: Stages) -> dict:
 
 
 def bench_main_job(methods, record: bool, factor: float) -> None:
-    """The main job's process (``runner.run_method``: simulator, alignment, monitor and
-    recorder in one executor) per step, by node: the wall time of each node's callbacks
+    """The main job's process (``runner.run_method``: simulator, alignment and recorder, or
+    the monitor, in one executor) per step, by node: the CPU time of each node's callbacks
     (exclusive of rclpy's take), rclpy's share, and the main thread's CPU time."""
     import tempfile as _tempfile
-    from gyrocompass_ros.main_job import monitor as monitor_module
     from gyrocompass_ros.main_job import runner
     from gyrocompass_ros.nodes import recorder as recorder_module
 
@@ -205,10 +205,6 @@ def bench_main_job(methods, record: bool, factor: float) -> None:
         setattr(AlignmentNode, name, stages.wrap('alignment', getattr(AlignmentNode, name)))
     PlatformSimulator._tick = stages.wrap('simulator', PlatformSimulator._tick)
     PlatformSimulator._on_index = stages.wrap('simulator', PlatformSimulator._on_index)
-    for name in ('_store_vector', '_on_gimbal', '_on_truth', '_on_heading', '_on_diagnostics', '_count'):
-        if hasattr(monitor_module.RunMonitor, name):
-            setattr(monitor_module.RunMonitor, name,
-                    stages.wrap('monitor', getattr(monitor_module.RunMonitor, name)))
     writer_callback = recorder_module.Recorder._writer_callback
     recorder_module.Recorder._writer_callback = (
         lambda self, topic: stages.wrap('recorder', writer_callback(self, topic)))
@@ -234,7 +230,7 @@ def bench_main_job(methods, record: bool, factor: float) -> None:
     options = runner.DemoOptions(real_time_factor=factor, methods=tuple(methods))
     print(f'main job at {factor:g}x ({"recorder running" if record else "no recorder"}), '
           'CPU microseconds per step (a stage excludes what it calls)')
-    rows = ('simulator', 'alignment', 'monitor', 'recorder', 'rclpy: take + deserialise', 'rclpy: /clock',
+    rows = ('simulator', 'alignment', 'recorder', 'rclpy: take + deserialise', 'rclpy: /clock',
             'rclpy: executor', 'main job: governor')
     table = {}
     context = runner.make_context()
