@@ -3,7 +3,8 @@
     python bench/bench_all.py [--runs 1000] [--real-time-factor 100]
 
 1. a 15-min paper-case alignment (kalman_two_position) over real DDS: wall time, achieved
-   real-time factor, messages lost (target >= 90x, 0 lost);
+   real-time factor from t = 0, messages lost (target >= 95x of 100x, 0 lost; the main job
+   runs every method with the recorder, and bench_node.py says where a sample's time goes);
 2. offline analysis of the sample bag bags/paper_double (target <= 1 s);
 3. the Monte Carlo study, 1000 runs x 4 methods on every core (target <= 7 s; bench_montecarlo.py
    has 1 vs 2 cores, Dask and the 10k/100k-run studies);
