@@ -26,6 +26,7 @@ import numpy as np
 
 from .estimators import make_estimator
 from .params import METHODS, AlignmentParams, PlatformParams
+from .schema import ParameterError
 from .platform import PlatformModel, turn_steps
 from .units import DEG, EARTH_RADIUS, EARTH_RATE
 
@@ -79,6 +80,16 @@ def _measured(work) -> WarmUp:
     return WarmUp(time.perf_counter() - t0, loaded - loaded0, compiled - compiled0)
 
 
+def _short(p: AlignmentParams) -> AlignmentParams:
+    """``p`` with a short schedule: a 2 s monitor window and a 4-step turn, so a warm-up
+    takes a few samples whatever the node's step, slew rate or window (the kernels' types
+    do not depend on them)."""
+    try:
+        return replace(p, step_s=0.5, slew_rate_deg_s=90.0, monitor_window_s=2.0, index_count=1)
+    except ParameterError:                 # pragma: no cover - the replacement is in range
+        return p
+
+
 def synthetic_alignment(p: AlignmentParams):
     """Readings ``(t, tilt, velocity, gimbal_angle, gimbal_rate)`` of a level platform at rest
     for ``monitor_window_s`` (so the innovation monitor runs), then a 180 deg turn at the
@@ -102,10 +113,13 @@ def synthetic_alignment(p: AlignmentParams):
 
 def warm_up_estimator(p: AlignmentParams, method: str | None = None) -> WarmUp:
     """Run a throw-away estimator of ``method`` (default ``p.method``) over
-    :func:`synthetic_alignment`, so the kernels it uses are compiled or loaded."""
+    :func:`synthetic_alignment` (of ``p`` with a short schedule), so the kernels it uses
+    are compiled or loaded."""
+    short = _short(p)
+
     def work():
-        est = make_estimator(p, method=method)
-        for reading in synthetic_alignment(p):
+        est = make_estimator(short, method=method)
+        for reading in synthetic_alignment(short):
             est.update(*reading)
             est.wants_index()
             est.heading(reading[3])
