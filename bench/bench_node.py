@@ -6,10 +6,11 @@ node takes to be ready (prints figures; asserts nothing).
     python bench/bench_node.py --main-job             # the main job's process per step, by node
     python bench/bench_node.py --start                # start-to-ready, cold and warm
 
-Times are this thread's CPU time (``time.thread_time_ns``), so neither other processes on
-the machine nor idle waits count: the figures are what a sample costs, and they hold on
-a loaded machine (a wall-clock figure moved by 2x here when other work shared the cores).
-A stage's time is exclusive: it does not count the stages it calls.
+Times are this thread's CPU time (``time.thread_time_ns``), so idle waits and the time
+other processes hold the cores do not count: the figures are what a sample costs.  They
+still move with the machine's load (caches and the cores' sibling threads are shared:
++40 % at a load average of 7 on this 2-core machine), less than wall time does.  A
+stage's time is exclusive: it does not count the stages it calls.
 
 **The node alone** (default): the alignment node runs in its own ``SingleThreadedExecutor``
 over real DDS (one process, Fast DDS delivers in-process).  The feeder is the real
