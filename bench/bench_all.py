@@ -3,7 +3,8 @@
     python bench/bench_all.py [--runs 1000] [--real-time-factor 100]
 
 1. a 15-min paper-case alignment (kalman_two_position) over real DDS: wall time, achieved
-   real-time factor, messages lost (target >= 90x, 0 lost);
+   real-time factor from t = 0, messages lost (target >= 95x of 100x, 0 lost; the main job
+   runs every method with the recorder, and bench_node.py says where a sample's time goes);
 2. offline analysis of the sample bag bags/paper_double (target <= 1 s);
 3. the Monte Carlo study, 1000 runs x 4 methods on every core (target <= 7 s; bench_montecarlo.py
    has 1 vs 2 cores, Dask and the 10k/100k-run studies);
@@ -35,13 +36,12 @@ def bench_dds(factor: float) -> None:
     context = runner.make_context()
     try:
         result, nodes = runner.run_method(context, options, 'kalman_two_position', None)
-        for node in nodes:
-            if node is not None:
-                node.destroy_node()
+        nodes.destroy()
     finally:
         context.try_shutdown()
-    print(f'  {result.t_end:.0f} s of sim time in {result.wall_s:.2f} s wall: real-time factor '
-          f'{result.real_time_factor:.1f} (requested {factor:g}), messages lost {sum(result.lost.values())}, '
+    print(f'  {result.t_end:.0f} s of sim time in {result.wall_s - result.start_s:.2f} s wall from t = 0 '
+          f'({result.start_s:.2f} s before it): real-time factor {result.real_time_factor:.1f} '
+          f'(requested {factor:g}), messages lost {sum(result.lost.values())}, '
           f'final error {result.error_deg:+.3f} deg, sigma {result.sigma_deg:.3f} deg')
 
 

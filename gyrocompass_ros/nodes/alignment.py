@@ -70,6 +70,7 @@ from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
 from gyrocompass_ros.core.readings import InputGate, Plausibility, Readings
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.schema import Schema, param
+from gyrocompass_ros.core.warmup import warm_up_estimator
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
 from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
 
@@ -119,21 +120,24 @@ class AlignmentNodeParams(Schema):
 
 
 def heading_msg(stamp, frame_id: str, heading_rad: float, yaw_variance: float,
-                roll_pitch_variance: float) -> Imu:
+                roll_pitch_variance: float, msg: Imu | None = None) -> Imu:
     """``sensor_msgs/Imu`` of a vehicle heading: REP-103 ENU quaternion (yaw = pi/2 - heading),
     orientation covariance in rad^2 (roll, pitch, yaw), angular velocity and linear
-    acceleration marked not provided (covariance[0] = -1)."""
-    msg = Imu()
+    acceleration marked not provided (covariance[0] = -1).
+
+    ``msg``, a message an earlier call returned, is filled again instead of a new one
+    (publishing copies it; the node publishes one per sample)."""
+    if msg is None:
+        msg = Imu()
+        msg.angular_velocity_covariance[0] = -1.0
+        msg.linear_acceleration_covariance[0] = -1.0
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
-    q = heading_to_quaternion(heading_rad)
-    msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.orientation.w = map(float, q)
-    cov = [0.0] * 9
+    o = msg.orientation
+    o.x, o.y, o.z, o.w = heading_to_quaternion(heading_rad).tolist()
+    cov = msg.orientation_covariance                # the message's own array: the other six stay 0
     cov[0] = cov[4] = max(float(roll_pitch_variance), MIN_VARIANCE)
     cov[8] = max(float(yaw_variance), MIN_VARIANCE)
-    msg.orientation_covariance = cov
-    msg.angular_velocity_covariance[0] = -1.0
-    msg.linear_acceleration_covariance[0] = -1.0
     return msg
 
 
@@ -174,6 +178,10 @@ restart, node options at once."""
         self.options = declare_schema(self, AlignmentNodeParams)
         self.use_sim_time = bool(self.get_parameter('use_sim_time').value)
         self.estimator = make_estimator(self.params)
+        # compile the estimator's kernels, or load them from numba's cache, before any
+        # subscription exists: a simulator waiting for subscribers starts once matched
+        self.warm_up = warm_up_estimator(self.params)
+        self.get_logger().info(f'{self.estimator.name} kernels ready in {self.warm_up}')
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
 
         self.received: Counter[str] = Counter()
@@ -192,6 +200,10 @@ restart, node options at once."""
         self._clear()
 
         latched = heading_qos()
+        self._heading_out = heading_msg(Time().to_msg(), self.options.frame_id, 0.0, 0.0, 0.0)
+        self._heading_deg_out = Float64()
+        self._drift_out = Vector3Stamped()
+        self._drift_out.header.frame_id = PLATFORM_FRAME
         self._heading_pub = self.create_publisher(Imu, HEADING_TOPIC, latched)
         self._heading_deg_pub = self.create_publisher(Float64, HEADING_DEG_TOPIC, latched)
         self._drift_pub = self.create_publisher(Vector3Stamped, DRIFT_TOPIC, 10)
@@ -442,19 +454,20 @@ restart, node options at once."""
             if not self.aligned:
                 sigma = max(sigma, math.radians(self.options.unaligned_sigma_deg))
             rp = math.radians(self.options.roll_pitch_sigma_deg) ** 2
+            # one message per topic, filled again at every sample (publishing copies it)
             self._heading_pub.publish(heading_msg(stamp, self.options.frame_id, heading,
-                                                  sigma ** 2, rp))
-            self._heading_deg_pub.publish(Float64(data=heading_deg(heading)))
+                                                  sigma ** 2, rp, self._heading_out))
+            self._heading_deg_out.data = heading_deg(heading)
+            self._heading_deg_pub.publish(self._heading_deg_out)
             self.published[HEADING_TOPIC] += 1
             self.published[HEADING_DEG_TOPIC] += 1
-        drift = est.drift[0]
-        if np.all(np.isfinite(drift)):
-            msg = Vector3Stamped()
+        dx, dy = est.drift[0].tolist()
+        if math.isfinite(dx) and math.isfinite(dy):
+            msg = self._drift_out
             msg.header.stamp = stamp
-            msg.header.frame_id = PLATFORM_FRAME
             # z is NaN, "not provided": the estimator interface gives the horizontal drifts
             # only (the azimuth drift is held by the azimuth loop); 0 would claim it is zero
-            msg.vector.x, msg.vector.y, msg.vector.z = float(drift[0]), float(drift[1]), math.nan
+            msg.vector.x, msg.vector.y, msg.vector.z = dx, dy, math.nan
             self._drift_pub.publish(msg)
             self.published[DRIFT_TOPIC] += 1
 
