@@ -200,7 +200,7 @@ restart, node options at once."""
         self._clear()
 
         latched = heading_qos()
-        self._heading_out = heading_msg(Time().to_msg(), self.options.frame_id, 0.0, 0.0, 0.0)
+        self._heading_out = heading_msg(TimeMsg(), self.options.frame_id, 0.0, 0.0, 0.0)
         self._heading_deg_out = Float64()
         self._drift_out = Vector3Stamped()
         self._drift_out.header.frame_id = PLATFORM_FRAME

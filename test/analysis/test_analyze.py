@@ -422,8 +422,9 @@ def test_metadata_claims_are_warnings_and_the_data_is_analysed(tmp_path, capsys)
     assert table and table == [line for line in honest.out.splitlines() if line.startswith('double')]
     assert honest.err == ''
     warnings = lied.err.strip().splitlines()
+    held = int(re.search(r'^  message_count: (\d+)', text, re.M).group(1))     # the bag's own total
     assert warnings[0] == f'analyze: warning: {bag / "metadata.yaml"}: claims 99999 messages; ' \
-        'the data files hold 5711'
+        f'the data files hold {held}'
     assert len(warnings) == 1 + 10          # the total, and each of the ten topics
 
 

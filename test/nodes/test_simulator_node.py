@@ -157,11 +157,14 @@ def test_index_turns_gimbal_180_at_slew_rate(start, executor):
     t = col.stamps('platform/gimbal')
     angle = np.array([m.position[0] for m in col.msgs['platform/gimbal']])
     rate = np.array([m.velocity[0] for m in col.msgs['platform/gimbal']])
-    moving = t[rate != 0.0]
+    # at rest the hold loop moves the platform too (by the reading's noise over tau): a turn
+    # is the slew rate
+    turning = np.abs(rate) > 5.0 * DEG
+    moving = t[turning]
     assert moving[0] >= 10.0
     assert moving[-1] - moving[0] == pytest.approx(180.0 / 10.0, abs=0.5 + 1e-9)
     bound = 3.5 * ARCMIN + 4 * 0.1 * ARCMIN                       # indexing error + 4 sigma noise
-    np.testing.assert_allclose(rate[rate != 0.0], 10.0 * DEG, atol=bound / 18.0)
+    np.testing.assert_allclose(rate[turning], 10.0 * DEG, atol=bound / 18.0)
     before = angle[t < moving[0]].mean()
     after = angle[t > moving[-1] + 0.5].mean()
     assert abs((after - before) - math.pi) <= bound
