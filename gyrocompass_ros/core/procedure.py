@@ -53,7 +53,13 @@ class TruthTrace:
 
 def feed(estimator: Estimator, s) -> None:
     """Give one sample's readings to an estimator (a model
-    :class:`~gyrocompass_ros.core.platform.Sample` carries truth too, which never reaches it)."""
+    :class:`~gyrocompass_ros.core.platform.Sample` carries truth too, which never reaches it).
+    An estimator with ``update_sample`` (the strapdown ones: a block of IMU samples) takes the
+    sample whole."""
+    take = getattr(estimator, 'update_sample', None)
+    if take is not None:
+        take(s)
+        return
     estimator.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
 
 

@@ -18,7 +18,7 @@ of an increment); then the sensor errors of the grade::
     accel = f + b_a + VRW noise
 
 with a turn-on bias ``b`` per axis, a first-order Gauss-Markov bias instability
-``b_gm`` (discretised exactly at the sample step), scale factors ``S`` (diagonal) and
+``b_gm`` (discretised exactly every ``GM_EVERY`` samples, held between), scale factors ``S`` (diagonal) and
 misalignments ``M`` (off-diagonal), each drawn from the run's seed.  Run ``i`` of a batch
 is the same run alone (its draws and noise come from its own generators).
 
@@ -35,6 +35,7 @@ from .imu import ImuBlock
 from .params import StrapdownParams, mount_matrix, sensor_si
 
 N_GUST = 3                     # sines per axis
+GM_EVERY = 10                  # the Gauss-Markov bias steps every 10 samples, held between
 
 # packed per-run parameters of the truth kernel
 (_LAT, _G, _WN, _WD, _R0, _P0, _Y0, _AMP, _OMG, _PHS, _GAMP, _GOMG, _GPHS, _CBV, _ROT) = (
@@ -61,6 +62,39 @@ def _pack(p: StrapdownParams, draws: np.random.Generator, earth_rate: float) -> 
     return v
 
 
+def _rotation_py(t, v):
+    """The rotations about the vertical at ``t``: ``(angle, rate)`` [rad, rad/s]."""
+    count, t1, period, angle, dur, alt = v[_ROT], v[_ROT + 1], v[_ROT + 2], v[_ROT + 3], v[_ROT + 4], v[_ROT + 5]
+    if count <= 0 or t <= t1:
+        return 0.0, 0.0
+    j = int((t - t1) / period)
+    if j > count - 1:
+        j = int(count - 1)
+    done = float(j % 2) if alt > 0.5 else float(j)
+    sign = -1.0 if (alt > 0.5 and j % 2 == 1) else 1.0
+    s = (t - (t1 + j * period)) / dur
+    if s >= 1.0:
+        return (done + sign) * angle, 0.0
+    return (done * angle + sign * angle * (s - np.sin(2 * np.pi * s) / (2 * np.pi)),
+            sign * angle / dur * (1.0 - np.cos(2 * np.pi * s)))
+
+
+def _attitude_py(v, r, p, y, dr, dp, dy, w, f):
+    """``w_ib^b``, ``f^b`` into ``w``, ``f`` from the vehicle's Euler angles and their rates."""
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    # columns of C_nv = Rz(y) Ry(p) Rx(r) (rows of C_vn): only rows 0 and 2 of C_nv are needed
+    c00, c01, c02 = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
+    c20, c21, c22 = -sp, cp * sr, cp * cr
+    wn, wd, g = v[_WN], v[_WD], v[_G]
+    w0 = c00 * wn + c20 * wd + dr - dy * sp           # C_vn w_ie^n + w_nv^v (ZYX Euler rates)
+    w1 = c01 * wn + c21 * wd + dp * cr + dy * sr * cp
+    w2 = c02 * wn + c22 * wd - dp * sr + dy * cr * cp
+    f0, f1, f2 = -c20 * g, -c21 * g, -c22 * g
+    for i in range(3):                                # to the IMU axes: C_bv
+        w[i] = v[_CBV + 3 * i] * w0 + v[_CBV + 3 * i + 1] * w1 + v[_CBV + 3 * i + 2] * w2
+        f[i] = v[_CBV + 3 * i] * f0 + v[_CBV + 3 * i + 1] * f1 + v[_CBV + 3 * i + 2] * f2
+
+
 def _truth_py(t, v, w, f):
     """True ``w_ib^b`` and ``f^b`` of one run (packed ``v``) at time ``t`` into ``w``, ``f`` (3,);
     returns the vehicle heading [rad] (unwrapped)."""
@@ -75,45 +109,60 @@ def _truth_py(t, v, w, f):
             ph = v[_GOMG + j] * t + v[_GPHS + j]
             ang[i] += v[_GAMP + j] * np.sin(ph)
             rate[i] += v[_GAMP + j] * v[_GOMG + j] * np.cos(ph)
-    # rotations about the vertical
-    count, t1, period, angle, dur, alt = v[_ROT], v[_ROT + 1], v[_ROT + 2], v[_ROT + 3], v[_ROT + 4], v[_ROT + 5]
-    rot = 0.0
-    rot_rate = 0.0
-    if count > 0 and t > t1:
-        j = int((t - t1) / period)
-        if j > count - 1:
-            j = int(count - 1)
-        done = float(j % 2) if alt > 0.5 else float(j)
-        sign = -1.0 if (alt > 0.5 and j % 2 == 1) else 1.0
-        s = (t - (t1 + j * period)) / dur
-        if s >= 1.0:
-            rot = (done + sign) * angle
-        else:
-            rot = done * angle + sign * angle * (s - np.sin(2 * np.pi * s) / (2 * np.pi))
-            rot_rate = sign * angle / dur * (1.0 - np.cos(2 * np.pi * s))
-    r = v[_R0] + ang[0]
-    p = v[_P0] + ang[1]
+    rot, rot_rate = _rotation(t, v)
     y = v[_Y0] + ang[2] + rot
-    dr, dp, dy = rate[0], rate[1], rate[2] + rot_rate
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    # C_nv = Rz(y) Ry(p) Rx(r); its transpose maps NED to the vehicle
-    c = np.empty((3, 3))
-    c[0, 0], c[0, 1], c[0, 2] = cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr
-    c[1, 0], c[1, 1], c[1, 2] = sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr
-    c[2, 0], c[2, 1], c[2, 2] = -sp, cp * sr, cp * cr
-    wv = np.empty(3)
-    fv = np.empty(3)
-    wn, wd, g = v[_WN], v[_WD], v[_G]
-    for i in range(3):                      # C_vn w_ie^n and C_vn [0, 0, -g]
-        wv[i] = c[0, i] * wn + c[2, i] * wd
-        fv[i] = -c[2, i] * g
-    wv[0] += dr - dy * sp                   # w_nv^v from the Euler rates (ZYX)
-    wv[1] += dp * cr + dy * sr * cp
-    wv[2] += -dp * sr + dy * cr * cp
-    for i in range(3):                      # to the IMU axes: C_bv
-        w[i] = v[_CBV + 3 * i] * wv[0] + v[_CBV + 3 * i + 1] * wv[1] + v[_CBV + 3 * i + 2] * wv[2]
-        f[i] = v[_CBV + 3 * i] * fv[0] + v[_CBV + 3 * i + 1] * fv[1] + v[_CBV + 3 * i + 2] * fv[2]
+    _attitude(v, v[_R0] + ang[0], v[_P0] + ang[1], y, rate[0], rate[1], rate[2] + rot_rate, w, f)
     return y
+
+
+def _rates_py(t, v, w_out, f_out, head_out):
+    """Rates of one run at uniformly spaced ``t`` (n,): the sines advanced by their rotation per
+    step (one sin/cos pair each per block, not per sample)."""
+    n = t.shape[0]
+    h = t[1] - t[0] if n > 1 else 1.0
+    s = np.empty(12)
+    c = np.empty(12)
+    ds = np.empty(12)
+    dc = np.empty(12)
+    amp = np.empty(12)
+    om = np.empty(12)
+    for i in range(3):
+        for k in range(4):
+            j = 4 * i + k
+            if k == 0:
+                a, o, ph = v[_AMP + i], v[_OMG + i], v[_PHS + i]
+            else:
+                a, o, ph = v[_GAMP + 3 * i + k - 1], v[_GOMG + 3 * i + k - 1], v[_GPHS + 3 * i + k - 1]
+            amp[j], om[j] = a, o
+            s[j], c[j] = np.sin(o * t[0] + ph), np.cos(o * t[0] + ph)
+            ds[j], dc[j] = np.sin(o * h), np.cos(o * h)
+    w = np.empty(3)
+    f = np.empty(3)
+    for k in range(n):
+        ang0 = ang1 = ang2 = 0.0
+        rt0 = rt1 = rt2 = 0.0
+        for j in range(12):
+            a = amp[j] * s[j]
+            r = amp[j] * om[j] * c[j]
+            if j < 4:
+                ang0 += a
+                rt0 += r
+            elif j < 8:
+                ang1 += a
+                rt1 += r
+            else:
+                ang2 += a
+                rt2 += r
+            sj = s[j] * dc[j] + c[j] * ds[j]
+            c[j] = c[j] * dc[j] - s[j] * ds[j]
+            s[j] = sj
+        rot, rot_rate = _rotation(t[k], v)
+        y = v[_Y0] + ang2 + rot
+        _attitude(v, v[_R0] + ang0, v[_P0] + ang1, y, rt0, rt1, rt2 + rot_rate, w, f)
+        head_out[k] = y
+        for i in range(3):
+            w_out[k, i] = w[i]
+            f_out[k, i] = f[i]
 
 
 def _block_py(t, h, increments, prm, w_out, f_out, head_out):
@@ -126,6 +175,9 @@ def _block_py(t, h, increments, prm, w_out, f_out, head_out):
     wts = (5.0 / 18.0, 8.0 / 18.0, 5.0 / 18.0)
     for b in range(B):
         v = prm[b]
+        if not increments:
+            _rates(t, v, w_out[b], f_out[b], head_out[b])
+            continue
         for k in range(n):
             head_out[b, k] = _truth(t[k], v, w1, f1)
             if increments:
@@ -137,24 +189,24 @@ def _block_py(t, h, increments, prm, w_out, f_out, head_out):
                     for i in range(3):
                         w_out[b, k, i] += h * wts[j] * wq[i]
                         f_out[b, k, i] += h * wts[j] * fq[i]
-            else:
-                for i in range(3):
-                    w_out[b, k, i] = w1[i]
-                    f_out[b, k, i] = f1[i]
 
 
-def _errors_py(w, f, noise, gm, phi, err, scale_w, scale_f, h, increments):
-    """In place: the sensor errors on ``w``, ``f`` (B, n, 3); ``noise`` (B, n, 9) standard normal
-    (gyro white, accel white, Gauss-Markov driving); ``gm`` (B, 3) the Gauss-Markov state, advanced;
-    ``err`` (B, 18): the transform I + S + M (9), gyro bias (3), accel bias (3), GM sigma, unused."""
+def _errors_py(w, f, noise, gm_noise, gm, phi, err, scale_w, scale_f, h, increments, k0):
+    """In place: the sensor errors on ``w``, ``f`` (B, n, 3); ``noise`` (B, n, 6) standard normal
+    (gyro white, accel white), ``gm_noise`` (B, m, 3) the Gauss-Markov driving noise of the
+    samples ``k0 + k`` that are multiples of ``GM_EVERY``; ``gm`` (B, 3) the Gauss-Markov state,
+    advanced; ``err`` (B, 18): the transform I + S + M (9), gyro bias (3), accel bias (3), GM sigma."""
     B, n = w.shape[0], w.shape[1]
     x = np.empty(3)
     for b in range(B):
         e = err[b]
         q = e[15] * np.sqrt(1.0 - phi * phi)
+        m = 0
         for k in range(n):
-            for i in range(3):
-                gm[b, i] = phi * gm[b, i] + q * noise[b, k, 6 + i]
+            if (k0 + k) % GM_EVERY == 0:
+                for i in range(3):
+                    gm[b, i] = phi * gm[b, i] + q * gm_noise[b, m, i]
+                m += 1
             for i in range(3):
                 x[i] = e[3 * i] * w[b, k, 0] + e[3 * i + 1] * w[b, k, 1] + e[3 * i + 2] * w[b, k, 2]
             for i in range(3):
@@ -169,11 +221,15 @@ def _errors_py(w, f, noise, gm, phi, err, scale_w, scale_f, h, increments):
 
 try:
     from numba import njit as _njit
+    _rotation = _njit(cache=True, nogil=True)(_rotation_py)
+    _attitude = _njit(cache=True, nogil=True)(_attitude_py)
     _truth = _njit(cache=True, nogil=True)(_truth_py)
+    _rates = _njit(cache=True, nogil=True)(_rates_py)
     _block = _njit(cache=True, nogil=True)(_block_py)
     _errors = _njit(cache=True, nogil=True)(_errors_py)
 except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _truth, _block, _errors = _truth_py, _block_py, _errors_py
+    _rotation, _attitude, _truth, _rates = _rotation_py, _attitude_py, _truth_py, _rates_py
+    _block, _errors = _block_py, _errors_py
 
 
 class StrapdownModel:
@@ -225,7 +281,7 @@ class StrapdownModel:
         self.err = np.array(err)
         self.gm = np.array(gm)
         s0 = sensor_si(runs[0])
-        self.phi = float(np.exp(-self.h / s0['gm_tau']))
+        self.phi = float(np.exp(-GM_EVERY * self.h / s0['gm_tau']))
         self.arw = np.array([sensor_si(r)['arw'] for r in runs])
         self.vrw = np.array([sensor_si(r)['vrw'] for r in runs])
         if not (np.all(self.arw == self.arw[0]) and np.all(self.vrw == self.vrw[0])
@@ -243,8 +299,10 @@ class StrapdownModel:
     def truth_heading(self, t) -> np.ndarray:
         """The vehicle heading [rad, 0..2 pi) of every run at times ``t`` (n,) -> (B, n)."""
         t = np.atleast_1d(np.asarray(t, float))
-        w, f, y = np.empty((self.B, t.size, 3)), np.empty((self.B, t.size, 3)), np.empty((self.B, t.size))
-        _block(t, self.h, False, self.prm, w, f, y)
+        w, f, y = np.empty(3), np.empty(3), np.empty((self.B, t.size))
+        for b in range(self.B):
+            for k in range(t.size):
+                y[b, k] = _truth(float(t[k]), self.prm[b], w, f)
         return np.mod(y, 2 * np.pi)
 
     def block(self, n: int) -> ImuBlock:
@@ -254,13 +312,18 @@ class StrapdownModel:
         w, f, y = np.empty((self.B, n, 3)), np.empty((self.B, n, 3)), np.empty((self.B, n))
         _block(t, self.h, self.increments, self.prm, w, f, y)
         if self.errors:
-            noise = np.empty((self.B, n, 9))
+            k0 = self.k - n
+            m = len(range(-k0 % GM_EVERY, n, GM_EVERY))
+            noise = np.empty((self.B, n, 6))
+            gm_noise = np.empty((self.B, m, 3))
             for b, g in enumerate(self._noise):
-                noise[b] = g.standard_normal((n, 9))
+                z = g.standard_normal(6 * n + 3 * m)
+                noise[b] = z[:6 * n].reshape(n, 6)
+                gm_noise[b] = z[6 * n:].reshape(m, 3)
             h = self.h
             sw = self.arw[0] * (np.sqrt(h) if self.increments else 1.0 / np.sqrt(h))
             sf = self.vrw[0] * (np.sqrt(h) if self.increments else 1.0 / np.sqrt(h))
-            _errors(w, f, noise, self.gm, self.phi, self.err, sw, sf, h, self.increments)
+            _errors(w, f, noise, gm_noise, self.gm, self.phi, self.err, sw, sf, h, self.increments, k0)
         y = np.mod(y, 2 * np.pi)
         return ImuBlock(t=t, gyro=w, accel=f, increments=self.increments, vehicle_heading=y[:, -1].copy(),
                         truth_heading=y)

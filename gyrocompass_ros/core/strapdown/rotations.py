@@ -58,7 +58,9 @@ def axis_angle(axis, angle) -> np.ndarray:
     axis = np.asarray(axis, float)
     angle = np.asarray(angle, float)[..., None, None]
     K = skew(axis)
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+    from .integrate import mm3
+    KK = mm3(K.reshape(-1, 3, 3), K.reshape(-1, 3, 3)).reshape(K.shape)
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * KK
 
 
 def rotvec_to_dcm(phi) -> np.ndarray:
