@@ -13,14 +13,15 @@ QUIET = dict(sway_roll_deg=0.0, sway_pitch_deg=0.0, sway_yaw_deg=0.0, gust_sigma
 
 
 def test_parked_level_imu_reads_earth_rate_and_gravity():
-    p = StrapdownParams(latitude_deg=45.0, vehicle_heading_deg=0.0, vehicle_roll_deg=0.0, vehicle_pitch_deg=0.0,
-                        rotation_count=0, **QUIET)
+    p = StrapdownParams(latitude_deg=45.0, vehicle_heading_deg=0.0, vehicle_roll_deg=0.0,
+                        vehicle_pitch_deg=0.0, rotation_count=0, **QUIET)
     blk = StrapdownModel([p], errors=False).block(10)
     lat = 45.0 * DEG
     np.testing.assert_allclose(blk.gyro[0], np.tile([EARTH_RATE * np.cos(lat), 0, -EARTH_RATE * np.sin(lat)],
                                                     (10, 1)), atol=1e-18)
     np.testing.assert_allclose(blk.accel[0], np.tile([0, 0, -normal_gravity(lat)], (10, 1)), atol=1e-14)
-    assert normal_gravity(0.0) == pytest.approx(9.7803253359) and normal_gravity(np.pi / 2) == pytest.approx(9.8321849378)
+    assert normal_gravity(0.0) == pytest.approx(9.7803253359)
+    assert normal_gravity(np.pi / 2) == pytest.approx(9.8321849378)
 
 
 def test_rotation_turns_the_heading_by_its_angle_at_its_rate():
@@ -60,8 +61,9 @@ def test_a_run_is_the_same_in_any_batch():
     assert np.array_equal(a.gyro[3], b.gyro[0]) and np.array_equal(a.accel[3], b.accel[0])
 
 
-@pytest.mark.parametrize('name,value', [('latitude_deg', 89.0), ('sample_rate_hz', 50.0), ('gyro_bias_tau_s', 1.0),
-                                        ('imu_output', 'delta'), ('rotation_rate_deg_s', 0.0)])
+@pytest.mark.parametrize('name,value', [('latitude_deg', 89.0), ('sample_rate_hz', 50.0),
+                                        ('gyro_bias_tau_s', 1.0), ('imu_output', 'delta'),
+                                        ('rotation_rate_deg_s', 0.0)])
 def test_schema_refuses_values_outside_its_ranges(name, value):
     with pytest.raises(ParameterError, match=name):
         StrapdownParams(**{name: value})

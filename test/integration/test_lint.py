@@ -43,7 +43,7 @@ def test_core_imports_nothing_above_it():
     """core imports neither ROS nor the layers built on it (bag, analysis, nodes, main job)."""
     above = ('gyrocompass_ros.bag', 'gyrocompass_ros.analysis', 'gyrocompass_ros.nodes',
              'gyrocompass_ros.main_job', 'rclpy')
-    bad = {f'{p.relative_to(REPO)}: {n}' for p in (PACKAGE / 'core').glob('*.py') for n in _imports(p)
+    bad = {f'{p.relative_to(REPO)}: {n}' for p in (PACKAGE / 'core').rglob('*.py') for n in _imports(p)
            if n.startswith(above)}
     assert not bad, sorted(bad)
 
@@ -58,8 +58,8 @@ def test_core_bag_and_analysis_never_import_rclpy():
 import importlib, json, pkgutil, sys
 for sub in {ROS_FREE!r}:
     pkg = importlib.import_module('gyrocompass_ros.' + sub)
-    for info in pkgutil.iter_modules(pkg.__path__):
-        importlib.import_module(f'gyrocompass_ros.{{sub}}.{{info.name}}')
+    for info in pkgutil.walk_packages(pkg.__path__, f'gyrocompass_ros.{{sub}}.'):
+        importlib.import_module(info.name)
 import gyrocompass_ros.contract
 print(json.dumps(sorted(m for m in sys.modules if m == 'rclpy' or m.startswith('rclpy.'))))
 """

@@ -115,15 +115,19 @@ class CoarseAlignment:
         head = 6 * N ** 2 / (5 * T * un ** 2) + 12 * vrw ** 2 / (T ** 3 * (g * un) ** 2) + N ** 2 * T / 2
         w = self.rate * self.axis
         M = np.eye(3) - (t_c - tbar) * np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-        Lg = np.einsum('ij,bjk->bik', M, Lg + C_nb * (t_c - tbar)) - C_nb * (t_c - tbar)
-        La = np.einsum('ij,bjk->bik', M, La)
+        Lg = mm3(M[None], Lg + C_nb * (t_c - tbar)) - C_nb * (t_c - tbar)
+        La = mm3(M[None], La)
         return Lg, La, M @ np.diag([tilt, tilt, head]) @ M.T
+
+
+def _norm(v) -> np.ndarray:
+    return np.sqrt(v[..., 0:1] ** 2 + v[..., 1:2] ** 2 + v[..., 2:3] ** 2)
 
 
 def _triad(a, b) -> np.ndarray:
     """Orthonormal triads (..., 3, 3), columns ``a/|a|``, ``a x b / |a x b|``, their cross."""
-    e1 = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    e1 = a / _norm(a)
     c = np.cross(a, b)
-    e2 = c / np.linalg.norm(c, axis=-1, keepdims=True)
+    e2 = c / _norm(c)
     e3 = np.cross(e1, e2)
     return np.stack([e1, e2, e3], axis=-1)

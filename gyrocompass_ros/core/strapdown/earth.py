@@ -24,7 +24,8 @@ def normal_gravity(latitude_rad, height_m=0.0):
     """Magnitude of normal gravity [m/s^2] at geodetic latitude and height (Somigliana,
     linear free-air correction)."""
     s2 = np.sin(latitude_rad) ** 2
-    return G_EQUATOR * (1.0 + _K * s2) / np.sqrt(1.0 - E2_WGS84 * s2) * (1.0 - 2.0 * np.asarray(height_m) / A_WGS84)
+    free_air = 1.0 - 2.0 * np.asarray(height_m) / A_WGS84
+    return G_EQUATOR * (1.0 + _K * s2) / np.sqrt(1.0 - E2_WGS84 * s2) * free_air
 
 
 def earth_rate_n(latitude_rad, rate: float = EARTH_RATE) -> np.ndarray:

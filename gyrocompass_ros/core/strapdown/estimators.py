@@ -45,12 +45,14 @@ from .fine import BA, BG, GM, N_MEAS, PSI, V, FineModel
 from .imu import ImuBlock
 from .integrate import Integrator, mm3, mt3, mv3
 from .params import StrapdownAlignmentParams, mount_matrix
-from .rotations import heading, rotvec_to_dcm
+from .rotations import heading, heading_gradient, rotvec_to_dcm
 
 COARSE_MIN_S = 10.0          # the coarse heading is published from then on
 DIFFUSE_RAD = 0.3            # the fine filter's start: tilt and heading unknown within (1 sigma)
 RELINEARISE_AFTER_S = 20.0   # after the first rotation ends, the filter is run again from the start
-RELINEARISE_MAX = 4
+RELINEARISE = 2
+MAX_LINEAR_SIGMA = 20.0 * DEG   # a heading sigma beyond: not Gaussian any more, no information claimed
+MAX_BIAS_RATIO = 0.5         # sigma(gyro bias) / (Omega cos lat) beyond: the filter cannot linearise
 
 
 class InnovationMonitor:
@@ -102,6 +104,11 @@ class StrapdownEstimator(Estimator):
         self.measure = measure
         self.name = 'strapdown_kalman' if measure else 'strapdown_coarse'
         self.model = FineModel(p)
+        g = self.model.grade
+        # a heading error psi maps the gyro bias wrongly by psi |b|: relative to the Earth rate's
+        # horizontal component that is a heading error of psi sigma_b / (Omega cos lat)
+        self.bias_ratio = float(np.hypot(g['gyro_bias'], g['gm_sigma'])
+                                / (np.linalg.norm(self.model.w_ie[:2]) + 1e-300))
         self.C_bv = mount_matrix(p).T
         self.R = self.model.measurement_noise()
         self.window = max(2, int(round(p.monitor_window_s / p.filter_step_s)))
@@ -127,9 +134,11 @@ class StrapdownEstimator(Estimator):
         self.ba = np.zeros((B, 3))
         self._C_start = np.broadcast_to(np.eye(3), (B, 3, 3)).copy()
         self._stored = []                      # the intervals since the start, until re-linearised
+        self._coarse_now = None                # the coarse solution so far (C_i0b0)
         self._keep = True
         self.rotating_ended = None             # elapsed end of the first rotation
         self.relinearised = 0                  # replays after the first rotation
+        self.lin_sigma = np.full(B, UNALIGNED_SIGMA)   # sigma of the heading the filter is linearised about
         self.x = np.zeros((B, self.model.n))
         self._boundary = self.p.filter_step_s
         self._interval_t0 = 0.0
@@ -176,8 +185,8 @@ class StrapdownEstimator(Estimator):
             if gap.size:
                 k = int(gap[0]) + (0 if prev is not None else 1)
                 if k > 0:
-                    self._take(t[start:start + k], blk.gyro[:, start:start + k], blk.accel[:, start:start + k],
-                               blk.increments)
+                    cut = slice(start, start + k)
+                    self._take(t[cut], blk.gyro[:, cut], blk.accel[:, cut], blk.increments)
                 self.t = float(t[start + k])
                 self._restart(f'a gap of {dts[gap[0]]:.3f} s in the IMU samples (max_gap_s = '
                               f'{self.p.max_gap_s:g} s)')
@@ -185,8 +194,14 @@ class StrapdownEstimator(Estimator):
                 continue
             self._take(t[start:], blk.gyro[:, start:], blk.accel[:, start:], blk.increments)
             break
-        if self.P is not None and self.t0 is not None:       # the estimate at the block's last sample
+        if self.t0 is None:
+            return
+        if self.P is not None:                               # the estimate at the block's last sample
             self._publish(self.integ.attitude(), self.elapsed)
+        elif self._coarse_now is not None:
+            C_nb = mm3(mm3(self.coarse.frame(self.elapsed).T[None], self._coarse_now), self.integ.attitude())
+            self.C_nb = C_nb
+            self.platform_azimuth = heading(mm3(C_nb, self.C_bv[None]))
 
     def _take(self, t, gyro, accel, increments) -> None:
         """Samples without a gap, cut at the filter intervals' ends."""
@@ -211,8 +226,7 @@ class StrapdownEstimator(Estimator):
         T, dV, Cint = integ.T, integ.dV.copy(), integ.Cint.copy()
         C_end = integ.attitude()
         integ.clear()
-        rel = mm3(mt3(self._C_start), C_end)
-        angle = np.arccos(np.clip((np.trace(rel, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+        angle = _vertical_angle(self._C_start, C_end, dV)
         self._C_start = C_end
         rot = angle / T > self.p.rotation_detect_deg_s * DEG
         rotating = bool(np.mean(rot) > 0.5)
@@ -255,6 +269,7 @@ class StrapdownEstimator(Estimator):
         among those kept.
         """
         self.C_i0b0, tbar = self.coarse.solve()
+        self.lin_sigma = self.azimuth_sigma.copy()          # the coarse heading's (published) sigma
         self.v = np.zeros((self.B, 3))
         stored, self._stored = self._stored, []
         if not self.measure:
@@ -265,7 +280,7 @@ class StrapdownEstimator(Estimator):
             self.phase = 'propagating'
             for iv in stored:
                 if iv[1] >= t_c - 1e-9:
-                    self._step(*iv)
+                    self._step(*iv[:7])
             return
         self.phase = 'fine'
         self._stored = stored
@@ -298,19 +313,15 @@ class StrapdownEstimator(Estimator):
     def _relinearise(self) -> None:
         """After the first rotation the heading is known far better than the coarse attitude the
         filter started from: run it again from the first sample about the estimate now (the
-        products of a degrees-large heading error and the biases are gone), until the heading
-        moves by less than a tenth of its sigma (at most ``RELINEARISE_MAX`` times)."""
-        for _ in range(RELINEARISE_MAX):
-            before = self._heading_now()
+        products of a degrees-large heading error and the biases are gone), ``RELINEARISE``
+        times (a fixed count: a run's numbers do not depend on the other runs of its batch)."""
+        for _ in range(RELINEARISE):
+            self.lin_sigma = self.azimuth_sigma.copy()
             self._replay()
             if self.t0 is None:
                 return
             self.relinearised += 1
-            after = self._heading_now()
-            sigma = self._sigma(mm3(self._attitude(self._C_start, self.elapsed_interval), self.C_bv[None]),
-                                self.P[:, PSI, PSI])
-            if np.all(np.abs(np.angle(np.exp(1j * (after - before)))) < 0.1 * sigma):
-                break
+            self._publish(self._C_start, self.elapsed_interval)
         self._keep = False
         self._stored = []
 
@@ -382,15 +393,31 @@ class StrapdownEstimator(Estimator):
         self.integ.ba = self.ba.copy()
 
     # ------------------------------------------------------------------ output
-    def _sigma(self, C_nv, P_psi, inflation=1.0) -> np.ndarray:
-        from .rotations import heading_gradient
+    def _sigma(self, C_nv, P_psi, inflation=1.0, lin=None) -> np.ndarray:
+        """The heading sigma ``sqrt(J P J^T)``, inflated by the monitor, with the linearisation's
+        second-order error ``bias_ratio * lin`` (``lin``: the sigma of the heading the filter is
+        linearised about) added; no information (``UNALIGNED_SIGMA``) where it is not linear."""
         J = heading_gradient(C_nv)
-        var = np.einsum('bi,bij,bj->b', J, P_psi, J)
-        return np.minimum(np.sqrt(np.maximum(var, 0.0)) * inflation, UNALIGNED_SIGMA)
+        var = 0.0                                   # J P J^T, summed in a fixed order
+        for i in range(3):
+            row = 0.0
+            for j in range(3):
+                row = row + P_psi[:, i, j] * J[:, j]
+            var = var + J[:, i] * row
+        sigma = np.sqrt(np.maximum(var, 0.0)) * inflation
+        if lin is not None:
+            second = self.bias_ratio * lin
+            sigma = np.hypot(sigma, second)
+            # linearised far from the truth (the coarse heading): claim no better than that point
+            sigma = np.where(second > sigma / 3.0, np.maximum(sigma, lin), sigma)
+        if self.bias_ratio > MAX_BIAS_RATIO:
+            sigma = np.full_like(sigma, UNALIGNED_SIGMA)
+        return np.where(sigma > MAX_LINEAR_SIGMA, UNALIGNED_SIGMA, np.minimum(sigma, UNALIGNED_SIGMA))
 
     def _publish_coarse(self, C_b0b, e1: float) -> None:
         """The coarse heading so far (window still open) and its sigma."""
         C_i0b0, tbar = self.coarse.solve()
+        self._coarse_now = C_i0b0
         C_nb = mm3(mm3(self.coarse.frame(e1).T[None], C_i0b0), C_b0b)
         Lg, La, noise = self.coarse.prior(C_nb, e1, tbar)
         P = self.model.prior(Lg, La, noise)
@@ -404,7 +431,12 @@ class StrapdownEstimator(Estimator):
         C_nv = mm3(C_nb, self.C_bv[None])
         self.C_nb = C_nb
         self.platform_azimuth = heading(C_nv)
-        self.azimuth_sigma = self._sigma(C_nv, self.P[:, PSI, PSI], self.monitor.inflation)
+        # linearised about the coarse attitude until the replay after the first rotation, then
+        # about the estimate itself (its own sigma)
+        lin = self.lin_sigma if self._keep else None
+        inflation = self.monitor.inflation * (1.0 if self._keep else np.sqrt(1.0 + self.bias_ratio ** 2))
+        self.azimuth_sigma = self._sigma(C_nv, self.P[:, PSI, PSI], inflation,
+                                         lin if self.measure else None)
         self.drift = self.gyro_bias[:, :2].copy()
         self.drift_sigma = np.sqrt(self.P[:, BG, BG].diagonal(axis1=1, axis2=2)[:, :2]
                                    + self.P[:, GM, GM].diagonal(axis1=1, axis2=2)[:, :2])
@@ -416,12 +448,31 @@ class StrapdownEstimator(Estimator):
         return self.monitor.inconsistent
 
 
+def _vertical_angle(C0, C1, dV) -> np.ndarray:
+    """The rotation about the vertical from ``C0`` to ``C1`` (b0 frame, (B, 3, 3)) [rad] (B,):
+    the relative rotation's angle times its axis's share of the up direction, which is the
+    specific force's (``dV``, b0 frame), so the sway in roll and pitch does not count."""
+    rel = mm3(mt3(C0), C1)
+    angle = np.arccos(np.clip((rel[:, 0, 0] + rel[:, 1, 1] + rel[:, 2, 2] - 1.0) / 2.0, -1.0, 1.0))
+    r = np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0], rel[:, 1, 0] - rel[:, 0, 1]],
+                 axis=1)
+    up = dV                                            # the specific force's direction, b0 frame
+    rn = np.sqrt(r[:, 0] ** 2 + r[:, 1] ** 2 + r[:, 2] ** 2)
+    un = np.sqrt(up[:, 0] ** 2 + up[:, 1] ** 2 + up[:, 2] ** 2)
+    # the axis in b0: the relative rotation's axis r is in C0's frame, so rotate it by C0
+    axis = mv3(C0, r / np.where(rn > 0, rn, 1.0)[:, None])
+    dot = axis[:, 0] * up[:, 0] + axis[:, 1] * up[:, 1] + axis[:, 2] * up[:, 2]
+    share = np.abs(dot) / np.where(un > 0, un, 1.0)
+    return angle * share
+
+
 def _orthonormal(C) -> np.ndarray:
     """Back to rotations after a small error (a Newton-Schulz step, ``C (3 I - C^T C) / 2``)."""
     return 0.5 * mm3(C, 3.0 * np.eye(3)[None] - mm3(mt3(C), C))
 
 
-def make_strapdown(p: StrapdownAlignmentParams, batch: int = 1, method: str | None = None) -> StrapdownEstimator:
+def make_strapdown(p: StrapdownAlignmentParams, batch: int = 1,
+                   method: str | None = None) -> StrapdownEstimator:
     """The estimator of ``method`` (default ``p.method``)."""
     method = method or p.method
     if method not in ('strapdown_coarse', 'strapdown_kalman'):

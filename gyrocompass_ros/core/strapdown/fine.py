@@ -29,6 +29,7 @@ import numpy as np
 
 from ..units import DEG, EARTH_RATE
 from .earth import normal_gravity
+from .integrate import mm3, mt3
 from .params import sensor_si
 from .rotations import heading_gradient
 
@@ -153,8 +154,8 @@ class FineModel:
         Sg, Sa, Sm = s['gyro_bias'] ** 2, s['accel_bias'] ** 2, s['gm_sigma'] ** 2
         P = np.zeros((B, self.n, self.n))
         P[:, V, V] = np.eye(3) * self.p.zero_velocity_sigma_m_s ** 2
-        LLg = np.einsum('bik,bjk->bij', Lg, Lg)
-        LLa = np.einsum('bik,bjk->bij', La, La)
+        LLg = mm3(Lg, mt3(Lg))
+        LLa = mm3(La, mt3(La))
         P[:, PSI, PSI] = (Sg + Sm) * LLg + Sa * LLa + noise_cov
         P[:, BG, BG] = np.eye(3) * Sg
         P[:, BA, BA] = np.eye(3) * Sa

@@ -51,7 +51,8 @@ def _pack(p: StrapdownParams, draws: np.random.Generator, earth_rate: float) -> 
     v[_WN], v[_WD] = earth_rate * np.cos(lat), -earth_rate * np.sin(lat)
     v[_R0], v[_P0], v[_Y0] = p.vehicle_roll_deg * DEG, p.vehicle_pitch_deg * DEG, p.vehicle_heading_deg * DEG
     v[_AMP:_AMP + 3] = np.array([p.sway_roll_deg, p.sway_pitch_deg, p.sway_yaw_deg]) * DEG
-    v[_OMG:_OMG + 3] = 2 * np.pi / np.array([p.sway_roll_period_s, p.sway_pitch_period_s, p.sway_yaw_period_s])
+    periods = np.array([p.sway_roll_period_s, p.sway_pitch_period_s, p.sway_yaw_period_s])
+    v[_OMG:_OMG + 3] = 2 * np.pi / periods
     v[_PHS:_PHS + 3] = draws.uniform(0.0, 2 * np.pi, 3)
     v[_GAMP:_GAMP + 9] = p.gust_sigma_deg * DEG * np.sqrt(2.0 / N_GUST)
     v[_GOMG:_GOMG + 9] = 2 * np.pi * draws.uniform(0.1 * p.gust_max_hz, p.gust_max_hz, 9)
@@ -64,7 +65,8 @@ def _pack(p: StrapdownParams, draws: np.random.Generator, earth_rate: float) -> 
 
 def _rotation_py(t, v):
     """The rotations about the vertical at ``t``: ``(angle, rate)`` [rad, rad/s]."""
-    count, t1, period, angle, dur, alt = v[_ROT], v[_ROT + 1], v[_ROT + 2], v[_ROT + 3], v[_ROT + 4], v[_ROT + 5]
+    count, t1, period = v[_ROT], v[_ROT + 1], v[_ROT + 2]
+    angle, dur, alt = v[_ROT + 3], v[_ROT + 4], v[_ROT + 5]
     if count <= 0 or t <= t1:
         return 0.0, 0.0
     j = int((t - t1) / period)

@@ -139,7 +139,8 @@ class StrapdownParams(Schema):
     def check(self) -> None:
         if self.rotation_count > 1 and self.rotation_period_s <= self.rotation_duration_s:
             raise ParameterError('rotation_period_s', self.rotation_period_s,
-                                 f'a rotation lasts {self.rotation_duration_s:g} s: the next must start later')
+                                 f'a rotation lasts {self.rotation_duration_s:g} s: the next must start '
+                                 'later')
 
 
 @dataclass(frozen=True)

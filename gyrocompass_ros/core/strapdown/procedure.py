@@ -23,8 +23,8 @@ def model_blocks(model: StrapdownModel, duration_s: float, block_s: float):
         yield model.block(min(per, total - model.k))
 
 
-def run_strapdown(runs, ap: StrapdownAlignmentParams, methods=('strapdown_kalman',), duration_s: float = 900.0,
-                  record_every: int = 1, model: StrapdownModel | None = None):
+def run_strapdown(runs, ap: StrapdownAlignmentParams, methods=('strapdown_kalman',),
+                  duration_s: float = 900.0, record_every: int = 1, model: StrapdownModel | None = None):
     """Each method over ``runs`` (``StrapdownParams``, one per run) for ``duration_s``.
 
     Returns ``(traces, model)``: one :class:`Trace` per method, recorded every

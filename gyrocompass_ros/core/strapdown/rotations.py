@@ -66,6 +66,6 @@ def axis_angle(axis, angle) -> np.ndarray:
 def rotvec_to_dcm(phi) -> np.ndarray:
     """``exp([phi x])`` (..., 3, 3)."""
     phi = np.asarray(phi, float)
-    a = np.linalg.norm(phi, axis=-1)
+    a = np.sqrt(phi[..., 0] ** 2 + phi[..., 1] ** 2 + phi[..., 2] ** 2)
     safe = np.where(a > 0, a, 1.0)
     return axis_angle(phi / safe[..., None], a)
