@@ -21,6 +21,7 @@ import sys
 from pathlib import Path
 
 from ..core.params import METHODS
+from ..core.strapdown.params import STRAPDOWN_METHODS
 from ..core.schema import ParameterError, load_yaml
 from .engines import EngineError, make_engine
 from .study import (DEFAULT_REPORT_TIMES, StudyError, StudySpec, run_study, scenario,  # noqa: F401
@@ -90,7 +91,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='montecarlo', description=__doc__.splitlines()[0])
     ap.add_argument('-n', '--runs', type=int, default=1000, help='runs per point and method')
     ap.add_argument('--methods', default='double,kalman_two_position,kalman,single',
-                    help=f'comma-separated, of {", ".join(METHODS)}')
+                    help=f'comma-separated, of {", ".join(METHODS + STRAPDOWN_METHODS)} (the strapdown '
+                    'ones with a strapdown params file, e.g. config/strapdown_navigation.yaml)')
     ap.add_argument('--sweep', action='append', default=[], metavar='NAME=VALUES',
                     help='sweep a PlatformParams/AlignmentParams field: NAME=V1,V2,... or '
                          'NAME=START:STOP:STEP (inclusive); several --sweep make a grid')

@@ -48,7 +48,7 @@ from .reduce import ErrorStats, time_to_index
 FORMAT = 1
 DEFAULT_REPORT_TIMES = (60.0, 120.0, 300.0, 600.0, 900.0)
 DEFAULT_METHODS = ('double', 'kalman_two_position', 'kalman', 'single')
-COST = {'kalman_two_position': 4.0}           # relative CPU per run, for the order of submission
+COST = {'kalman_two_position': 4.0, 'strapdown_kalman': 6.0, 'strapdown_coarse': 4.0}   # relative CPU per run
 
 # limit(params, method, t_s) -> heading sigma limit [deg] or None: the project's covariance limit
 LimitFn = Callable[[dict, str, float], Optional[float]]
@@ -92,9 +92,13 @@ def scenario(base: PlatformParams, n: int, seed: int, priors: AlignmentParams | 
 
 
 def schedule_groups(methods) -> list[tuple[str, ...]]:
-    """Methods that can share one model run: those that never turn go together."""
+    """Methods that can share one model run: those that never turn go together, and the strapdown
+    ones (the IMU model turns on its own schedule)."""
+    from ..core.strapdown.params import STRAPDOWN_METHODS
     still = tuple(m for m in methods if m in ('kalman', 'single'))
-    return ([still] if still else []) + [(m,) for m in methods if m not in still]
+    strap = tuple(m for m in methods if m in STRAPDOWN_METHODS)
+    return ([still] if still else []) + ([strap] if strap else []) + [
+        (m,) for m in methods if m not in still and m not in strap]
 
 
 def run_chunk(task: dict) -> dict:
@@ -102,6 +106,10 @@ def run_chunk(task: dict) -> dict:
 
     A pure function of ``task`` (what makes the study engine-independent).
     """
+    from ..core.strapdown.params import STRAPDOWN_METHODS
+    if task['methods'][0] in STRAPDOWN_METHODS:
+        from .strapdown_study import run_strapdown_chunk
+        return run_strapdown_chunk(task)
     t0, c0 = time.perf_counter(), time.process_time()
     params = task['params']
     base = PlatformParams.from_mapping(params, unknown='ignore')
@@ -150,7 +158,9 @@ class StudySpec:
         return sweep_mod.expand_grid(self.sweep, self.params)
 
     def check(self) -> None:
-        from ..core.params import METHODS
+        from ..core.params import METHODS as PLATFORM
+        from ..core.strapdown.params import STRAPDOWN_METHODS
+        METHODS = PLATFORM + STRAPDOWN_METHODS
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
             raise StudyError(f"unknown method '{bad[0] if bad else ''}' (of {', '.join(METHODS)})")

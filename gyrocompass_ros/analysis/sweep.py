@@ -16,6 +16,7 @@ import itertools
 from typing import Any, Mapping, Sequence
 
 from ..core.params import AlignmentParams, PlatformParams
+from ..core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
 from ..core.schema import ParameterError
 
 DRAWN_PER_RUN = ('vehicle_heading_deg', 'swing_phase_deg', 'seed')
@@ -29,7 +30,7 @@ class SweepError(ValueError):
 def sweepable() -> dict[str, Any]:
     """Every field a sweep may name, with its dataclass field."""
     out = {}
-    for cls in (PlatformParams, AlignmentParams):
+    for cls in (PlatformParams, AlignmentParams, StrapdownParams, StrapdownAlignmentParams):
         for name, f in cls.field_map().items():
             if name not in NOT_SWEPT:
                 out.setdefault(name, f)
@@ -111,8 +112,8 @@ def expand_grid(specs: Sequence[str], base: Mapping[str, Any] | None = None) -> 
         values = dict(base)
         values.update(zip(names, combo))
         try:
-            PlatformParams.from_mapping(values, unknown='ignore')
-            AlignmentParams.from_mapping(values, unknown='ignore')
+            for cls in (PlatformParams, AlignmentParams, StrapdownParams, StrapdownAlignmentParams):
+                cls.from_mapping(values, unknown='ignore')
         except ParameterError as err:
             where = ' '.join(f'{n}={v}' for n, v in zip(names, combo))
             raise SweepError(f'--sweep {where}: {err}') from None

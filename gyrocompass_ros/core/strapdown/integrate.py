@@ -34,14 +34,16 @@ def _quat_to_dcm_py(q, C):
     C[2, 2] = 1.0 - 2.0 * (x * x + y * y)
 
 
-def _integrate_py(dth, dv, dt, bg, ba, q, a_prev, w_prev, dV, Cint):
-    """Take samples ``dth``, ``dv`` (B, n, 3) over intervals ``dt`` (n,) into the state, in place.
+def _integrate_py(gyro, accel, dt, rates, r_prev, bg, ba, q, a_prev, w_prev, dV, Cint):
+    """Take samples ``gyro``, ``accel`` (B, n, 3) over intervals ``dt`` (n,) into the state, in place.
 
-    ``bg``, ``ba`` (B, 3) the bias estimates subtracted; ``q`` (B, 4) attitude; ``a_prev``,
-    ``w_prev`` (B, 3) the previous corrected increments (zero after a start); ``dV`` (B, 3) and
-    ``Cint`` (B, 3, 3) the interval's accumulators.
+    With ``rates`` the samples are rates, made increments by the trapezoid with the sample
+    before (``r_prev`` (B, 6), updated); else increments.  ``bg``, ``ba`` (B, 3) the bias
+    estimates subtracted; ``q`` (B, 4) attitude; ``a_prev``, ``w_prev`` (B, 3) the previous
+    corrected increments (zero after a start); ``dV`` (B, 3) and ``Cint`` (B, 3, 3) the
+    interval's accumulators.
     """
-    B, n = dth.shape[0], dth.shape[1]
+    B, n = gyro.shape[0], gyro.shape[1]
     C0 = np.empty((3, 3))
     C1 = np.empty((3, 3))
     a = np.empty(3)
@@ -54,8 +56,16 @@ def _integrate_py(dth, dv, dt, bg, ba, q, a_prev, w_prev, dV, Cint):
         for k in range(n):
             h = dt[k]
             for i in range(3):
-                a[i] = dth[b, k, i] - bg[b, i] * h
-                w[i] = dv[b, k, i] - ba[b, i] * h
+                if rates:
+                    th = 0.5 * (r_prev[b, i] + gyro[b, k, i]) * h
+                    vv = 0.5 * (r_prev[b, 3 + i] + accel[b, k, i]) * h
+                    r_prev[b, i] = gyro[b, k, i]
+                    r_prev[b, 3 + i] = accel[b, k, i]
+                else:
+                    th = gyro[b, k, i]
+                    vv = accel[b, k, i]
+                a[i] = th - bg[b, i] * h
+                w[i] = vv - ba[b, i] * h
             ap, wp = a_prev[b], w_prev[b]
             phi[0] = a[0] + (ap[1] * a[2] - ap[2] * a[1]) / 12.0
             phi[1] = a[1] + (ap[2] * a[0] - ap[0] * a[2]) / 12.0
@@ -70,13 +80,14 @@ def _integrate_py(dth, dv, dt, bg, ba, q, a_prev, w_prev, dV, Cint):
                 dV[b, i] += C0[i, 0] * s[0] + C0[i, 1] * s[1] + C0[i, 2] * s[2]
                 a_prev[b, i] = a[i]
                 w_prev[b, i] = w[i]
-            ang = np.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
-            if ang > 1e-12:
+            a2 = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+            if a2 > 1e-4:
+                ang = np.sqrt(a2)
                 cw = np.cos(0.5 * ang)
                 sw = np.sin(0.5 * ang) / ang
-            else:
-                cw = 1.0 - ang * ang / 8.0
-                sw = 0.5 - ang * ang / 48.0
+            else:                                 # the series, exact to rounding below 0.01 rad
+                cw = 1.0 - a2 / 8.0 + a2 * a2 / 384.0 - a2 * a2 * a2 / 46080.0
+                sw = 0.5 - a2 / 48.0 + a2 * a2 / 3840.0 - a2 * a2 * a2 / 645120.0
             rx, ry, rz = sw * phi[0], sw * phi[1], sw * phi[2]
             q0, q1, q2, q3 = q[b, 0], q[b, 1], q[b, 2], q[b, 3]
             qn[0] = q0 * cw - q1 * rx - q2 * ry - q3 * rz
@@ -91,6 +102,11 @@ def _integrate_py(dth, dv, dt, bg, ba, q, a_prev, w_prev, dV, Cint):
                 for j in range(3):
                     Cint[b, i, j] += 0.5 * h * (C0[i, j] + C1[i, j])
                     C0[i, j] = C1[i, j]
+
+
+def _attitudes_py(q, C):
+    for b in range(q.shape[0]):
+        _quat_to_dcm(q[b], C[b])
 
 
 def _mm3_py(A, B, out):
@@ -121,10 +137,12 @@ try:
     from numba import njit as _njit
     _quat_to_dcm = _njit(cache=True, nogil=True)(_quat_to_dcm_py)
     _integrate = _njit(cache=True, nogil=True)(_integrate_py)
+    _attitudes = _njit(cache=True, nogil=True)(_attitudes_py)
     _mm3 = _njit(cache=True, nogil=True)(_mm3_py)
     _mv3 = _njit(cache=True, nogil=True)(_mv3_py)
 except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
     _quat_to_dcm, _integrate, _mm3, _mv3 = _quat_to_dcm_py, _integrate_py, _mm3_py, _mv3_py
+    _attitudes = _attitudes_py
 
 
 def mm3(A, B) -> np.ndarray:
@@ -185,28 +203,19 @@ class Integrator:
             return
         if self.t_prev is None:
             self.t_prev = float(t[0])
-            self._rate_prev = (gyro[:, 0].copy(), accel[:, 0].copy())
+            self._rate_prev = np.concatenate([gyro[:, 0], accel[:, 0]], axis=1)
             t, gyro, accel = t[1:], gyro[:, 1:], accel[:, 1:]
             if t.size == 0:
                 return
         dt = np.diff(np.concatenate([[self.t_prev], t]))
-        if increments:
-            dth, dv = gyro, accel
-        else:
-            w_prev, f_prev = self._rate_prev
-            wall = np.concatenate([w_prev[:, None], gyro], axis=1)
-            fall = np.concatenate([f_prev[:, None], accel], axis=1)
-            dth = 0.5 * (wall[:, 1:] + wall[:, :-1]) * dt[None, :, None]
-            dv = 0.5 * (fall[:, 1:] + fall[:, :-1]) * dt[None, :, None]
-            self._rate_prev = (gyro[:, -1].copy(), accel[:, -1].copy())
-        _integrate(np.ascontiguousarray(dth), np.ascontiguousarray(dv), np.ascontiguousarray(dt), self.bg,
-                   self.ba, self.q, self.a_prev, self.w_prev, self.dV, self.Cint)
+        _integrate(np.ascontiguousarray(gyro, dtype=float), np.ascontiguousarray(accel, dtype=float),
+                   np.ascontiguousarray(dt), not increments, self._rate_prev, self.bg, self.ba, self.q,
+                   self.a_prev, self.w_prev, self.dV, self.Cint)
         self.T += float(dt.sum())
         self.t_prev = float(t[-1])
 
     def attitude(self) -> np.ndarray:
         """``C_b0b`` now, (B, 3, 3)."""
         C = np.empty((self.B, 3, 3))
-        for b in range(self.B):
-            _quat_to_dcm(self.q[b], C[b])
+        _attitudes(self.q, C)
         return C

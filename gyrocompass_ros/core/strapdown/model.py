@@ -36,6 +36,7 @@ from .params import StrapdownParams, mount_matrix, sensor_si
 
 N_GUST = 3                     # sines per axis
 GM_EVERY = 10                  # the Gauss-Markov bias steps every 10 samples, held between
+NOISE_AHEAD = 630 * 32         # normals drawn per run at a time (32 blocks of 1 s at 100 Hz)
 
 # packed per-run parameters of the truth kernel
 (_LAT, _G, _WN, _WD, _R0, _P0, _Y0, _AMP, _OMG, _PHS, _GAMP, _GOMG, _GPHS, _CBV, _ROT) = (
@@ -280,6 +281,7 @@ class StrapdownModel:
             err.append(e)
             self._noise.append(np.random.default_rng(np.random.SeedSequence(r.seed, spawn_key=(1,))))
         self.prm = np.array(prm)
+        self._buf, self._pos = None, 0
         self.err = np.array(err)
         self.gm = np.array(gm)
         s0 = sensor_si(runs[0])
@@ -297,6 +299,21 @@ class StrapdownModel:
     @property
     def accel_bias(self) -> np.ndarray:
         return self.err[:, 12:15].copy()
+
+    def _draw(self, count: int) -> np.ndarray:
+        """The next ``count`` standard normals of every run's own stream (B, count), drawn ahead in
+        large calls (a generator's stream is the same however it is cut)."""
+        if self._buf is None or self._pos + count > self._buf.shape[1]:
+            left = 0 if self._buf is None else self._buf.shape[1] - self._pos
+            buf = np.empty((self.B, left + max(count, NOISE_AHEAD)))
+            if left:
+                buf[:, :left] = self._buf[:, self._pos:]
+            for b, g in enumerate(self._noise):
+                g.standard_normal(out=buf[b, left:])
+            self._buf, self._pos = buf, 0
+        out = self._buf[:, self._pos:self._pos + count]
+        self._pos += count
+        return np.ascontiguousarray(out)
 
     def truth_heading(self, t) -> np.ndarray:
         """The vehicle heading [rad, 0..2 pi) of every run at times ``t`` (n,) -> (B, n)."""
@@ -316,12 +333,9 @@ class StrapdownModel:
         if self.errors:
             k0 = self.k - n
             m = len(range(-k0 % GM_EVERY, n, GM_EVERY))
-            noise = np.empty((self.B, n, 6))
-            gm_noise = np.empty((self.B, m, 3))
-            for b, g in enumerate(self._noise):
-                z = g.standard_normal(6 * n + 3 * m)
-                noise[b] = z[:6 * n].reshape(n, 6)
-                gm_noise[b] = z[6 * n:].reshape(m, 3)
+            z = self._draw(6 * n + 3 * m)
+            noise = z[:, :6 * n].reshape(self.B, n, 6)
+            gm_noise = np.ascontiguousarray(z[:, 6 * n:].reshape(self.B, m, 3))
             h = self.h
             sw = self.arw[0] * (np.sqrt(h) if self.increments else 1.0 / np.sqrt(h))
             sf = self.vrw[0] * (np.sqrt(h) if self.increments else 1.0 / np.sqrt(h))

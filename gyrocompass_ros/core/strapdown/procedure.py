@@ -16,9 +16,12 @@ from .params import StrapdownAlignmentParams, StrapdownParams
 
 
 def model_blocks(model: StrapdownModel, duration_s: float, block_s: float):
-    """The model's samples over ``duration_s`` (inclusive), in blocks of ``block_s``."""
+    """The model's samples over ``duration_s`` (inclusive): the first alone, then blocks of
+    ``block_s``, so block ``k`` ends at ``k block_s`` (the recorded times are whole steps)."""
     per = max(1, int(round(block_s / model.h)))
     total = int(round(duration_s / model.h)) + 1
+    if model.k == 0 and total:
+        yield model.block(1)
     while model.k < total:
         yield model.block(min(per, total - model.k))
 

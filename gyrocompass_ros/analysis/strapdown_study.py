@@ -1,0 +1,53 @@
+"""The strapdown methods' chunk of a Monte Carlo study (``analysis.study``'s engines and outputs).
+
+A chunk is a pure function of its task, as the platform's: the runs' parameters come from the
+point's (a strapdown params file, e.g. ``config/strapdown_navigation.yaml``) with each run's
+vehicle heading uniform from its own seed and its sensor errors drawn by the model from the
+same seed; the batched model and estimators run through ``core.strapdown.procedure`` and the
+traces are reduced in the worker (``analysis.reduce.ErrorStats``) like every other method's.
+``every`` counts filter steps (``filter_step_s``, 1 s by default) between recorded times.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
+from ..core.strapdown.procedure import run_strapdown
+from ..core.units import DEG
+from .reduce import ErrorStats, time_to_index
+
+
+def strapdown_scenario(base: StrapdownParams, n: int, seed: int, start: int = 0) -> list[StrapdownParams]:
+    """Runs ``start .. start + n - 1``: each its own seed (the study's ``run_seed``) and a heading
+    uniform in [0, 360) deg from it (the fourth child of its ``SeedSequence``, as the platform's)."""
+    from .study import run_seed
+    runs = []
+    for i in range(start, start + n):
+        s = run_seed(seed, i)
+        g = np.random.default_rng(np.random.SeedSequence(s, spawn_key=(3,)))
+        runs.append(base.replace(vehicle_heading_deg=float(g.uniform(0.0, 360.0)), seed=s))
+    return runs
+
+
+def run_strapdown_chunk(task: dict) -> dict:
+    """One task of strapdown methods -> the arrays the study stores (``analysis.study.run_chunk``'s)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    params = task['params']
+    base = StrapdownParams.from_mapping(params, unknown='ignore')
+    ap = StrapdownAlignmentParams.from_mapping(params, unknown='ignore')
+    runs = strapdown_scenario(base, task['count'], task['seed'], task['start'])
+    traces, _ = run_strapdown(runs, ap, task['methods'], task['duration_s'], record_every=task['every'])
+    bound = task['bound_deg'] * DEG
+    out = {'heading_deg': np.array([r.vehicle_heading_deg for r in runs]),
+           'swing_phase_deg': np.zeros(len(runs))}
+    for m, tr in zip(task['methods'], traces):
+        out.update(ErrorStats.from_runs(tr.t, tr.error, tr.sigma, bound).to_arrays(f'{m}/'))
+        out[f'{m}/final_error'] = tr.error[-1].copy()
+        out[f'{m}/final_sigma'] = tr.sigma[-1].copy()
+        k = time_to_index(np.abs(tr.error), bound)
+        out[f'{m}/time_to_bound'] = np.where(k < tr.t.size, tr.t[np.minimum(k, tr.t.size - 1)], np.nan)
+    out['cpu_s'] = np.array(time.process_time() - c0)
+    out['wall_s'] = np.array(time.perf_counter() - t0)
+    return out
