@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import json
 import math
 import sys
 import time
@@ -312,6 +313,13 @@ def parse_args(argv):
     ap.add_argument('--out', type=Path, help='output directory (default: out/analyze/<bag name>)')
     ap.add_argument('--csv', action='store_true', help='write the time series as CSV')
     ap.add_argument('--no-plots', action='store_true', help='write no PNG plots')
+    ap.add_argument('--imu-topic', help='a bag of a strapdown IMU: the sensor_msgs/Imu topic to use (when it '
+                    'has several)')
+    ap.add_argument('--latitude-deg', type=float,
+                    help='a bag of a strapdown IMU: the site latitude (required there)')
+    ap.add_argument('--json', action='store_true',
+                    help='print one JSON object (a methods map of heading_deg, sigma_deg, aligned) '
+                    'instead of the table')
     ap.add_argument('--progress', action='store_true',
                     help=f'report progress on stderr (default: only for bags over {PROGRESS_MIN_MESSAGES} '
                     'messages)')
@@ -326,6 +334,20 @@ def load_params(args) -> AlignmentParams:
     return AlignmentParams.from_mapping(values, unknown='ignore')
 
 
+def json_methods(results, p: AlignmentParams) -> dict:
+    """``{label: {heading_deg, sigma_deg, aligned, ...}}`` of the final values (``--json``);
+    aligned: sigma below ``aligned_sigma_deg`` (null heading before an estimate exists)."""
+    out = {}
+    for r in results:
+        f = r.final()
+        fin = lambda v: None if not math.isfinite(v) else float(v)     # noqa: E731
+        out[r.label] = dict(heading_deg=fin(f['heading_deg']), sigma_deg=fin(f['sigma_deg']),
+                            aligned=bool(math.isfinite(f['sigma_deg'])
+                                         and f['sigma_deg'] < p.aligned_sigma_deg),
+                            error_deg=fin(f['error_deg']), time_aligned_s=fin(f['time_aligned_s']))
+    return out
+
+
 def one_line(exc: Exception) -> str:
     """An exception's message on one line (YAML and reader errors span several)."""
     return ' '.join(str(exc).split())
@@ -334,6 +356,13 @@ def one_line(exc: Exception) -> str:
 def main(argv=None) -> int:
     """Analyse a bag; 0 on success, 1 on bad input (one line on stderr), 2 on bad usage."""
     args = parse_args(argv)
+    from . import strapdown_analyze
+    try:
+        strapdown = strapdown_analyze.has_imu(args.bag)
+    except BagError:
+        strapdown = False                     # the platform path says what is wrong with the bag
+    if strapdown or args.imu_topic:
+        return strapdown_analyze.main(args, PROG)
     methods = METHODS if 'all' in args.method else tuple(dict.fromkeys(args.method))
     try:
         p = load_params(args)
@@ -350,6 +379,9 @@ def main(argv=None) -> int:
     except BagError as exc:
         print(f'{PROG}: {one_line(exc)}', file=sys.stderr)
         return 1
+    if args.json:
+        print(json.dumps({'bag': str(streams.path), 'methods': json_methods(results, p)}, indent=2))
+        return 0
     print('\n'.join(describe_bag(streams, p)))
     print()
     print(table(streams, results))
