@@ -65,7 +65,8 @@ def clean_stream(p: StrapdownParams, heading_deg: float, duration: float):
     import pyins.sim
     h = 1.0 / p.sample_rate_hz
     t = np.arange(int(round(duration / h)) + 1) * h
-    yaw = heading_deg + rotation_angle(t, (p.rotation_time_s,), p.rotation_angle_deg, p.rotation_duration_s) / DEG
+    turn = rotation_angle(t, (p.rotation_time_s,), p.rotation_angle_deg * DEG, p.rotation_duration_s)
+    yaw = heading_deg + turn / DEG
     rph = np.column_stack([np.zeros_like(t), np.zeros_like(t), yaw])
     traj, imu = pyins.sim.generate_imu(t, np.tile([LAT, LON, ALT], (t.size, 1)), rph, np.zeros((t.size, 3)),
                                        'increment')
@@ -118,7 +119,8 @@ def one_run(args):
     zero = pd.DataFrame(np.zeros((mt.size, 3)), index=mt, columns=['VN', 'VE', 'VD'])
     res = pyins.filters.run_feedback_filter(pva0, 1.0, 0.01, max(level, 1e-4), coarse_sigma, increments,
                                             gyro_model, accel_model,
-                                            [pyins.measurements.NedVelocity(zero, ap.zero_velocity_sigma_m_s)],
+                                            [pyins.measurements.NedVelocity(zero,
+                                                                            ap.zero_velocity_sigma_m_s)],
                                             time_step=PYINS_STEP_S)
     theirs = {}
     for T_ in TIMES:
@@ -126,7 +128,8 @@ def one_run(args):
         kt = int(np.argmin(np.abs(t - res.trajectory.index.values[k])))
         err = np.radians(res.trajectory['heading'].values[k]) - truth[kt]
         ks = int(np.argmin(np.abs(res.trajectory_sd.index.values - T_)))
-        theirs[T_] = (float(np.angle(np.exp(1j * err))), float(np.radians(res.trajectory_sd['heading'].values[ks])))
+        theirs[T_] = (float(np.angle(np.exp(1j * err))),
+                      float(np.radians(res.trajectory_sd['heading'].values[ks])))
     return grade, ours, theirs
 
 
@@ -139,7 +142,8 @@ def coarse_sigma_deg(grade: str) -> float:
         from gyrocompass_ros.core.strapdown.model import StrapdownModel
         from gyrocompass_ros.core.strapdown.procedure import run_strapdown
         p, ap = params(grade)
-        p = p.replace(imu_output='rate', sway_roll_deg=0.0, sway_pitch_deg=0.0, sway_yaw_deg=0.0, gust_sigma_deg=0.0)
+        p = p.replace(imu_output='rate', sway_roll_deg=0.0, sway_pitch_deg=0.0, sway_yaw_deg=0.0,
+                      gust_sigma_deg=0.0)
         tr, _ = run_strapdown([p], ap, ('strapdown_coarse',), 59.0, model=StrapdownModel([p], errors=False))
         _COARSE[grade] = float(min(tr[0].sigma[-1, 0] / DEG, 60.0))
     return _COARSE[grade]
@@ -147,7 +151,8 @@ def coarse_sigma_deg(grade: str) -> float:
 
 def table(rows) -> str:
     lines = ['| grade | t | runs | ours: RMS error | ours: RMS sigma | ours: NEES | pyins: RMS error | '
-             'pyins: RMS sigma | pyins: NEES | NEES 95% bounds |', '|---|---|---|---|---|---|---|---|---|---|']
+             'pyins: RMS sigma | pyins: NEES | NEES 95% bounds |',
+             '|---|---|---|---|---|---|---|---|---|---|']
     for grade, res in rows.items():
         n = len(res)
         lo, hi = chi2.ppf(0.025, n) / n, chi2.ppf(0.975, n) / n
@@ -158,7 +163,8 @@ def table(rows) -> str:
                 s = np.array([r[who][T_][1] for r in res])
                 cells += [f'{np.sqrt(np.mean(e ** 2)) / DEG:.4g}°', f'{np.sqrt(np.mean(s ** 2)) / DEG:.4g}°',
                           f'{np.mean((e / s) ** 2):.3g}']
-            lines.append(f'| {grade} | {T_ / 60:g} min | {n} | ' + ' | '.join(cells) + f' | [{lo:.2f}, {hi:.2f}] |')
+            lines.append(f'| {grade} | {T_ / 60:g} min | {n} | ' + ' | '.join(cells)
+                         + f' | [{lo:.2f}, {hi:.2f}] |')
     return '\n'.join(lines)
 
 
@@ -183,7 +189,8 @@ def main(argv=None) -> int:
         for k, (g, ours, theirs) in enumerate(pool.map(one_run, jobs, chunksize=1), 1):
             rows[g].append((None, ours, theirs))
             if k % 20 == 0:
-                print(f'{k}/{len(jobs)} runs, {time.perf_counter() - start:.0f} s', file=sys.stderr, flush=True)
+                print(f'{k}/{len(jobs)} runs, {time.perf_counter() - start:.0f} s', file=sys.stderr,
+                      flush=True)
                 if args.partial:
                     Path(args.partial).write_text(table({g: r for g, r in rows.items() if r}) + '\n')
     print(table(rows))

@@ -87,7 +87,11 @@ def main(argv=None) -> int:
     ap.add_argument('--turns', action='append', help='comma-separated turn start times [s] (repeatable)')
     ap.add_argument('--times', default='60,120,300,600,900', help='report times [s]')
     add_grade_options(ap)
+    from . import strapdown_limit_cli
+    strapdown_limit_cli.add_options(ap)
     args = ap.parse_args(argv)
+    if args.strapdown:
+        return strapdown_limit_cli.limit_main(args)
     try:
         p = params_from(args)
         schedules = [parse_turns(s) for s in (args.turns or ['40', '40,200,400,600'])]

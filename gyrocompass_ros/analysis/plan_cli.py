@@ -134,10 +134,14 @@ def main(argv=None) -> int:
                     help='the accuracy counts as reached once it holds this long (or to the horizon) [s]')
     ap.add_argument('--times', default='60,120,300,600,900', help='times of the p95 table [s]')
     add_grade_options(ap)
+    from . import strapdown_limit_cli
+    strapdown_limit_cli.add_options(ap, plan=True)
     args = ap.parse_args(argv)
     if args.accuracy_deg <= 0 or args.max_turns < 1 or args.grid_s <= 0 or args.horizon_s <= 0:
         print('plan: accuracy, max-turns, grid and horizon must be positive', file=sys.stderr)
         return 2
+    if args.strapdown:
+        return strapdown_limit_cli.plan_main(args)
     try:
         p = params_from(args)
         kw = limit_options(args)
