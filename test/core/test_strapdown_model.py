@@ -143,3 +143,16 @@ def test_earth_rate_differs_from_pyins_by_the_named_constant():
     pyins_earth = pytest.importorskip('pyins.earth')
     assert abs(EARTH_RATE - pyins_earth.RATE) / EARTH_RATE < 1.5e-8
     assert math.isclose(pyins_earth.gravity(45.0, 100.0), normal_gravity(45.0 * DEG, 100.0), rel_tol=1e-15)
+
+
+@pytest.mark.parametrize('grade', ['navigation', 'tactical', 'mems'])
+def test_grade_files_name_only_schema_fields_and_are_valid(grade):
+    from pathlib import Path
+
+    from gyrocompass_ros.core.schema import load_yaml
+    from gyrocompass_ros.core.strapdown.params import StrapdownAlignmentParams
+    values = load_yaml(Path(__file__).resolve().parents[2] / 'config' / f'strapdown_{grade}.yaml')
+    known = set(StrapdownParams.field_map()) | set(StrapdownAlignmentParams.field_map())
+    assert set(values) <= known, set(values) - known
+    StrapdownParams.from_mapping(values, unknown='ignore')
+    StrapdownAlignmentParams.from_mapping(values, unknown='ignore')
