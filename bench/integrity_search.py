@@ -58,7 +58,10 @@ def main(argv=None) -> int:
         n, bad, runs, worst = tally[m]
         print(f'| {m} | {n} | {bad} | {runs} | {worst:.2f} |')
     print(f'\nworst {args.worst} points:')
-    for r in sorted(results, key=lambda r: -r.worst_ratio)[:args.worst]:
+    def badness(r):
+        return r.worst_ratio if r.worst_ratio == r.worst_ratio else 0.0       # nan: nothing published
+
+    for r in sorted(results, key=badness, reverse=True)[:args.worst]:
         t, e, s = r.worst
         print(f'- {r.worst_ratio:.1f} sigma ({r.misleading}/{r.runs} runs; t {t:.0f} s, error {e:+.3f} deg, '
               f'sigma {s:.3f} deg) {r.case.name}')
