@@ -20,6 +20,7 @@ an estimate yet (nan) counts as worse than any number, as in :mod:`.stats`.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -164,3 +165,21 @@ def time_to_index(abs_error: np.ndarray, bound: float) -> np.ndarray:
     T = bad.shape[0]
     last_bad = np.where(bad.any(axis=0), T - 1 - np.argmax(bad[::-1], axis=0), -1)
     return last_bad + 1
+
+
+def chunk_arrays(task: dict, traces, heading_deg, swing_phase_deg, t0: float, c0: float) -> dict:
+    """What a study stores of one chunk: each method's streamed statistics, final error and
+    sigma, time to the bound per run, the runs' headings and swing phases, and the chunk's
+    CPU and wall time since ``c0`` (``process_time``) and ``t0`` (``perf_counter``)."""
+    bound = task['bound_deg'] * DEG
+    out = {'heading_deg': np.asarray(heading_deg, float),
+           'swing_phase_deg': np.asarray(swing_phase_deg, float)}
+    for m, tr in zip(task['methods'], traces):
+        out.update(ErrorStats.from_runs(tr.t, tr.error, tr.sigma, bound).to_arrays(f'{m}/'))
+        out[f'{m}/final_error'] = tr.error[-1].copy()
+        out[f'{m}/final_sigma'] = tr.sigma[-1].copy()
+        k = time_to_index(np.abs(tr.error), bound)
+        out[f'{m}/time_to_bound'] = np.where(k < tr.t.size, tr.t[np.minimum(k, tr.t.size - 1)], np.nan)
+    out['cpu_s'] = np.array(time.process_time() - c0)
+    out['wall_s'] = np.array(time.perf_counter() - t0)
+    return out

@@ -15,8 +15,7 @@ import numpy as np
 
 from ..core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
 from ..core.strapdown.procedure import run_strapdown
-from ..core.units import DEG
-from .reduce import ErrorStats, time_to_index
+from .reduce import chunk_arrays
 
 
 def strapdown_scenario(base: StrapdownParams, n: int, seed: int, start: int = 0) -> list[StrapdownParams]:
@@ -39,15 +38,4 @@ def run_strapdown_chunk(task: dict) -> dict:
     ap = StrapdownAlignmentParams.from_mapping(params, unknown='ignore')
     runs = strapdown_scenario(base, task['count'], task['seed'], task['start'])
     traces, _ = run_strapdown(runs, ap, task['methods'], task['duration_s'], record_every=task['every'])
-    bound = task['bound_deg'] * DEG
-    out = {'heading_deg': np.array([r.vehicle_heading_deg for r in runs]),
-           'swing_phase_deg': np.zeros(len(runs))}
-    for m, tr in zip(task['methods'], traces):
-        out.update(ErrorStats.from_runs(tr.t, tr.error, tr.sigma, bound).to_arrays(f'{m}/'))
-        out[f'{m}/final_error'] = tr.error[-1].copy()
-        out[f'{m}/final_sigma'] = tr.sigma[-1].copy()
-        k = time_to_index(np.abs(tr.error), bound)
-        out[f'{m}/time_to_bound'] = np.where(k < tr.t.size, tr.t[np.minimum(k, tr.t.size - 1)], np.nan)
-    out['cpu_s'] = np.array(time.process_time() - c0)
-    out['wall_s'] = np.array(time.perf_counter() - t0)
-    return out
+    return chunk_arrays(task, traces, [r.vehicle_heading_deg for r in runs], np.zeros(len(runs)), t0, c0)

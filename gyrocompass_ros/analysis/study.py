@@ -43,7 +43,7 @@ from ..core.platform import PlatformModel
 from ..core.procedure import run_alignment
 from ..core.units import DEG
 from . import sweep as sweep_mod
-from .reduce import ErrorStats, time_to_index
+from .reduce import chunk_arrays, ErrorStats
 
 FORMAT = 1
 DEFAULT_REPORT_TIMES = (60.0, 120.0, 300.0, 600.0, 900.0)
@@ -118,18 +118,8 @@ def run_chunk(task: dict) -> dict:
     model = PlatformModel(runs)
     traces, _ = run_alignment(model, [make_estimator(ap, len(runs), m) for m in task['methods']],
                               task['duration_s'], record_every=task['every'])
-    bound = task['bound_deg'] * DEG
-    out = {'heading_deg': np.array([r.vehicle_heading_deg for r in runs]),
-           'swing_phase_deg': np.array([r.swing_phase_deg for r in runs])}
-    for m, tr in zip(task['methods'], traces):
-        out.update(ErrorStats.from_runs(tr.t, tr.error, tr.sigma, bound).to_arrays(f'{m}/'))
-        out[f'{m}/final_error'] = tr.error[-1].copy()
-        out[f'{m}/final_sigma'] = tr.sigma[-1].copy()
-        k = time_to_index(np.abs(tr.error), bound)
-        out[f'{m}/time_to_bound'] = np.where(k < tr.t.size, tr.t[np.minimum(k, tr.t.size - 1)], np.nan)
-    out['cpu_s'] = np.array(time.process_time() - c0)
-    out['wall_s'] = np.array(time.perf_counter() - t0)
-    return out
+    return chunk_arrays(task, traces, [r.vehicle_heading_deg for r in runs],
+                        [r.swing_phase_deg for r in runs], t0, c0)
 
 
 # ---------------------------------------------------------------------- the study
