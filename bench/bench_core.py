@@ -126,7 +126,8 @@ def bench_two_position_step(n_runs: int = 1000, loop_runs: int = 200) -> dict:
     ``kernels``: its predict and update kernels alone; ``numpy``: the estimator's step on
     its numpy reference paths; ``filterpy`` and ``loop``: ``loop_runs`` runs one by one.
     """
-    from gyrocompass_ros.core.estimators import kalman as es
+    from gyrocompass_ros.core import compiled
+    from gyrocompass_ros.core.estimators import kalman_turning as kt
     est, s = _two_position_batch(n_runs)
     state = (est.x.copy(), est.P.copy())
     t = [s.t]
@@ -136,31 +137,23 @@ def bench_two_position_step(n_runs: int = 1000, loop_runs: int = 200) -> dict:
         est.update(t[0], s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
     out = {'batched': best_of(step, number=20) / n_runs}
     est.x, est.P = state[0].copy(), state[1].copy()
-    F, Q, na = est._transition(0.5)
+    F, Q, na = est.model.transition(0.5)
     w = np.zeros(n_runs)
     z = np.concatenate([s.tilt, s.velocity], axis=1)
-    r = np.diag(est.Rm)
+    r = np.diag(est.model.Rm)
     force = np.zeros(z.shape, bool)
 
     def kernels():
-        x, P = km.two_position_predict(est.x, est.P, F, Q, 0.5, 0.0, est.p.k_n_m_s, w, w, w, est._w_bound,
-                                       0.5 / 12, 0.0, 0.0)
+        x, P = kt.two_position_predict(est.x, est.P, F, Q, na, 0.5, 0.0, est.p.k_n_m_s, w, w, w,
+                                       est.model._w_bound, 0.5 / 12, 0.0, 0.0)
         kb.update_gated(x, P, z, r, est.p.innovation_gate, force, with_finite=True)
     out['kernels'] = best_of(kernels, number=20) / n_runs
-    saved = {(m, k): getattr(m, k) for m, k in ((kb, '_predict_kernel'), (kb, '_update_gated_kernel'),
-                                                  (km, '_two_position_kernel'), (es, '_monitor_kernel'),
-                                                  (es, '_publish_kernel'))}
-    for m, k in saved:
-        setattr(m, k, None)
-    try:
+    with compiled.switched(False):
         out['numpy'] = best_of(step, repeat=3, number=5) / n_runs
-    finally:
-        for (m, k), v in saved.items():
-            setattr(m, k, v)
     est.x, est.P = state
     est2, s2 = _two_position_batch(loop_runs)
     Fb, Qb, zb = _per_run_models(est2, s2)
-    H, R, gate2 = km.measurement_matrix(km.N_TWO_POSITION), est2.Rm, est2.p.innovation_gate ** 2
+    H, R, gate2 = km.measurement_matrix(km.N_TWO_POSITION), est2.model.Rm, est2.p.innovation_gate ** 2
     filters = []
     for b in range(loop_runs):
         kf = KalmanFilter(dim_x=km.N_TWO_POSITION, dim_z=km.N_MEAS)

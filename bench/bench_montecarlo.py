@@ -36,7 +36,6 @@ import bench_core  # noqa: E402  (sibling script)
 
 from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine  # noqa: E402
 from gyrocompass_ros.analysis.study import StudySpec, run_study, scenario  # noqa: E402
-from gyrocompass_ros.core import kalman_batch as kb  # noqa: E402
 from gyrocompass_ros.core import kalman_model as km  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
@@ -86,33 +85,20 @@ def bench_platform_step(n_runs: int, compiled: bool) -> float:
 def bench_numba_bought(runs: int = 250) -> None:
     """CPU of one chunk of every method group, compiled loops vs the numpy references, in turn."""
     from gyrocompass_ros.analysis import study as st
-    from gyrocompass_ros.core.estimators import kalman as es
-    from gyrocompass_ros.core import platform as pm
-    kernels = {(pm, '_rk4_kernel'): pm._rk4_kernel, (pm, '_sample_kernel'): pm._sample_kernel,
-               (kb, '_update_kernel'): kb._update_kernel, (kb, '_predict_kernel'): kb._predict_kernel,
-               (kb, '_update_gated_kernel'): kb._update_gated_kernel,
-               (km, '_two_position_kernel'): km._two_position_kernel,
-               (es, '_monitor_kernel'): es._monitor_kernel, (es, '_publish_kernel'): es._publish_kernel}
-
-    def use(on: bool):
-        for (module, name), fn in kernels.items():
-            setattr(module, name, fn if on else None)
+    from gyrocompass_ros.core import compiled
     task = dict(point=0, chunk=0, params={}, start=0, count=runs, seed=0, duration_s=900.0, every=10,
                 draw_biases=False, bound_deg=0.1)
     st.run_chunk(dict(task, methods=('kalman_two_position',), count=2, duration_s=5.0))     # load the kernels
     cpu = {True: 0.0, False: 0.0}
     by_group = {}
-    try:
-        for group in st.schedule_groups(METHODS):
-            for on in (True, False, True, False):                # interleaved: the same load for both
-                use(on)
+    for group in st.schedule_groups(METHODS):
+        for on in (True, False, True, False):                # interleaved: the same load for both
+            with compiled.switched(on):
                 t0 = time.process_time()
                 st.run_chunk(dict(task, methods=group))
                 dt = (time.process_time() - t0) / 2
-                cpu[on] += dt
-                by_group.setdefault('+'.join(group), {True: 0.0, False: 0.0})[on] += dt
-    finally:
-        use(True)
+            cpu[on] += dt
+            by_group.setdefault('+'.join(group), {True: 0.0, False: 0.0})[on] += dt
     print(f'  one chunk of {runs} runs x 4 methods, CPU: compiled {cpu[True]:.2f} s, '
           f'numpy {cpu[False]:.2f} s '
           f'({cpu[False] / cpu[True]:.2f}x); per 1000 runs x 4 methods {cpu[True] * 1000 / runs:.1f} s vs '

@@ -38,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..bag import BagError, require_regular_file
-from ..core.estimators import make_estimator
+from ..core.estimators import estimator_class, make_estimator
 from ..core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
 from ..core.procedure import Trace
 from ..core.schema import load_yaml
@@ -136,7 +136,7 @@ class MethodResult:
 
 def estimator_label(p: AlignmentParams, method: str) -> str:
     """The name the estimator of ``method`` reports (``kalman`` carries its variant)."""
-    return f'kalman_{p.kalman_variant}' if method == 'kalman' else method
+    return estimator_class(method).label(p)
 
 
 def check_step(streams: BagStreams, p: AlignmentParams) -> None:

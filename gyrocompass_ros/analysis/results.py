@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.angles import wrap_pi
-from ..core.estimators import KalmanEstimator, make_estimator
+from ..core.estimators import KalmanEstimator, PaperModel, make_estimator
 from ..core.kalman_model import LinearWorld
 from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel, correction_rate
@@ -145,7 +145,7 @@ def figure7_kalman(p: PlatformParams, ap: AlignmentParams, out: Path) -> dict:
     world = LinearWorld(pp, 'paper', p.vehicle_heading_deg * DEG,
                         np.array([p.drift_x_deg_h, -p.drift_x_deg_h]) * DEG / 3600,
                         tilt_rad=(p.initial_tilt_x_deg * DEG, p.initial_tilt_y_deg * DEG))
-    est = KalmanEstimator(pp, 1, 'paper')
+    est = KalmanEstimator(pp, 1, PaperModel)
     u, tp = [], []
     for _ in range(901):
         tilt, vel = world.reading()

@@ -14,16 +14,18 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .angles import heading_deg
+from .estimators import estimator_class
+from .params import AlignmentParams
 from .units import DEG_PER_H
 
 OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
 
 
 def variant_name(method: str, kalman_variant: str) -> str:
-    """The Kalman model a method runs: ``kalman_variant`` for ``kalman``, ``consistent``
-    for ``kalman_two_position``, '' for the others."""
-    return (kalman_variant if method == 'kalman'
-            else 'consistent' if method == 'kalman_two_position' else '')
+    """The Kalman model a method runs ('' for none), as its estimator answers
+    (``Estimator.model_variant``)."""
+    p = AlignmentParams(method=method, kalman_variant=kalman_variant)
+    return estimator_class(method).model_variant(p)
 
 
 @dataclass(frozen=True)

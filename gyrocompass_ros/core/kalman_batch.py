@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import compiled
+from .compiled import kernel
 from .linalg import rows, sandwich
 
 
@@ -27,7 +29,7 @@ def predict(x: np.ndarray, P: np.ndarray, F: np.ndarray, Q: np.ndarray, na: int 
     """
     B = P.shape[0]
     na = active_rows(F) if na is None else na
-    if _predict_kernel is None or B != x.shape[0] or na < 0 or not _kernel_arrays(x, P):
+    if not compiled.enabled() or B != x.shape[0] or na < 0 or not _kernel_arrays(x, P):
         return _predict_numpy(x, P, F, Q)
     x_out, P_out = np.empty_like(x), np.empty_like(P)
     _predict_kernel(x, P, np.ascontiguousarray(F), na, np.ascontiguousarray(Q, dtype=float), x_out, P_out)
@@ -156,7 +158,7 @@ def update_direct(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
     With numba this is one compiled loop over the runs (:func:`_update_kernel`, the same
     arithmetic in the same order: equal bit for bit); else :func:`_update_direct_numpy`.
     """
-    if _update_kernel is None or P.shape[0] not in (1, x.shape[0]):
+    if not compiled.enabled() or P.shape[0] not in (1, x.shape[0]):
         return _update_direct_numpy(x, P, z, R)
     x = np.array(x, dtype=float, order='C')          # copies: the caller's arrays stay as they were
     Pn = np.array(P, dtype=float, order='C')
@@ -243,17 +245,6 @@ def _update_gated_kernel_py(x, P, z, r, gate2, force, x_out, P_out, y, S, accept
         finite[b] = ok
 
 
-try:
-    from numba import njit as _njit
-    _update_kernel = _njit(cache=True, nogil=True)(_update_kernel_py)
-    _cov_predict_rows = _njit(cache=True, nogil=True)(_cov_predict_rows_py)
-    _predict_kernel = _njit(cache=True, nogil=True)(_predict_kernel_py)
-    _update_gated_kernel = _njit(cache=True, nogil=True)(_update_gated_kernel_py)
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _update_kernel = _predict_kernel = _update_gated_kernel = None
-    _cov_predict_rows = _cov_predict_rows_py
-
-
 def _update_direct_numpy(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray):
     """:func:`update_direct` in numpy over the run axis (the reference of the compiled one)."""
     x = x.copy()
@@ -297,7 +288,7 @@ def update_gated(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, gat
     B, m = z.shape
     n = P.shape[1]
     Rv = np.atleast_2d(np.asarray(R, float))
-    if _update_gated_kernel is None or P.shape[0] != B or x.shape != (B, n):
+    if not compiled.enabled() or P.shape[0] != B or x.shape != (B, n):
         out = _update_gated_numpy(x, P, z, R, gate, force)
         if not with_finite:
             return out
@@ -347,3 +338,10 @@ def _update_gated_numpy(x, P, z, R, gate, force=None):
         x += k * yi[:, None]
         P -= k[:, :, None] * Pi[:, None, :]
     return x, 0.5 * (P + np.swapaxes(P, 1, 2)), y, S, accepted
+
+
+# compiled (core.compiled), each beside the numpy path it replaces
+_cov_predict_rows = kernel()(_cov_predict_rows_py)
+_predict_kernel = kernel(reference=_predict_numpy)(_predict_kernel_py)
+_update_kernel = kernel(reference=_update_direct_numpy)(_update_kernel_py)
+_update_gated_kernel = kernel(reference=_update_gated_numpy)(_update_gated_kernel_py)

@@ -26,7 +26,7 @@ import numpy as np
 
 from . import linalg as la
 from .params import AlignmentParams
-from .units import DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
+from .units import ARCMIN, DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 N_STATE = 10          # the states of eq. 2
 N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y
@@ -118,9 +118,9 @@ def process_noise_density(p: AlignmentParams, n: int = N_STATE) -> np.ndarray:
     wanders at up to ``azimuth_drift_deg_h``; the intensity makes the walk reach that
     rate's effect after ``duration_s``).
     """
-    sigma = p.random_drift_sigma_deg_h * DEG / 3600.0
+    sigma = p.random_drift_sigma_deg_h * DEG_PER_H
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
-    wz = max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h)) * DEG / 3600.0
+    wz = max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h)) * DEG_PER_H
     Qc = np.zeros((n, n))
     Qc[8, 8] = Qc[9, 9] = 2.0 * p.random_drift_mu_per_s * sigma ** 2
     if n < N_TWO_POSITION:          # the two-position filter has the azimuth drift as a state
@@ -157,6 +157,34 @@ def transition(p: AlignmentParams, variant: str, chi_rate: float = 0.0,
     return discretise(A, process_noise_density(p, A.shape[0]), dt)
 
 
+def azimuth_drift_sd(p: AlignmentParams) -> float:
+    """The azimuth drift's prior sigma [rad/s]: the uncompensated drift the platform may have
+    (``azimuth_drift_deg_h``), or the simulated one if that is larger."""
+    return max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG_PER_H
+
+
+def sensor_error_sd(p: AlignmentParams) -> float:
+    """The angle sensor's error in a position [rad]: uniform within the indexing error."""
+    return p.indexing_error_arcmin * ARCMIN / np.sqrt(3.0)
+
+
+def prior_sd(p: AlignmentParams, n: int = N_STATE) -> list[float]:
+    """The prior sigma of the first ``n`` states of :data:`STATE_NAMES` (10, 12 or 15).
+
+    Tilt and velocity ten times their reading noise (the first reading sets them), the
+    horizontal Earth rate its magnitude (any heading), the systematic drifts their prior,
+    the Gauss-Markov drifts their steady sigma, the accelerometer biases their prior,
+    then the angle sensor's error in the position now, the azimuth drift and the error of
+    the position left (which holds nothing until a turn begins).
+    """
+    u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
+    drift = p.drift_prior_deg_h * DEG_PER_H
+    gm = p.random_drift_sigma_deg_h * DEG_PER_H
+    sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
+    sd += [p.accel_bias_prior_g] * 2 + [sensor_error_sd(p), azimuth_drift_sd(p), 0.0]
+    return sd[:n]
+
+
 def measurement_noise(p: AlignmentParams) -> np.ndarray:
     """``R``: the tilt and velocity reading noise the filter assumes (diagonal)."""
     return np.diag([p.tilt_sigma ** 2] * 2 + [p.velocity_sigma ** 2] * 2)
@@ -185,215 +213,6 @@ def rotation(angle: float, k_n: float = 0.0, n: int = N_STATE) -> np.ndarray:
     return T
 
 
-def rotations(angle: np.ndarray, k_n: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`rotation` for a batch of angles ``(B,)``, and its derivative in the angle.
-
-    Returns ``T, dT`` of shape ``(B, n, n)``: the exact state map of a platform turn by
-    each angle (cosines and sines, not the first-order ``I + angle D``, so a large
-    motion, e.g. the hold loop taking out a 10 deg azimuth error, keeps the tilt's
-    length), and ``d T / d angle``.
-    """
-    angle = np.asarray(angle, float)
-    B = angle.shape[0]
-    c, s = np.cos(angle), np.sin(angle)
-    Rot = np.empty((B, 2, 2))
-    Rot[:, 0, 0], Rot[:, 0, 1], Rot[:, 1, 0], Rot[:, 1, 1] = c, -s, s, c
-    dRot = np.empty((B, 2, 2))
-    dRot[:, 0, 0], dRot[:, 0, 1], dRot[:, 1, 0], dRot[:, 1, 1] = -s, -c, c, -s
-    out = []
-    for R, I2 in ((Rot, np.eye(2)), (dRot, np.zeros((2, 2)))):
-        T = np.zeros((B, n, n)) if I2[0, 0] == 0 else np.broadcast_to(np.eye(n), (B, n, n)).copy()
-        T[:, 4:6, 4:6] = R
-        D = np.zeros((B, 2, n))
-        D[:, :, 0:2] = R - I2
-        if n >= N_BIAS_STATE:
-            D[:, :, 10:12] = I2 - R
-        T[:, 0:2] += D
-        T[:, 2] += -k_n * D[:, 1]
-        T[:, 3] += k_n * D[:, 0]
-        out.append(T)
-    return out[0], out[1]
-
-
-N_TURN_ROWS = 6      # the states a platform turn mixes: tilt, velocity, Earth rate (the rows of T - I)
-
-
-def _rotation_rows_py(angle, k_n, E, dT):
-    """``T - I`` and ``dT`` of :func:`rotations` for one angle, their first :data:`N_TURN_ROWS` rows.
-
-    ``E``, ``dT`` are (6, n) with ``n >= N_BIAS_STATE``; the rows below are zero.  ``T -
-    I`` is non-zero in the tilt and velocity rows (0..3) at the columns of the tilt and
-    the biases (0, 1, 10, 11), and in the Earth-rate rows (4, 5) at their own columns.
-    """
-    c, s = np.cos(angle), np.sin(angle)
-    E[:, :] = 0.0
-    dT[:, :] = 0.0
-    E[4, 4], E[4, 5], E[5, 4], E[5, 5] = c - 1.0, -s, s, c - 1.0
-    dT[4, 4], dT[4, 5], dT[5, 4], dT[5, 5] = -s, -c, c, -s
-    # D: the change of the true tilt (rows 0, 1) in terms of x over the columns alpha_x,
-    # alpha_y, b_x, b_y: (Rot - I) on alpha, (I - Rot) on b; dD its derivative (dRot, -dRot).
-    # The velocity rows get -k_n D[1] and k_n D[0] (the levelling loop's positional path).
-    D0, D1 = (c - 1.0, -s, 1.0 - c, s), (s, c - 1.0, -s, 1.0 - c)
-    dD0, dD1 = (-s, -c, s, c), (c, -s, -c, s)
-    cols = (0, 1, 10, 11)
-    for q in range(4):
-        j = cols[q]
-        E[0, j] = D0[q]
-        E[1, j] = D1[q]
-        E[2, j] = -k_n * D1[q]
-        E[3, j] = k_n * D0[q]
-        dT[0, j] = dD0[q]
-        dT[1, j] = dD1[q]
-        dT[2, j] = -k_n * dD1[q]
-        dT[3, j] = k_n * dD0[q]
-
-
-def _two_position_predict_py(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3_over_12h2, loop2, gap,
-                             x_out, P_out):
-    """The two-position filter's predict, run by run (``KalmanEstimator._predict_turn_numpy``'s model).
-
-    Per run: the platform's azimuth motion over the interval ``angle = w dt + (delta -
-    delta_old) fraction`` with ``w = (w0 + w1) / 2 - e_z - coupling``; half of it before
-    and half after the dynamics, ``x' = T F T x`` with ``T = rotation(angle / 2)``; the
-    covariance through ``T F T`` plus the linearised dependence of the angle on the
-    states, ``DFx g^T`` (``DFx = d x' / d angle``), and process noise ``Q + doubt2 DFx
-    DFx^T``.  ``T - I`` and ``DFx`` live in the first :data:`N_TURN_ROWS` rows, and ``F`` is
-    diagonal below them, so ``T F T`` is built from 6-row products and the covariance
-    by :func:`kalman_batch._cov_predict_rows` (the dense ``F P F^T`` would be 4x the work).
-
-    Parameters
-    ----------
-    x : (B, n) ; P : (B, n, n), symmetric
-    F, Q : (n, n)
-        The interval's transition at the nominal turn rate and its process noise; rows of
-        ``F`` from ``N_TURN_ROWS`` on diagonal.
-    dt, fraction, k_n : float
-    w0, w1, wm : (B,)
-        Loop rate at the previous and the current reading and the one before [rad/s].
-    w_bound : (B,)
-        Recent bound of the loop rate [rad/s].
-    dt3_over_12h2, loop2, gap : float
-        ``dt^3 / (12 h^2)``, the reading noise's share of ``doubt2``, the gap [s].
-    x_out, P_out : (B, n), (B, n, n)
-        The predicted state and covariance (exactly symmetric).
-    """
-    B, n = x.shape
-    na = N_TURN_ROWS
-    E = np.empty((na, n))
-    dT = np.empty((na, n))
-    FT = np.empty((na, n))
-    Fa = np.empty((na, n))
-    W = np.empty((na, n))
-    u = np.empty(na)
-    v = np.empty(na)
-    Fv = np.empty(na)
-    DFx = np.empty(na)
-    g = np.zeros(n)
-    d = np.empty(n)
-    for i in range(n):
-        d[i] = F[i, i]
-    tilt_cols = (0, 1, 10, 11)      # the columns of T - I in the tilt and velocity rows (0..3)
-    for b in range(B):
-        xb = x[b]
-        coupling = xb[5] * (xb[0] - xb[10]) - xb[4] * (xb[1] - xb[11])
-        w = (w0[b] + w1[b]) / 2 - xb[I_EZ] - coupling
-        angle = w * dt + (xb[I_DELTA] - xb[I_DELTA_OLD]) * fraction
-        _rotation_rows(angle / 2, k_n, E, dT)
-        # F T = F + F E, rows < na: E = T - I is (rows 0..3) x (tilt_cols) and (rows 4, 5) x
-        # (4, 5), and T's rows from na on are the identity's
-        for i in range(na):
-            for j in range(n):
-                FT[i, j] = F[i, j]
-            for j in tilt_cols:
-                acc = 0.0
-                for k in range(4):
-                    acc += F[i, k] * E[k, j]
-                FT[i, j] += acc
-            for j in (4, 5):
-                FT[i, j] += F[i, 4] * E[4, j] + F[i, 5] * E[5, j]
-        # M = T F T = F T + E F T, rows < na (into Fa): F T's rows 10, 11 are d e_10, d e_11
-        for i in range(na):
-            for j in range(n):
-                Fa[i, j] = FT[i, j]
-            ks = (0, 1) if i < 4 else (4, 5)
-            for k in ks:
-                e = E[i, k]
-                for j in range(n):
-                    Fa[i, j] += e * FT[k, j]
-            if i < 4:
-                Fa[i, 10] += E[i, 10] * d[10]
-                Fa[i, 11] += E[i, 11] * d[11]
-        # DFx = (dT (F T x) + T F (dT x)) / 2; dT is zero from row na on
-        for k in range(na):
-            acc = 0.0
-            for j in range(n):
-                acc += FT[k, j] * xb[j]
-            u[k] = acc
-        for i in range(na):
-            if i < 4:
-                v[i] = dT[i, 0] * xb[0] + dT[i, 1] * xb[1] + dT[i, 10] * xb[10] + dT[i, 11] * xb[11]
-            else:
-                v[i] = dT[i, 4] * xb[4] + dT[i, 5] * xb[5]
-        for i in range(na):
-            acc = 0.0
-            for k in range(na):
-                acc += F[i, k] * v[k]
-            Fv[i] = acc
-        for i in range(na):
-            if i < 4:
-                a1 = ((dT[i, 0] * u[0] + dT[i, 1] * u[1])
-                      + (dT[i, 10] * d[10] * xb[10] + dT[i, 11] * d[11] * xb[11]))
-                a2 = Fv[i] + (E[i, 0] * Fv[0] + E[i, 1] * Fv[1])
-            else:
-                a1 = dT[i, 4] * u[4] + dT[i, 5] * u[5]
-                a2 = Fv[i] + (E[i, 4] * Fv[4] + E[i, 5] * Fv[5])
-            DFx[i] = 0.5 * (a1 + a2)
-        # x' = T F T x
-        for i in range(n):
-            acc = 0.0
-            if i < na:
-                for j in range(n):
-                    acc += Fa[i, j] * xb[j]
-            else:
-                acc = d[i] * xb[i]
-            x_out[b, i] = acc
-        # the angle's dependence on the states (linearised): e_z, the coupling's tilt,
-        # bias and Earth rate, and during a turn the two sensor errors
-        g[I_EZ] = -dt
-        g[5] = -(dt * (xb[0] - xb[10]))
-        g[4] = -(dt * -(xb[1] - xb[11]))
-        g[0] = -(dt * xb[5])
-        g[10] = -(dt * -xb[5])
-        g[1] = -(dt * -xb[4])
-        g[11] = -(dt * xb[4])
-        g[I_DELTA] = fraction
-        g[I_DELTA_OLD] = -fraction
-        for i in range(na):
-            for j in range(n):
-                Fa[i, j] += DFx[i] * g[j]
-        # the motion the readings do not give: the trapezoid's error, the reading noise, a gap
-        doubt2 = (abs(w1[b] - 2 * w0[b] + wm[b]) * dt3_over_12h2) ** 2
-        doubt2 = doubt2 + loop2
-        doubt2 = doubt2 + (w_bound[b] * gap) ** 2
-        _cov_predict_rows(P[b], Fa, na, d, Q, doubt2, DFx, W, P_out[b])
-
-
-def two_position_predict(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3_over_12h2, loop2, gap):
-    """The two-position predict by :func:`_two_position_predict_py` compiled: new ``x, P``.
-
-    ``None`` where it does not apply (no numba, or not the two-position state); the
-    caller then takes the numpy path.  ``F`` must not mix states below the turn's rows
-    (``kalman_batch.active_rows(F) <= N_TURN_ROWS``, which the caller checks once per ``F``).
-    """
-    if _two_position_kernel is None or x.shape[1] != N_TWO_POSITION:
-        return None
-    arrays = [np.ascontiguousarray(a, dtype=float) for a in (x, P, F, Q, w0, w1, wm, w_bound)]
-    x_out, P_out = np.empty_like(arrays[0]), np.empty_like(arrays[1])
-    _two_position_kernel(*arrays[:4], float(dt), float(fraction), float(k_n), *arrays[4:],
-                         float(dt3_over_12h2), float(loop2), float(gap), x_out, P_out)
-    return x_out, P_out
-
-
 def rotation_derivative(k_n: float, n: int) -> np.ndarray:
     """``d rotation(angle) / d angle`` at 0: the state change per radian of platform turn."""
     T = np.zeros((n, n))
@@ -412,8 +231,8 @@ def rotation_derivative(k_n: float, n: int) -> np.ndarray:
 def state_scale(p: AlignmentParams) -> np.ndarray:
     """Typical magnitudes of the states, to make observability singular values comparable."""
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
-    drift = p.drift_prior_deg_h * DEG / 3600.0
-    gm = max(p.random_drift_sigma_deg_h * DEG / 3600.0, 1e-12)
+    drift = p.drift_prior_deg_h * DEG_PER_H
+    gm = max(p.random_drift_sigma_deg_h * DEG_PER_H, 1e-12)
     return np.array([1e-3, 1e-3, 100.0, 100.0, u_n, u_n, drift, drift, gm, gm])
 
 
@@ -462,16 +281,6 @@ def observability(p: AlignmentParams, case: str, span_s: float = 60.0, n_blocks:
     return rank, sv
 
 
-try:
-    from numba import njit as _njit
-    from .kalman_batch import _cov_predict_rows
-    _rotation_rows = _njit(cache=True, nogil=True)(_rotation_rows_py)
-    _two_position_kernel = _njit(cache=True, nogil=True)(_two_position_predict_py)
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _rotation_rows = _rotation_rows_py
-    _two_position_kernel = None
-
-
 class LinearWorld:
     """A world that obeys eq. 2's linear model exactly (``F = expm(A h)``), batched.
 
@@ -495,7 +304,7 @@ class LinearWorld:
         self.x[:, 6:8] = drift_rad_s
         self.rng = np.random.default_rng(seed)
         self.phi = np.exp(-p.random_drift_mu_per_s * p.step_s)
-        self.gm = p.random_drift_sigma_deg_h * DEG / 3600.0 * np.sqrt(1.0 - self.phi ** 2)
+        self.gm = p.random_drift_sigma_deg_h * DEG_PER_H * np.sqrt(1.0 - self.phi ** 2)
         self.noise = np.sqrt(np.diag(measurement_noise(p)))
         self.t = 0.0
 

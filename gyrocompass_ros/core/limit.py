@@ -40,6 +40,7 @@ import numpy as np
 
 from . import kalman_batch as kb
 from . import kalman_model as km
+from .estimators import estimator_class
 from .params import AlignmentParams, PlatformParams
 from .platform import turn_steps
 from .units import ARCMIN, DEG, EARTH_RATE
@@ -245,13 +246,10 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
                 j[delta_of(pos)] = -1.0
         return j
 
-    drift = p.drift_prior_deg_h * DEG / 3600.0
-    gm = max(p.random_drift_sigma_deg_h * DEG / 3600.0, 1e-15)
-    sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
-    if accel_bias:
-        sd += [p.accel_bias_prior_g] * 2
+    sd = km.prior_sd(p, km.N_BIAS_STATE if accel_bias else km.N_STATE)
+    sd[km.GM] = [max(s, 1e-15) for s in sd[km.GM]]          # P0 stays invertible
     if azimuth_drift:
-        sd += [max(p.azimuth_drift_deg_h, abs(p.drift_z_deg_h), 1e-6) * DEG / 3600.0]
+        sd += [km.azimuth_drift_sd(p)]
     if use_delta:
         sd += [bound / np.sqrt(3.0)] * (s0 + len(starts))
     P0 = np.diag(np.square(sd))
@@ -304,8 +302,9 @@ def sigma_over_headings(p: AlignmentParams, turn_times_s: Sequence[float], durat
 
 
 def method_turns(p: AlignmentParams, method: str) -> list[float] | None:
-    """The turn schedule of ``method`` (None: it never turns, no limit below the east-drift ambiguity)."""
-    return {'kalman_two_position': p.index_times_s, 'double': [p.position1_time_s]}.get(method)
+    """The turn schedule of ``method`` (None: it never turns, no limit below the east-drift ambiguity);
+    the method's estimator answers (``Estimator.turn_times``)."""
+    return estimator_class(method).turn_times(p)
 
 
 _STUDY_CACHE: dict = {}

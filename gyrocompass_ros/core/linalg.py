@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .compiled import kernel
+
 
 def rows(x: np.ndarray, M: np.ndarray) -> np.ndarray:
     """``x M^T`` run by run: ``x`` (B, n), ``M`` (m, n) shared or (B, m, n) per run -> (B, m)."""
@@ -128,19 +130,9 @@ def expm(A: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------- kernels
-# Compiled when numba is there (it is pinned); each kernel's plain Python loops are its
-# ``py_func``, the reference the tests compare it with.
-try:
-    from numba import njit as _njit
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    def _njit(**_options):
-        def keep(f):
-            f.py_func = f
-            return f
-        return keep
-
-
-@_njit(cache=True, nogil=True)
+# Compiled (core.compiled); these loops are the implementation: their BLAS equivalent
+# would round by the kernel OpenBLAS picks, so they have no numpy reference.
+@kernel()
 def _matmul_kernel(A, B, out):
     """``out = A B``, each entry summed over ``k`` ascending (axpys along the rows of ``B``)."""
     m, n = A.shape
@@ -154,7 +146,7 @@ def _matmul_kernel(A, B, out):
                 out[i, j] += a * B[k, j]
 
 
-@_njit(cache=True, nogil=True)
+@kernel()
 def _rows_kernel(x, M, out):
     """``out[b] = M[b or 0] x[b]``."""
     B, n = x.shape
@@ -168,7 +160,7 @@ def _rows_kernel(x, M, out):
             out[b, i] = acc
 
 
-@_njit(cache=True, nogil=True)
+@kernel()
 def _sandwich_kernel(J, P, Q, out):
     """``out[b] = J[b] P[b] J[b]^T + Q[b]`` (a run axis of length 1 broadcasts)."""
     m, n = J.shape[1], J.shape[2]
@@ -188,7 +180,7 @@ def _sandwich_kernel(J, P, Q, out):
                 out[b, j, i] = v
 
 
-@_njit(cache=True, nogil=True)
+@kernel()
 def _balance_kernel(A, d):
     """In place: ``A = D^-1 A D`` with ``D = diag(d)`` of powers of two, the off-diagonal
     row and column sums of each index brought within a factor of two (Parlett and
@@ -225,7 +217,7 @@ def _balance_kernel(A, d):
             break
 
 
-@_njit(cache=True, nogil=True)
+@kernel()
 def _lu_solve_kernel(A, X):
     """In place: ``X = A^-1 X`` by elimination with partial pivoting (``A`` is overwritten).
 

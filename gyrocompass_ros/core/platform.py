@@ -72,6 +72,8 @@ from typing import Sequence
 
 import numpy as np
 
+from . import compiled
+from .compiled import kernel
 from .params import PlatformParams
 from .units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
@@ -263,7 +265,7 @@ class PlatformModel:
         same arithmetic as :meth:`derivative` in the same order; equal to the numpy
         step to rounding of sin/cos, ~1e-16); without it, :meth:`_step_numpy`.
         """
-        if _rk4_kernel is None:
+        if not compiled.enabled():
             return self._step_numpy(n)
         h = self.h
         c = self._kernel_constants()
@@ -341,7 +343,7 @@ class PlatformModel:
     # ------------------------------------------------------------------ readings
     def sample(self) -> Sample:
         """Readings (with noise) and truth at the current time ``t``."""
-        if _sample_kernel is None:
+        if not compiled.enabled():
             return self._sample_numpy()
         w = self._current_noise()
         B = self.B
@@ -393,12 +395,6 @@ class PlatformModel:
         u_eta = self.u_N * np.cos(chi)
         return np.stack([self.R * (u_eta - self.eps_bar[:, 1]),
                          self.R * (self.eps_bar[:, 0] - u_xi)], axis=1)
-
-
-try:                                   # numba: the step as one compiled loop over the runs
-    from numba import njit as _njit
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _njit = None
 
 
 def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, idx_to, idx_t0, loop_rate):
@@ -460,7 +456,7 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, id
             eps_tilde[b, i] = c[b, 14] * eps_tilde[b, i] + c[b, 15] * w[b, i]
 
 
-_rk4_kernel = None if _njit is None else _njit(cache=True, nogil=True)(_rk4_kernel_py)
+_rk4_kernel = kernel(reference=PlatformModel._step_numpy)(_rk4_kernel_py)
 
 
 def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0, err_from, err_to, loop_rate,
@@ -499,7 +495,7 @@ def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0,
         true_velocity[b, 1] = y[b, 4]
 
 
-_sample_kernel = None if _njit is None else _njit(cache=True, nogil=True)(_sample_kernel_py)
+_sample_kernel = kernel(reference=PlatformModel._sample_numpy)(_sample_kernel_py)
 
 
 def azimuth_loop_gain(tau_s, step_s: float):

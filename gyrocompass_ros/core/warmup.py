@@ -1,8 +1,8 @@
 """Compile the numba kernels, or load them from numba's cache, before they are needed.
 
-The core's compiled loops (``_njit(cache=True, ...)`` in ``platform``, ``kalman_batch``,
-``kalman_model`` and ``estimators.kalman``) are compiled by numba on their first call,
-in every process whose cache does not hold them yet: several seconds on a fresh
+The core's compiled loops (``core.compiled.KERNELS``: the platform model, the Kalman
+filters, ``linalg``, the strapdown core) are compiled by numba on their first call, in
+every process whose cache does not hold them yet: several seconds on a fresh
 install.  A node that did that at its first sample would be matched (and fed) long
 before it could take the samples.  :func:`warm_up_estimator` and :func:`warm_up_platform`
 run the real code paths once -- an estimator through a short synthetic alignment with a
@@ -18,7 +18,6 @@ installed node loads instead of compiling.
 """
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass, replace
 
@@ -47,19 +46,9 @@ class WarmUp:
 
 
 def _dispatchers():
-    """The numba dispatchers of the core modules imported so far."""
-    try:
-        from numba.core.dispatcher import Dispatcher
-    except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-        return []
-    found = {}
-    for name, module in list(sys.modules.items()):
-        if module is None or not name.startswith(__package__ + '.'):
-            continue
-        for value in vars(module).values():
-            if isinstance(value, Dispatcher):
-                found[id(value)] = value
-    return list(found.values())
+    """The numba dispatchers of the core's kernels registered so far (``core.compiled``)."""
+    from .compiled import HAVE_NUMBA, KERNELS
+    return [k.compiled for k in KERNELS.values()] if HAVE_NUMBA else []
 
 
 def kernel_counts() -> tuple[int, int]:

@@ -73,11 +73,10 @@ from gyrocompass_ros.core.estimators import make_estimator  # noqa: E402
 from gyrocompass_ros.core.params import PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
 
-compiled = pytest.mark.skipif(kb._predict_kernel is None, reason='numba absent')
-# the compiled paths of the Kalman filters, as imported (switched off: the numpy references)
-KERNELS = {(kb, '_predict_kernel'): kb._predict_kernel, (kb, '_update_gated_kernel'): kb._update_gated_kernel,
-           (km, '_two_position_kernel'): km._two_position_kernel, (es, '_monitor_kernel'): es._monitor_kernel,
-           (es, '_publish_kernel'): es._publish_kernel}
+from gyrocompass_ros.core import compiled as cc  # noqa: E402
+from gyrocompass_ros.core.estimators import kalman_turning as kt  # noqa: E402
+
+compiled = pytest.mark.skipif(not cc.HAVE_NUMBA, reason='numba absent')
 
 
 def _random_batch(rng, B, n):
@@ -145,19 +144,13 @@ def test_compiled_gated_update_equals_numpy_bit_for_bit(shared_r):
 
 @compiled
 def test_two_position_rotation_rows_are_those_of_rotations():
-    E, dT = np.empty((km.N_TURN_ROWS, 15)), np.empty((km.N_TURN_ROWS, 15))
+    E, dT = np.empty((kt.N_TURN_ROWS, 15)), np.empty((kt.N_TURN_ROWS, 15))
     for angle in (0.3, -2.0, 1e-5, np.pi):
-        km._rotation_rows(angle, 17.0, E, dT)
-        T, dTr = km.rotations(np.array([angle]), 17.0, 15)
-        np.testing.assert_allclose(E + np.eye(15)[:km.N_TURN_ROWS], T[0, :km.N_TURN_ROWS], rtol=0, atol=1e-15)
-        np.testing.assert_array_equal(dT, dTr[0, :km.N_TURN_ROWS])
-        assert np.array_equal(T[0, km.N_TURN_ROWS:], np.eye(15)[km.N_TURN_ROWS:]) and not dTr[0, 6:].any()
-
-
-def _use_kernels(monkeypatch, on: bool):
-    """Switch the compiled paths of the Kalman filters on or off."""
-    for (module, name), fn in KERNELS.items():
-        monkeypatch.setattr(module, name, fn if on else None)
+        kt._rotation_rows(angle, 17.0, E, dT)
+        T, dTr = kt.rotations(np.array([angle]), 17.0, 15)
+        np.testing.assert_allclose(E + np.eye(15)[:kt.N_TURN_ROWS], T[0, :kt.N_TURN_ROWS], rtol=0, atol=1e-15)
+        np.testing.assert_array_equal(dT, dTr[0, :kt.N_TURN_ROWS])
+        assert np.array_equal(T[0, kt.N_TURN_ROWS:], np.eye(15)[kt.N_TURN_ROWS:]) and not dTr[0, 6:].any()
 
 
 @compiled
@@ -178,11 +171,13 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
     model = PlatformModel(scenario(PlatformParams(), B, 5))
     fast, ref = make_estimator(p, B, method), make_estimator(p, B, method)
     checked = Counter()
-    two_position, predict, update = km.two_position_predict, kb.predict, kb.update_gated
+    two_position, predict, update = kt.two_position_predict, kb.predict, kb.update_gated
 
-    def two_position_checked(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3, loop2, gap):
-        out = two_position(x, P, F, Q, dt, fraction, k_n, w0, w1, wm, w_bound, dt3, loop2, gap)
-        want = fast._predict_turn_numpy(dt, fraction, F, Q, w0, w1, wm, loop2, gap)
+    def two_position_checked(*args):
+        out = two_position(*args)
+        x, P, F, Q, na, dt, fraction = args[:7]
+        assert na == kb.active_rows(F)
+        want = kt.predict_numpy(x, P, F, Q, *args[5:])
         _close(out[0], want[0])
         _close(out[1], want[1])
         checked['predict'] += 1
@@ -216,9 +211,7 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
     def checked_against_numpy(method, attributes, label):
         def run(est, *args):                      # the numpy path on a copy of the state, then the kernel's
             saved = {a: copy.copy(getattr(est, a)) for a in attributes}
-            with monkeypatch.context() as m:
-                m.setattr(es, '_monitor_kernel', None)
-                m.setattr(es, '_publish_kernel', None)
+            with cc.switched(False):
                 method(est, *args)
             want = {a: copy.copy(getattr(est, a)) for a in attributes}
             for a, v in saved.items():
@@ -245,7 +238,7 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
         if k == 120:
             for est in (fast, ref):
                 est.P[4, 0, 0] = np.nan                 # run 4 is lost: restarted alone
-        monkeypatch.setattr(km, 'two_position_predict', two_position_checked)
+        monkeypatch.setattr(kt, 'two_position_predict', two_position_checked)
         monkeypatch.setattr(kb, 'predict', predict_checked)
         monkeypatch.setattr(kb, 'update_gated', update_checked)
         monkeypatch.setattr(es.KalmanEstimator, '_publish_estimate',
@@ -254,9 +247,8 @@ def test_compiled_filter_equals_numpy_through_turn_gap_outlier_and_restart(monke
                             checked_against_numpy(monitor, monitored, 'monitor'))
         fast.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
         monkeypatch.undo()
-        _use_kernels(monkeypatch, False)
-        ref.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
-        monkeypatch.undo()
+        with cc.switched(False):
+            ref.update(s.t, s.tilt, s.velocity, s.gimbal_angle, s.gimbal_rate)
         if fast.wants_index() | ref.wants_index():
             model.command_index()
         model.step()

@@ -2,7 +2,7 @@
 import numpy as np
 
 from gyrocompass_ros.core.angles import wrap_pi
-from gyrocompass_ros.core.estimators import KalmanEstimator
+from gyrocompass_ros.core.estimators import KalmanEstimator, PaperModel
 from gyrocompass_ros.core.kalman_model import LinearWorld
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
@@ -22,7 +22,7 @@ def averaged_heading(u_history):
 
 def test_paper_variant_in_its_own_world_converges_in_about_ten_minutes():
     world = LinearWorld(PAPER, 'paper', HEADINGS, DRIFT, tilt_rad=(2 * DEG, 2 * DEG), seed=3)
-    est = KalmanEstimator(PAPER, len(HEADINGS), 'paper')
+    est = KalmanEstimator(PAPER, len(HEADINGS), PaperModel)
     zeros = np.zeros(len(HEADINGS))
     history = []
     for k in range(601):
@@ -40,7 +40,7 @@ def test_paper_variant_in_its_own_world_converges_in_about_ten_minutes():
 def test_paper_variant_in_the_physical_world_cannot_separate_drift_from_heading():
     runs = [PlatformParams(vehicle_heading_deg=h / DEG, drift_y_deg_h=-3.0, step_s=1.0) for h in HEADINGS]
     model = PlatformModel(runs)
-    est = KalmanEstimator(PAPER, len(runs), 'paper')
+    est = KalmanEstimator(PAPER, len(runs), PaperModel)
     history = []
     for _ in range(601):
         s = model.sample()

@@ -17,9 +17,12 @@ horizontal drift estimates.  The vehicle heading follows from the gimbal reading
   paper, averaged over a window.  The azimuth drift needs no compensation: the platform
   is held to the vehicle by the angle sensor (see ``core.platform``), which bounds its
   effect to ``ez tau``; the limits are half the indexing error and the random drift.
-* :class:`KalmanEstimator` -- the 10-state filter of eq. 2 (``core.kalman_model``),
-  variant ``consistent`` or ``paper``; with ``two_position=True`` it runs through a
-  180 deg turn with the turn in the model, which makes every state observable.
+* :class:`KalmanEstimator` -- a Kalman filter of eq. 2 (``core.kalman_model``): the
+  cycle (predict, gate, monitor, publish) over a model (``kalman_models``): the
+  10-state :class:`StationaryModel` or :class:`PaperModel` (``kalman``, by
+  ``kalman_variant``), or :class:`TurningModel` (``kalman_two_position``,
+  :class:`TwoPositionKalman`), which runs through 180 deg turns with the turn in the
+  model, which makes every state observable.
 
 The Kalman filters use ``core.kalman_batch`` (filterpy's predict/update equations
 over a run axis); run ``i`` of a batch is the single run with the same readings.
@@ -30,20 +33,28 @@ from ..angles import wrap_pi  # noqa: F401  (the estimators' angle convention, f
 from ..params import AlignmentParams
 from .base import UNALIGNED_SIGMA, Estimator, TurnStep, is_turning  # noqa: F401
 from .gyrocompass import DoubleGyrocompass, SingleGyrocompass
-from .kalman import KalmanEstimator
+from .kalman import KalmanEstimator, TwoPositionKalman
+from .kalman_models import KalmanModel, PaperModel, StationaryModel  # noqa: F401
+from .kalman_turning import TurningModel  # noqa: F401
 
-# method name (AlignmentParams.method) -> the estimator for it
-REGISTRY = {
-    'double': lambda p, batch: DoubleGyrocompass(p, batch),
-    'single': lambda p, batch: SingleGyrocompass(p, batch),
-    'kalman': lambda p, batch: KalmanEstimator(p, batch),
-    'kalman_two_position': lambda p, batch: KalmanEstimator(p, batch, 'consistent', two_position=True),
+# method name (AlignmentParams.method) -> the estimator class for it, which answers for the
+# method: its schedule's turns (``turn_times(p)``), the name it reports (``label(p)``), the
+# Kalman model it runs (``model_variant(p)``)
+REGISTRY: dict[str, type[Estimator]] = {
+    'double': DoubleGyrocompass,
+    'single': SingleGyrocompass,
+    'kalman': KalmanEstimator,
+    'kalman_two_position': TwoPositionKalman,
 }
 
 
-def make_estimator(p: AlignmentParams, batch: int = 1, method: str | None = None) -> Estimator:
-    """The estimator for ``method`` (default ``p.method``)."""
-    method = method or p.method
+def estimator_class(method: str) -> type[Estimator]:
+    """The estimator class of ``method`` (ValueError for an unknown one)."""
     if method not in REGISTRY:
-        raise ValueError(f"unknown method '{method}'")
-    return REGISTRY[method](p, batch)
+        raise ValueError(f"unknown method '{method}' (one of {', '.join(sorted(REGISTRY))})")
+    return REGISTRY[method]
+
+
+def make_estimator(p: AlignmentParams, batch: int = 1, method: str | None = None) -> Estimator:
+    """The estimator for ``method`` (default ``p.method``), for ``batch`` runs."""
+    return estimator_class(method or p.method)(p, batch)

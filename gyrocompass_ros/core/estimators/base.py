@@ -8,6 +8,7 @@ follows the 180 deg turns from the gimbal reading and rate (:class:`TurnStep`), 
 """
 from __future__ import annotations
 
+from collections import Counter
 from typing import NamedTuple
 
 import numpy as np
@@ -97,10 +98,32 @@ class Estimator:
     events : list of str
         What the estimator did on its own (restarts and why), oldest first; the
         caller logs and clears them.
+    rejected : Counter
+        Measurements the estimator's own gate rejected, by reason (none for the
+        gyrocompasses).
+    inconsistent : ndarray (B,) of bool
+        The runs whose innovations fail their consistency test now (a Kalman filter's
+        monitor; never for the gyrocompasses, whose sigma covers their model).
     """
 
     name = 'estimator'
     needs_index = False
+
+    # ------------------------------------------------------------------ what a method answers
+    @classmethod
+    def turn_times(cls, p: AlignmentParams) -> list[float] | None:
+        """When the method's schedule turns the platform [s after start]; None: it never does."""
+        return None
+
+    @classmethod
+    def label(cls, p: AlignmentParams) -> str:
+        """The name the estimator reports (its method's, or the Kalman model's)."""
+        return cls.name
+
+    @classmethod
+    def model_variant(cls, p: AlignmentParams) -> str:
+        """The Kalman model family it runs (``consistent``, ``paper``; '' for none)."""
+        return ''
 
     def __init__(self, p: AlignmentParams, batch: int = 1):
         self.p = p
@@ -122,6 +145,7 @@ class Estimator:
         self.reading_var = (READING_MARGIN * p.gimbal_noise_arcmin * ARCMIN) ** 2 + MODEL_HEADING_SIGMA ** 2
         self.events: list[str] = []
         self.restarts = 0
+        self.rejected: Counter = Counter()
         self.reset()
 
     def reset(self) -> None:
@@ -147,6 +171,7 @@ class Estimator:
         self.drift_sigma = np.full((self.B, 2), np.inf)
         self.time_aligned = None
         self._earth_rate_reported = False
+        self.inconsistent = np.zeros(self.B, bool)
 
     # ------------------------------------------------------------------ helpers
     @property

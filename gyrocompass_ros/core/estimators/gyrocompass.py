@@ -6,7 +6,7 @@ import numpy as np
 from .. import double_fit as _df
 from .. import linalg as la
 from ..angles import wrap_pi
-from ..units import DEG, EARTH_RADIUS
+from ..units import DEG_PER_H, EARTH_RADIUS
 from .base import UNALIGNED_SIGMA, Estimator
 
 _LINEAR_SIGMA = 0.2       # double: a sigma [rad] past which its linearisation is not trusted
@@ -65,7 +65,7 @@ class SingleGyrocompass(Estimator):
         self.platform_azimuth = np.arctan2(v[:, 1], v[:, 0])
         # the east drift is indistinguishable from heading: sigma is the drift prior's, and
         # what the window has not settled (V's change across it, against |V|)
-        drift = np.arctan(self.p.drift_prior_deg_h * DEG / 3600.0 / self.u_N)
+        drift = np.arctan(self.p.drift_prior_deg_h * DEG_PER_H / self.u_N)
         trend = np.hypot(*(self._win[-1] - self._win[0]).T) / np.maximum(np.hypot(v[:, 0], v[:, 1]), 1e-30)
         full = len(self._win) >= n
         self.azimuth_sigma = np.where(full, np.minimum(np.sqrt(drift ** 2 + trend ** 2 + self.reading_var),
@@ -103,6 +103,10 @@ class DoubleGyrocompass(Estimator):
 
     name = 'double'
     needs_index = True
+
+    @classmethod
+    def turn_times(cls, p) -> list[float]:
+        return [p.position1_time_s]
 
     def reset(self):
         super().reset()
@@ -210,7 +214,7 @@ class DoubleGyrocompass(Estimator):
 
     def _azimuth_drift_sigma(self) -> float:
         """The azimuth drift's effect: under the loop at most ``e_z tau``; free, ``e_z`` times the age."""
-        ez = self.p.azimuth_drift_deg_h * DEG / 3600.0
+        ez = self.p.azimuth_drift_deg_h * DEG_PER_H
         if not self.p.azimuth_free:
             return ez * self.p.azimuth_stabilisation_tau_s
         return ez * self._age()

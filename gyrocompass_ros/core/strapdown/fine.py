@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled import kernel
+
 from ..units import DEG, EARTH_RATE
 from .earth import normal_gravity
 from .integrate import mm3, mt3
@@ -117,11 +119,8 @@ def _transition_py(T, f, C, wie, tau, arw2, vrw2, gm_var, turn_var, F, Q):
             Qb[12 + i, 12 + i] = gm_var * (1.0 - e * e)
 
 
-try:
-    from numba import njit as _njit
-    _transition = _njit(cache=True, nogil=True)(_transition_py)
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _transition = _transition_py
+# compiled (core.compiled): these loops are the implementation
+_transition = kernel()(_transition_py)
 
 
 class FineModel:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled import kernel
+
 
 def _quat_to_dcm_py(q, C):
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -133,16 +135,12 @@ def _mv3_py(A, x, out):
             out[b, i] = Ab[i, 0] * xb[0] + Ab[i, 1] * xb[1] + Ab[i, 2] * xb[2]
 
 
-try:
-    from numba import njit as _njit
-    _quat_to_dcm = _njit(cache=True, nogil=True)(_quat_to_dcm_py)
-    _integrate = _njit(cache=True, nogil=True)(_integrate_py)
-    _attitudes = _njit(cache=True, nogil=True)(_attitudes_py)
-    _mm3 = _njit(cache=True, nogil=True)(_mm3_py)
-    _mv3 = _njit(cache=True, nogil=True)(_mv3_py)
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _quat_to_dcm, _integrate, _mm3, _mv3 = _quat_to_dcm_py, _integrate_py, _mm3_py, _mv3_py
-    _attitudes = _attitudes_py
+# compiled (core.compiled): these loops are the implementation
+_quat_to_dcm = kernel()(_quat_to_dcm_py)
+_integrate = kernel()(_integrate_py)
+_attitudes = kernel()(_attitudes_py)
+_mm3 = kernel()(_mm3_py)
+_mv3 = kernel()(_mv3_py)
 
 
 def mm3(A, B) -> np.ndarray:

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..compiled import kernel
+
 from ..units import DEG, EARTH_RATE
 from .earth import normal_gravity
 from .imu import ImuBlock
@@ -222,17 +224,13 @@ def _errors_py(w, f, noise, gm_noise, gm, phi, err, scale_w, scale_f, h, increme
                 f[b, k, i] = f[b, k, i] + abias + scale_f * noise[b, k, 3 + i]
 
 
-try:
-    from numba import njit as _njit
-    _rotation = _njit(cache=True, nogil=True)(_rotation_py)
-    _attitude = _njit(cache=True, nogil=True)(_attitude_py)
-    _truth = _njit(cache=True, nogil=True)(_truth_py)
-    _rates = _njit(cache=True, nogil=True)(_rates_py)
-    _block = _njit(cache=True, nogil=True)(_block_py)
-    _errors = _njit(cache=True, nogil=True)(_errors_py)
-except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _rotation, _attitude, _truth, _rates = _rotation_py, _attitude_py, _truth_py, _rates_py
-    _block, _errors = _block_py, _errors_py
+# compiled (core.compiled): these loops are the implementation
+_rotation = kernel()(_rotation_py)
+_attitude = kernel()(_attitude_py)
+_truth = kernel()(_truth_py)
+_rates = kernel()(_rates_py)
+_block = kernel()(_block_py)
+_errors = kernel()(_errors_py)
 
 
 class StrapdownModel:
