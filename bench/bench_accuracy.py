@@ -30,7 +30,7 @@ from gyrocompass_ros.core import limit  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.units import DEG  # noqa: E402
 
-TIMES = (120.0, 300.0, 900.0)
+TIMES = (120.0, 300.0, 600.0, 900.0)
 P95 = 1.96
 MULTI = dict(index_count=5, index_period_s=180.0)
 

@@ -26,6 +26,9 @@
     swing_amplitude_deg: 1.0
     swing_period_s: 8.0
     swing_phase_deg: 0.0               # phase at t = 0 (the Monte Carlo draws it per run)
+    heading_change_deg: 0.0            # a scripted change of the vehicle heading (0: none: parked)
+    heading_change_time_s: 300.0       # when it begins [s]
+    heading_change_rate_deg_s: 5.0     # its rate [deg/s]
     azimuth_stabilisation_tau_s: 30.0
     azimuth_free: false                # true: no loop holds the platform to the vehicle
     indexing_error_arcmin: 3.5         # angle sensor + servo
@@ -55,6 +58,8 @@
     accel_bias_prior_g: 0.0001         # two-position Kalman: prior std of the accelerometer ... [g]
     azimuth_drift_deg_h: 0.3           # uncompensated azimuth drift allowed for [deg/h]
     azimuth_jitter_deg: 0.03           # RMS platform azimuth jitter the estimator cannot see [deg]
+    vehicle_wander_deg_rt_h: 0.0       # random walk of the vehicle's mean heading [deg/sqrt(h)]; 0: parked
+    parked_window_s: 30.0              # gimbal readings averaged over windows this long (parked model) [s]
     aligned_sigma_deg: 0.1             # phase becomes aligned once the heading sigma is ... [deg]
     innovation_gate: 5.0               # Kalman: a measurement whose innovation exceeds this ...
     monitor_window_s: 30.0             # Kalman: sliding window of the normalised-innovation ... [s]

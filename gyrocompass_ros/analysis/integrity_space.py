@@ -79,6 +79,7 @@ DOMAIN = {
     'drift_z_deg_h': ((-10.0, 10.0), 'an uncompensated azimuth drift up to 10 deg/h'),
     'indexing_error_arcmin': ((0.0, 60.0), ''),
     'swing_amplitude_deg': ((0.0, 45.0), ''),
+    'parked_window_s': ((5.0, 600.0), "the parked model's windows: 5 s to the search's 10-min runs"),
 }
 
 
@@ -152,6 +153,12 @@ def points(draw, methods=METHODS):
         'slew_rate_deg_s': draw(_log_uniform('slew_rate_deg_s', 5.0)),
         'step_s': draw(st.sampled_from((0.25, 0.5, 1.0))),
     }
+    # a vehicle that is not parked: a scripted heading change, a quarter of the points
+    if draw(st.sampled_from((False, False, False, True))):
+        plat.update(heading_change_deg=draw(_uniform('heading_change_deg')),
+                    heading_change_time_s=draw(st.floats(0.0, 600.0)),
+                    heading_change_rate_deg_s=draw(_log_uniform('heading_change_rate_deg_s', 1e-2,
+                                                                zero=False)))
     plat['k_n_m_s'] = float(np.clip(2.0 * plat.pop('zeta') * np.sqrt(plat['k_u'] * GRAVITY * EARTH_RADIUS),
                                     *_range('k_n_m_s')))
     # a turn is told from the swing and from the hold loop by the gimbal rate (half the slew
@@ -176,6 +183,9 @@ def points(draw, methods=METHODS):
         'index_count': draw(st.sampled_from((1, 1, 2, 5))),
         # a turn takes 180 / slew s; the next cannot start before it ends (the schema checks)
         'index_period_s': 180.0 / plat['slew_rate_deg_s'] + plat['step_s'] + draw(st.floats(30.0, 300.0)),
+        # the parked model: its wander (0: parked) and its windows
+        'vehicle_wander_deg_rt_h': draw(_log_uniform('vehicle_wander_deg_rt_h', 1e-3)),
+        'parked_window_s': draw(_log_uniform('parked_window_s', 5.0, zero=False)),
     }
     if method == 'double':
         # double's fit takes the Earth rate as fixed in platform axes: an initial azimuth

@@ -42,6 +42,9 @@ def add_grade_options(ap: argparse.ArgumentParser) -> None:
                     "and the start position exact (default: the Kalman filters' model, the azimuth "
                     "drift unknown within azimuth_drift_deg_h and the start position's error as unknown "
                     'as any other)')
+    ap.add_argument('--not-parked', action='store_true',
+                    help="the vehicle's heading not known to be constant (default: parked, the Kalman "
+                    "filters' model, with the vehicle_wander_deg_rt_h of the params file)")
     ap.add_argument('--initial-tilt-deg', type=float, default=0.0,
                     help='initial platform tilt (both axes) the levelling starts from; a turn made while '
                     'it tilts reveals more (sigma then depends on the heading: the RMS over 12 is shown; '
@@ -53,6 +56,7 @@ def limit_options(args) -> dict:
     tilt = args.initial_tilt_deg * DEG
     return dict(accel_bias=not args.no_accel_bias, cumulative=args.cumulative,
                 azimuth_drift=not args.motion_known, start_error=not args.motion_known,
+                parked=not (args.not_parked or args.motion_known),
                 initial_tilt_rad=(tilt, tilt) if tilt else None)
 
 
@@ -70,7 +74,8 @@ def parse_turns(text: str) -> list[float]:
 def table(p: AlignmentParams, schedules, times, **kw) -> str:
     head = f"{'turns [s]':28s}" + ''.join(f'{t:>9g}s' for t in times)
     drift = ('known motion, exact start' if not kw.get('azimuth_drift') else
-             f"azimuth drift {p.azimuth_drift_deg_h:g} deg/h and the start position's error unknown")
+             f"azimuth drift {p.azimuth_drift_deg_h:g} deg/h and the start position's error unknown"
+             + (', parked' if kw.get('parked') else ', not parked'))
     lines = [f'heading sigma [deg] of the optimal linear filter (p95 ~ {P95} sigma); '
              f"latitude {p.latitude_deg:g} deg, random drift {p.random_drift_sigma_deg_h:g} deg/h, "
              f"indexing error {p.indexing_error_arcmin:g}', {drift}", head]

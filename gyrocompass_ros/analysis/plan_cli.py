@@ -148,7 +148,7 @@ def main(argv=None) -> int:
         target = args.accuracy_deg * DEG
         drift = ('the motion known, an exact start' if args.motion_known else
                  f"the azimuth drift unknown within {p.azimuth_drift_deg_h:g} deg/h, "
-                 "the start position's error too")
+                 "the start position's error too" + (', the vehicle parked' if kw.get('parked') else ''))
         print(f'plan: p95 <= {args.accuracy_deg:g} deg for {args.hold_s:g} s within {args.horizon_s:g} s; '
               f'latitude {p.latitude_deg:g} deg, random drift {p.random_drift_sigma_deg_h:g} deg/h '
               f'(mu {p.random_drift_mu_per_s:g} 1/s), reading noise {p.tilt_sigma:g} rad / '

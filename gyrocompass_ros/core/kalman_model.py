@@ -32,6 +32,8 @@ N_STATE = 10          # the states of eq. 2
 N_BIAS_STATE = 12     # ... and the accelerometer biases b_x, b_y
 N_TWO_POSITION = 15   # ... the angle sensor's error delta in the position now, the azimuth drift
 I_DELTA, I_EZ, I_DELTA_OLD = 12, 13, 14   # e_z, and during a turn the error of the position left
+N_PARKED = 16         # ... the parked vehicle's heading (its mean: the swing is about it)
+I_PSI = 15
 # the states by name (STATE_NAMES): blocks of the two axes, and the single states used alone
 TILT = slice(0, 2)        # alpha_x, alpha_y: the measured accelerometer angles
 VEL = slice(2, 4)         # V_x, V_y: the integrator outputs
@@ -43,7 +45,7 @@ I_ALPHA_X, I_ALPHA_Y, I_U_XI, I_U_ETA, I_DRIFT_X, I_BIAS_X, I_BIAS_Y = 0, 1, 4, 
 N_MEAS = 4
 STATE_NAMES = ('alpha_x', 'alpha_y', 'V_x', 'V_y', 'u_xi', 'u_eta',
                'drift_bar_x', 'drift_bar_y', 'drift_tilde_x', 'drift_tilde_y', 'accel_bias_x', 'accel_bias_y',
-               'sensor_error', 'azimuth_drift', 'sensor_error_left')
+               'sensor_error', 'azimuth_drift', 'sensor_error_left', 'vehicle_heading')
 
 
 def measurement_matrix(n: int = N_STATE) -> np.ndarray:
@@ -125,6 +127,8 @@ def process_noise_density(p: AlignmentParams, n: int = N_STATE) -> np.ndarray:
     Qc[8, 8] = Qc[9, 9] = 2.0 * p.random_drift_mu_per_s * sigma ** 2
     if n < N_TWO_POSITION:          # the two-position filter has the azimuth drift as a state
         Qc[4, 4] = Qc[5, 5] = (u_n * wz) ** 2 * p.duration_s
+    if n > I_PSI:                   # the parked vehicle's heading wanders (0: it is parked)
+        Qc[I_PSI, I_PSI] = (p.vehicle_wander_deg_rt_h * DEG) ** 2 / 3600.0     # deg/sqrt(h) -> rad^2/s
     return Qc
 
 
@@ -169,19 +173,20 @@ def sensor_error_sd(p: AlignmentParams) -> float:
 
 
 def prior_sd(p: AlignmentParams, n: int = N_STATE) -> list[float]:
-    """The prior sigma of the first ``n`` states of :data:`STATE_NAMES` (10, 12 or 15).
+    """The prior sigma of the first ``n`` states of :data:`STATE_NAMES` (10, 12, 15 or 16).
 
     Tilt and velocity ten times their reading noise (the first reading sets them), the
     horizontal Earth rate its magnitude (any heading), the systematic drifts their prior,
     the Gauss-Markov drifts their steady sigma, the accelerometer biases their prior,
     then the angle sensor's error in the position now, the azimuth drift and the error of
-    the position left (which holds nothing until a turn begins).
+    the position left (which holds nothing until a turn begins) and the parked vehicle's
+    heading (any: pi).
     """
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
     drift = p.drift_prior_deg_h * DEG_PER_H
     gm = p.random_drift_sigma_deg_h * DEG_PER_H
     sd = [10 * p.tilt_sigma] * 2 + [10 * p.velocity_sigma] * 2 + [u_n] * 2 + [drift] * 2 + [gm] * 2
-    sd += [p.accel_bias_prior_g] * 2 + [sensor_error_sd(p), azimuth_drift_sd(p), 0.0]
+    sd += [p.accel_bias_prior_g] * 2 + [sensor_error_sd(p), azimuth_drift_sd(p), 0.0, np.pi]
     return sd[:n]
 
 

@@ -41,13 +41,14 @@ import numpy as np
 from . import kalman_batch as kb
 from . import kalman_model as km
 from .estimators import estimator_class
+from .estimators.base import MODEL_HEADING_SIGMA
 from .params import AlignmentParams, PlatformParams
 from .platform import turn_steps
 from .units import ARCMIN, DEG, EARTH_RATE
 
 
 def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R: np.ndarray,
-                 J: Callable[[int], np.ndarray], n_steps: int, stop=None) -> np.ndarray:
+                 J: Callable[[int], np.ndarray], n_steps: int, stop=None, extra=None) -> np.ndarray:
     """Sigma of ``J(k) x`` after each measurement of a Kalman filter, covariance only.
 
     Parameters
@@ -59,6 +60,8 @@ def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R:
     J : ``k -> (n,)`` the linear functional whose sigma is wanted at step ``k``.
     n_steps : number of steps after step 0.
     stop : ``(k, sigma) -> bool``, optional: end early (the result is then shorter).
+    extra : ``k -> (h, r)`` or None, optional: one more scalar measurement ``h x`` of
+        variance ``r`` at step ``k`` (None: none then).
 
     Returns
     -------
@@ -78,6 +81,12 @@ def filter_sigma(P0: np.ndarray, step: Callable[[int], tuple], H: np.ndarray, R:
             if T is not None:
                 P = T @ P @ T.T
         _, P = kb.update_direct(x, P, z, R)
+        more = extra(k) if extra is not None else None
+        if more is not None:
+            hr, r = more
+            Ph = P[0] @ hr
+            P = (P[0] - np.outer(Ph, Ph) / (hr @ Ph + r))[None]
+            P = 0.5 * (P + np.swapaxes(P, 1, 2))
         j = J(k)
         out[k] = np.sqrt(max(float(j @ P[0] @ j), 0.0))
         if stop is not None and stop(k, out[k]):
@@ -94,7 +103,8 @@ def _embed(M: np.ndarray, n: int) -> np.ndarray:
 def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,
                   indexing: bool = True, accel_bias: bool = True, heading_deg: float = 0.0,
                   cumulative: bool = False, stop_below: float | None = None, azimuth_drift: bool = False,
-                  initial_tilt_rad: tuple[float, float] | None = None, start_error: bool = False):
+                  initial_tilt_rad: tuple[float, float] | None = None, start_error: bool = False,
+                  parked: bool = False):
     """The optimal filter's heading sigma vs time for turns starting at ``turn_times_s``.
 
     Parameters
@@ -133,6 +143,11 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     stop_below : float, optional
         Stop once the last turn is over and sigma is at or below this [rad] (sigma
         cannot grow after it); the arrays then end there.
+    parked : bool
+        The vehicle is parked (the Kalman filters' parked model): its heading ``psi`` is
+        a state (any prior; a random walk of ``vehicle_wander_deg_rt_h``) and every
+        sample at rest reads the gimbal, ``chi - delta - psi`` with the reading noise
+        (the swing averaged out perfectly, which no filter beats).
 
     Returns
     -------
@@ -155,13 +170,17 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
     i_ez = nb                                   # the azimuth drift, if carried
     nd = nb + (1 if azimuth_drift else 0)       # the first servo error
     s0 = 1 if start_error and use_delta else 0  # the start position's error, if unknown
-    n = nd + (s0 + len(starts) if use_delta else 0)
+    n_pos = nd + (s0 + len(starts) if use_delta else 0)
+    i_psi = n_pos                               # the parked vehicle's heading, if carried
+    n = n_pos + (1 if parked else 0)
 
     def delta_of(pos):
         """The state of the servo error of position ``pos`` (0: the start; ``i + 1``: after turn ``i``)."""
         return nd + s0 + pos - 1
     rate = np.pi / (n_turn * h)
     Qc = _embed(km.process_noise_density(p.replace(azimuth_drift_deg_h=0.0, drift_z_deg_h=0.0), nb), n)
+    if parked:
+        Qc[i_psi, i_psi] = km.process_noise_density(p, km.N_PARKED)[km.I_PSI, km.I_PSI]
     u_n = EARTH_RATE * np.cos(p.latitude_deg * DEG)
 
     # schedule: which turn (if any) each step belongs to, and the position after it
@@ -252,10 +271,22 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
         sd += [km.azimuth_drift_sd(p)]
     if use_delta:
         sd += [bound / np.sqrt(3.0)] * (s0 + len(starts))
+    if parked:
+        sd += [np.pi]
     P0 = np.diag(np.square(sd))
     after = (starts[-1] + n_turn) if starts else 0
     stop = None if stop_below is None else (lambda k, s: k >= after and s <= stop_below)
-    sigma = filter_sigma(P0, step, km.measurement_matrix(n), km.measurement_noise(p), J, n_steps, stop)
+    r_gimbal = (p.gimbal_noise_arcmin * ARCMIN) ** 2 + MODEL_HEADING_SIGMA ** 2
+
+    def gimbal(k):
+        """The parked vehicle's reading: heading functional J less psi, at rest."""
+        if turn_of[k] >= 0:
+            return None
+        hr = J(k)
+        hr[i_psi] = -1.0
+        return hr, r_gimbal
+    sigma = filter_sigma(P0, step, km.measurement_matrix(n), km.measurement_noise(p), J, n_steps, stop,
+                         extra=gimbal if parked else None)
     return np.arange(sigma.size) * h, sigma
 
 
@@ -265,14 +296,15 @@ def sigma_at(t: np.ndarray, sigma: np.ndarray, t_s: float) -> float:
 
 
 def scenario_sigma(params: dict, turn_times_s: Sequence[float], duration_s: float = 900.0,
-                   n_headings: int = 12, **kw):
+                   n_headings: int = 12, parked: bool = True, **kw):
     """The limit of a simulated scenario: what no estimator of the Kalman filters' model can beat.
 
     ``params`` holds both schemas' names (a params file, a Monte Carlo grid point): the
     azimuth drift unknown within the filters' prior (``azimuth_drift``), the rotations
     linearised about the levelling from the platform's initial tilt
     (``initial_tilt_x_deg``, ``initial_tilt_y_deg``), the start position's error unknown
-    like every later one's (``start_error``), and, since a turn made while tilted
+    like every later one's (``start_error``), the vehicle parked (``parked``, the filters'
+    model; the simulator's swings about a constant heading), and, since a turn made while tilted
     tells more at some headings than at others, the RMS of sigma over ``n_headings``
     headings spread over the circle (the Monte Carlo draws them uniformly).
 
@@ -282,7 +314,7 @@ def scenario_sigma(params: dict, turn_times_s: Sequence[float], duration_s: floa
     pp = PlatformParams.from_mapping(params, unknown='ignore')
     tilt = (pp.initial_tilt_x_deg * DEG, pp.initial_tilt_y_deg * DEG)
     return sigma_over_headings(p, turn_times_s, duration_s, n_headings, azimuth_drift=True,
-                               initial_tilt_rad=tilt, start_error=True, **kw)
+                               initial_tilt_rad=tilt, start_error=True, parked=parked, **kw)
 
 
 def sigma_over_headings(p: AlignmentParams, turn_times_s: Sequence[float], duration_s: float | None = None,

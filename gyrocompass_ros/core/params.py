@@ -110,6 +110,12 @@ class PlatformParams(Schema):
                                   min_open=True, max=3600.0)
     swing_phase_deg: float = param(0.0, 'deg', 'phase of the vehicle azimuth swing at t = 0 '
                                    '(the swing is A sin(2 pi t / T + phase))', min=-360.0, max=360.0)
+    heading_change_deg: float = param(0.0, 'deg', 'a scripted change of the vehicle heading (0: none; '
+                                      'the vehicle is not parked then)', min=-360.0, max=360.0)
+    heading_change_time_s: float = param(300.0, 's', 'when the scripted heading change begins',
+                                         min=0.0, max=864000.0)
+    heading_change_rate_deg_s: float = param(5.0, 'deg/s', 'the rate of the scripted heading change',
+                                             min=0.0, min_open=True, max=360.0)
     azimuth_stabilisation_tau_s: float = _azimuth_tau()
     azimuth_free: bool = _azimuth_free()
     indexing_error_arcmin: float = _indexing_error()
@@ -195,6 +201,13 @@ class AlignmentParams(Schema):
     azimuth_jitter_deg: float = param(0.03, 'deg', 'RMS platform azimuth jitter the estimator cannot '
                                       'see (residual of the vehicle swing); added to the heading sigma',
                                       min=0.0, max=45.0)
+    vehicle_wander_deg_rt_h: float = param(0.0, 'deg/sqrt(h)', "two-position Kalman: random walk of the "
+                                           "vehicle's mean heading (0: parked, its heading constant and "
+                                           'its swing zero-mean; a heading change restarts the alignment)',
+                                           min=0.0, max=1000.0)
+    parked_window_s: float = param(30.0, 's', 'two-position Kalman: the gimbal readings are averaged over '
+                                   "windows this long, and the parked vehicle's heading ties each window's "
+                                   'platform azimuth to the others', min=1.0, max=3600.0)
     aligned_sigma_deg: float = param(0.1, 'deg', 'phase becomes aligned once the heading sigma is below',
                                      min=0.0, min_open=True, max=180.0)
     # integrity: gating, consistency monitor, gaps

@@ -149,6 +149,10 @@ class PlatformModel:
         self.swing_A = _stack(r, 'swing_amplitude_deg') * DEG
         self.swing_w = 2.0 * np.pi / _stack(r, 'swing_period_s')
         self.swing_phase = _stack(r, 'swing_phase_deg') * DEG
+        # a scripted heading change: the vehicle turns by change_deg from change_t0 at change_rate
+        self.change = _stack(r, 'heading_change_deg') * DEG
+        self.change_t0 = _stack(r, 'heading_change_time_s')
+        self.change_dur = np.abs(self.change) / (_stack(r, 'heading_change_rate_deg_s') * DEG)
         free = np.array([p.azimuth_free for p in r], bool)
         self.loop_gain = np.where(free, 0.0, azimuth_loop_gain(_stack(r, 'azimuth_stabilisation_tau_s'),
                                                                self.h))
@@ -204,9 +208,10 @@ class PlatformModel:
         return self.idx_from + span * progress, rate, progress
 
     def _swing(self, t):
-        """Vehicle swing ``psi - psi0`` and its rate."""
+        """Vehicle swing ``psi - psi0`` and its rate (the scripted heading change included)."""
         wt = self.swing_w * t + self.swing_phase
-        return self.swing_A * np.sin(wt), self.swing_A * self.swing_w * np.cos(wt)
+        done, rate = _heading_change_numpy(t, self.change, self.change_t0, self.change_dur)
+        return self.swing_A * np.sin(wt) + done, self.swing_A * self.swing_w * np.cos(wt) + rate
 
     def _basis(self, t, interval_mid=None):
         """Azimuth chi of the reference basis and its rate at time t."""
@@ -279,12 +284,13 @@ class PlatformModel:
             self.t = self.k * h
 
     def _kernel_constants(self) -> np.ndarray:
-        """Per-run constants of the compiled step, (B, 16), in :func:`_rk4_kernel`'s order."""
+        """Per-run constants of the compiled step, (B, 19), in :func:`_rk4_kernel`'s order."""
         c = getattr(self, '_kc', None)
         if c is None:
             c = self._kc = np.ascontiguousarray(np.column_stack([
                 self.u_N, self.u_z, self.k_u, self.k_n, self.psi0, self.eps_bar, self.eps_a, self.loop_gain,
-                self.swing_A, self.swing_w, self.swing_phase, self.turn_duration, self.gm_phi, self.gm_q]))
+                self.swing_A, self.swing_w, self.swing_phase, self.turn_duration, self.gm_phi, self.gm_q,
+                self.change, self.change_t0, self.change_dur]))
         self.y = np.ascontiguousarray(self.y)
         self.eps_tilde = np.ascontiguousarray(self.eps_tilde)
         return c
@@ -397,6 +403,27 @@ class PlatformModel:
                          self.R * (self.eps_bar[:, 0] - u_xi)], axis=1)
 
 
+def _heading_change_py(t, change, t0, duration):
+    """The scripted heading change done by ``t`` [rad] and its rate then [rad/s] (0, 0: none), one run."""
+    if change == 0.0 or t <= t0:
+        return 0.0, 0.0
+    if t >= t0 + duration:
+        return change, 0.0
+    return change * ((t - t0) / duration), change / duration
+
+
+def _heading_change_numpy(t, change, t0, duration):
+    """:func:`_heading_change_py` over the run axis (its reference)."""
+    some = change != 0.0
+    dur = np.where(some, duration, 1.0)
+    done = np.where(some, change * np.clip((t - t0) / dur, 0.0, 1.0), 0.0)
+    rate = np.where(some & (t > t0) & (t < t0 + dur), change / dur, 0.0)
+    return done, rate
+
+
+_heading_change = kernel(reference=_heading_change_numpy)(_heading_change_py)
+
+
 def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, idx_to, idx_t0, loop_rate):
     """One RK4 step of every run, in place: ``y`` (B, 5), ``eps_tilde`` (B, 3), ``loop_rate`` (B,).
 
@@ -412,7 +439,8 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, id
         e0, e1, e2 = c[b, 5] + eps_tilde[b, 0], c[b, 6] + eps_tilde[b, 1], c[b, 7] + eps_tilde[b, 2]
         eps_a, gain = c[b, 8], c[b, 9]
         amp, sw, phase, dur = c[b, 10], c[b, 11], c[b, 12], c[b, 13]
-        q = gain * (-y[b, 2] - amp * np.sin(sw * t + phase) + std[b, 4] * w[b, 7]) / h
+        done, _ = _heading_change(t, c[b, 16], c[b, 17], c[b, 18])
+        q = gain * (-y[b, 2] - (amp * np.sin(sw * t + phase) + done) + std[b, 4] * w[b, 7]) / h
         loop_rate[b] = q
         span = idx_to[b] - idx_from[b]
         t0 = idx_t0[b]
@@ -474,8 +502,9 @@ def _sample_kernel_py(y, eps_tilde, w, t, mid, c, std, idx_from, idx_to, idx_t0,
         idx_rate = span / dur if ramp else 0.0
         idx = idx_from[b] + span * prog
         wt = sw * t + phase
-        veh = amp * np.sin(wt)
-        veh_rate = amp * sw * np.cos(wt)
+        done, rate = _heading_change(t, c[b, 16], c[b, 17], c[b, 18])
+        veh = amp * np.sin(wt) + done
+        veh_rate = amp * sw * np.cos(wt) + rate
         chi_p = psi0 + idx - y[b, 2]
         psi = psi0 + veh
         sensor_err = err_from[b] + (err_to[b] - err_from[b]) * prog

@@ -29,7 +29,8 @@ def parse_args(argv=None) -> DemoOptions:
                    help='extra simulated seconds for the turn command latency [s]')
     p.add_argument('--every', type=float, default=d.every_s, help='table row interval [s]')
     p.add_argument('--methods', default=','.join(d.methods),
-                   help='comma-separated alignment methods, one fresh run each')
+                   help='comma-separated alignment methods (or multi_position: kalman_two_position with '
+                   'five turns 180 s apart), one fresh run each')
     p.add_argument('--params-file', help='ROS params file (default: the paper case)')
     p.add_argument('--domain-id', type=int, help='ROS domain id (default: ROS_DOMAIN_ID or 0)')
     p.add_argument('--record-dir', default=d.record_dir,

@@ -22,7 +22,17 @@ from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator
 from .monitor import RecordedRun, RunMonitor
 from .report import summarize
 
-METHODS = ('double', 'kalman_two_position', 'kalman')
+# the rows: a method, or a named schedule of one (its alignment parameters on top of the params file)
+SCHEDULES = {
+    # config/multi_position.yaml's schedule
+    'multi_position': ('kalman_two_position', {'index_count': 5, 'index_period_s': 180.0}),
+}
+METHODS = ('double', 'kalman_two_position', 'multi_position')
+
+
+def method_of(row: str) -> tuple[str, dict]:
+    """The alignment method of a row (a method, or a name of :data:`SCHEDULES`) and its overrides."""
+    return SCHEDULES.get(row, (row, {}))
 
 
 @dataclass
@@ -62,12 +72,14 @@ def start_simulator(context: Context, options: DemoOptions,
 
 
 def start_alignment(context: Context, options: DemoOptions, method: str) -> AlignmentNode:
-    """The alignment node on sim time with ``method``; ``duration_s`` is the alignment's."""
+    """The alignment node on sim time with ``method`` (or a schedule of :data:`SCHEDULES`);
+    ``duration_s`` is the alignment's."""
+    method, overrides = method_of(method)
     return AlignmentNode(context=context, cli_args=_params_args(options), parameter_overrides=[
         Parameter('use_sim_time', value=True),
         Parameter('method', value=method),
         Parameter('duration_s', value=float(options.duration_s)),
-    ])
+    ] + [Parameter(k, value=v) for k, v in overrides.items()])
 
 
 def start_recorder(context: Context, path: Path):

@@ -40,18 +40,18 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 #                   drift x, drift y [deg/h]); nan: never / no estimate
 STORED = {
     'paper_double': {
-        'double': (0.008960, 0.033639, 899.0, 899.0, 2.995159, 3.007115),
-        'kalman_two_position': (-0.013900, 0.037102, 555.5, 553.5, 2.991798, 3.003945),
-        'kalman_consistent': (32.533667, 24.318521, math.nan, math.nan, 0.928938, -0.481934),
-        'single': (32.379489, 21.748630, math.nan, math.nan, math.nan, math.nan),
+        'double': (0.010273, 0.033641, 899.5, 899.5, 2.995149, 3.007041),
+        'kalman_two_position': (0.018489, 0.031799, 555.5, 554.0, 2.995419, 3.004883),
+        'kalman_consistent': (32.540866, 24.317337, math.nan, math.nan, 0.928953, -0.481946),
+        'single': (32.391515, 21.748718, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
-        'kalman_two_position': (0.068597, 0.038063, 58.5, 60.0, 3.015585, 3.007871),
+        'kalman_two_position': (0.063650, 0.037381, 58.5, 60.0, 3.014416, 3.008877),
         'double': (0.037873, 0.040498, 300.0, 300.0, 3.008694, 3.012994),
         'kalman_consistent': (32.478109, 24.039422, math.nan, math.nan, 0.936943, -0.488979),
     },
     'heading250_two_position': {
-        'kalman_two_position': (0.051073, 0.044948, 60.0, 60.0, 3.014868, 3.004828),
+        'kalman_two_position': (0.042179, 0.043473, 60.0, 60.0, 3.013851, 3.006275),
         'kalman_consistent': (-34.001659, 27.071052, math.nan, math.nan, -0.551184, 0.759627),
     },
 }

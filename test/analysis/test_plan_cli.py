@@ -15,7 +15,9 @@ def _rows(out):
 
 def test_limit_prints_sigma_with_and_without_indexing(capsys):
     """By default the azimuth drift is unknown (the filters' model); --motion-known drops it."""
-    for extra, kw in (([], dict(azimuth_drift=True, start_error=True)), (['--motion-known'], {})):
+    for extra, kw in (([], dict(azimuth_drift=True, start_error=True, parked=True)),
+                      (['--not-parked'], dict(azimuth_drift=True, start_error=True)),
+                      (['--motion-known'], {})):
         assert limit_cli.main(['--turns', '40', '--times', '120,300'] + extra) == 0
         want = limit.sigma_at(*limit.heading_sigma(AlignmentParams(), [40.0], 300.0, **kw), 300.0) / DEG
         assert f'{want:.4f}' in _rows(capsys.readouterr().out)['40 idx']
@@ -25,7 +27,7 @@ def test_limit_prints_sigma_with_and_without_indexing(capsys):
 def test_limit_with_a_tilted_start_is_the_rms_over_headings(capsys):
     assert limit_cli.main(['--turns', '40', '--times', '300', '--initial-tilt-deg', '2']) == 0
     t, s = limit.sigma_over_headings(AlignmentParams(), [40.0], 300.0, azimuth_drift=True, start_error=True,
-                                     initial_tilt_rad=(2 * DEG, 2 * DEG))
+                                     initial_tilt_rad=(2 * DEG, 2 * DEG), parked=True)
     assert f'{limit.sigma_at(t, s, 300.0) / DEG:.4f}' in _rows(capsys.readouterr().out)['40 idx']
 
 
@@ -38,7 +40,8 @@ def test_plan_finds_a_schedule_that_reaches_the_accuracy(capsys):
     assert m, out
     turns = [float(v) for v in m.group(1).split(',')]
     t_reach = float(m.group(2))
-    t, s = limit.heading_sigma(AlignmentParams(), turns, 200.0, azimuth_drift=True, start_error=True)
+    t, s = limit.heading_sigma(AlignmentParams(), turns, 200.0, azimuth_drift=True, start_error=True,
+                               parked=True)
     k = int(np.argmin(np.abs(t - t_reach)))
     assert 1.96 * s[k] <= 0.06 * DEG * (1 + 1e-9) and np.all(1.96 * s[:k] > 0.06 * DEG)   # first reached then
     # the schedule is one the filter runs: the parameters that give it are printed

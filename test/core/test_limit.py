@@ -129,3 +129,21 @@ def test_an_unknown_start_error_adds_its_variance_before_the_first_turn():
     var = (P.indexing_error_arcmin * DEG / 60) ** 2 / 3
     np.testing.assert_allclose(b[:600] ** 2, a[:600] ** 2 + var, rtol=1e-9)
     assert np.all(b >= a * (1 - 1e-12))
+
+
+def test_the_parked_vehicle_makes_the_azimuth_drift_known():
+    """Closed form of the parked model's limit: a parked vehicle's gimbal reading shows the
+    platform's azimuth motion, so with the azimuth drift unknown the limit is that of the
+    motion known (after the turn, equal to rounding); not parked, the unknown drift walks it.  A wandering
+    heading (vehicle_wander_deg_rt_h) gives back part of the walk."""
+    p = AlignmentParams()
+    kw = dict(start_error=True)
+    known = limit.heading_sigma(p, [40.0], 900.0, azimuth_drift=False, **kw)[1]
+    parked = limit.heading_sigma(p, [40.0], 900.0, azimuth_drift=True, parked=True, **kw)[1]
+    free = limit.heading_sigma(p, [40.0], 900.0, azimuth_drift=True, **kw)[1]
+    after = slice(int(120.0 / p.step_s), None)          # after the turn (before it, the reading helps)
+    np.testing.assert_allclose(parked[after], known[after], rtol=2e-3)
+    assert free[-1] > 1.5 * parked[-1]
+    wander = limit.heading_sigma(p.replace(vehicle_wander_deg_rt_h=1.0), [40.0], 900.0, azimuth_drift=True,
+                                 parked=True, **kw)[1]
+    assert parked[-1] < wander[-1] < free[-1]

@@ -53,14 +53,22 @@ def test_later_turns_stop_the_walk_of_the_azimuth_drift(study):
 @pytest.mark.parametrize('label', ['two', 'multi'])
 def test_rms_is_within_1_3_of_the_scenarios_limit(study, label):
     """The optimal linear filter of the Kalman filters' model (the azimuth drift and the start
-    position's error unknown, the turns made while the platform levels) is within 1.3x of
-    the achieved RMS; below it by at most what the simulator's exact start position gives."""
+    position's error unknown, the turns made while the platform levels) against the achieved
+    RMS.  The vehicle parked (the filters' model), its limit averages the swing out perfectly:
+    the filter is within 1.2x of it once its windows have measured the swing's residual (10 and
+    15 min); before that it has the turning model's accuracy, within 1.3x of the limit of a
+    vehicle not known to be parked.  Below a limit by at most what the simulator's exact start
+    position gives."""
     p = MULTI if label == 'multi' else AlignmentParams()
     overrides = {'index_count': p.index_count, 'index_period_s': p.index_period_s}
-    t, s = limit.scenario_sigma(overrides, p.index_times_s, 900.0)
+    parked = limit.scenario_sigma(overrides, p.index_times_s, 900.0)
+    free = limit.scenario_sigma(overrides, p.index_times_s, 900.0, parked=False)
     for at in (120.0, 300.0, 600.0, 900.0):
-        ratio = study[label].at(at)['rms_deg'] / (limit.sigma_at(t, s, at) / DEG)
-        assert 0.75 <= ratio <= 1.3, (at, ratio)
+        rms = study[label].at(at)['rms_deg'] * DEG
+        assert rms <= 1.3 * limit.sigma_at(*free, at), at
+        assert rms >= 0.75 * limit.sigma_at(*parked, at), at
+        if at >= 600.0:
+            assert rms <= 1.2 * limit.sigma_at(*parked, at), at
 
 
 def test_each_turn_comes_a_period_after_the_last_one_started():

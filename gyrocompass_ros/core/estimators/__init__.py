@@ -35,6 +35,7 @@ from .base import UNALIGNED_SIGMA, Estimator, TurnStep, is_turning  # noqa: F401
 from .gyrocompass import DoubleGyrocompass, SingleGyrocompass
 from .kalman import KalmanEstimator, TwoPositionKalman
 from .kalman_models import KalmanModel, PaperModel, StationaryModel  # noqa: F401
+from .kalman_parked import ParkedModel  # noqa: F401
 from .kalman_turning import TurningModel  # noqa: F401
 
 # method name (AlignmentParams.method) -> the estimator class for it, which answers for the

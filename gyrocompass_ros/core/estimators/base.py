@@ -162,6 +162,7 @@ class Estimator:
         self.position = None       # nominal gimbal angle at rest [rad]
         self._turn_t0 = None       # time the turn in progress began [s]
         self._turn_sign = 0.0
+        self._turn_unrequested = False
         self._turn_t_last = None   # time of the previous _track_turn call
         self.command = np.nan      # nominal gimbal angle now [rad]
         self.command_prev = np.nan  # ... at the previous sample
@@ -243,6 +244,9 @@ class Estimator:
                     t_start = min(max(t - done / (np.pi / self.turn_duration), t_prev), t)
             self._turn_t0 = t_start
             self._turn_sign = float(np.sign(np.mean(rate)))
+            # a turn the schedule did not ask for may be the vehicle turning, which the gimbal
+            # rate alone does not tell from an indexing turn (_doubt_unrequested_turn)
+            self._turn_unrequested = self.index_requests <= self.turns
             if self.turn_started is None:
                 self.turn_started = self.elapsed
             self.last_turn_started = self.elapsed
@@ -259,6 +263,13 @@ class Estimator:
         lost = (not self.turning and gimbal_angle is not None
                 and abs(_median(wrap_pi(np.asarray(gimbal_angle) - c1))) > np.pi / 2)
         return TurnStep(c1 - c0, abs(c1 - c0) / np.pi, started, ended, unknown, lost)
+
+    def _doubt_unrequested_turn(self) -> None:
+        """In a turn nobody asked for, the heading is not known: it may be the vehicle turning
+        (the gimbal rate is all that tells a turn), until the turn ends as a 180 deg one (or
+        the gimbal reads another position: a restart)."""
+        if self.turning and self._turn_unrequested:
+            self.azimuth_sigma = np.full(self.B, UNALIGNED_SIGMA)
 
     def _mark_aligned(self) -> None:
         if self.time_aligned is None and np.all(self.azimuth_sigma < self.p.aligned_sigma_deg * DEG):

@@ -19,7 +19,7 @@ from ..compiled import kernel
 from ..params import AlignmentParams
 from .base import UNALIGNED_SIGMA, Estimator, is_turning
 from .kalman_models import KalmanModel, Motion, PaperModel, StationaryModel
-from .kalman_turning import TurningModel
+from .kalman_parked import ParkedModel
 
 
 @lru_cache(maxsize=None)
@@ -128,6 +128,7 @@ class KalmanEstimator(Estimator):
             self.P = np.broadcast_to(self.P, (self.B, self.n, self.n)).copy()
         self.x[runs] = x[runs]
         self.P[runs] = P0
+        self.model.restart_runs(runs)
         self._nis_window[:, runs] = 0.0
         self._rej_window[:, runs] = 0.0
         self.inconsistent[runs] = False
@@ -205,11 +206,19 @@ class KalmanEstimator(Estimator):
         self.x, self.P, self.y, self.S, accepted, finite = kb.update_gated(
             self.x, self.P, z, self.model.measurement_variances(tilt), self.p.innovation_gate, force,
             with_finite=True)
+        self.x, self.P, moved = self.model.after_update(self.x, self.P, t, gimbal_angle, self.command,
+                                                        self.turning)
         rejected = ~accepted
         self._rejected_in_row = np.where(rejected, self._rejected_in_row + 1, 0)
         self.rejected['innovation'] += int(rejected.sum())
         self.nis = np.sum(np.minimum(self.y ** 2 / self.S, self.p.innovation_gate ** 2), axis=1)
         self._monitor(rejected.sum(axis=1))
+        if moved.any():
+            self._restart('the vehicle is not parked: its heading changed (a window of gimbal readings '
+                          f'moved more than innovation_gate = {self.p.innovation_gate:g} sigmas)',
+                          moved, sample)
+            if self.t0 is None or self.x is None:
+                return
         lost = ~finite
         if lost.any():
             self._restart('the estimate is not finite', lost, sample)
@@ -271,16 +280,18 @@ class KalmanEstimator(Estimator):
             if wrong.any():
                 self.inconsistent = self.inconsistent | wrong
                 self.azimuth_sigma = np.where(wrong, UNALIGNED_SIGMA, self.azimuth_sigma)
+        self._doubt_unrequested_turn()
         if self.elapsed <= self.p.duration_s and not self.inconsistent.any():
             self._mark_aligned()
 
 
 class TwoPositionKalman(KalmanEstimator):
-    """``kalman_two_position``: the Kalman filter through the schedule's turns (:class:`TurningModel`)."""
+    """``kalman_two_position``: the Kalman filter through the schedule's turns, on a parked vehicle
+    (:class:`ParkedModel`)."""
 
     @classmethod
     def model_for(cls, p: AlignmentParams) -> type[KalmanModel]:
-        return TurningModel
+        return ParkedModel
 
 
 def _monitor_numpy(nis_window, rej_window, dof, bound, t, inconsistent, bad_since):

@@ -125,6 +125,14 @@ class KalmanModel:
         F, Q, na = self.transition(dt, step.rotation / dt)
         return kb.predict(x, P, F, Q, na)
 
+    def after_update(self, x, P, t: float, gimbal, command: float, turning: bool):
+        """A model's own measurements after the sample's update (none here): ``x, P`` and the
+        runs whose data contradict the model (bool (B,)), which the estimator restarts."""
+        return x, P, np.zeros(self.B, bool)
+
+    def restart_runs(self, runs) -> None:
+        """Runs ``runs`` (bool (B,)) start again (a full restart calls :meth:`reset`)."""
+
     # ---------------------------------------------------------------- the heading
     def sensor_error_gradient(self, done: float) -> tuple[int, float, int, float]:
         """The heading's gradient on the angle sensor's error states: ``(i_new, w_new, i_old,

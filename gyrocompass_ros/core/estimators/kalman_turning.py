@@ -381,6 +381,11 @@ class TurningModel(KalmanModel):
             w0 = wm = w1
         else:
             w0 = w1 = wm = np.zeros(self.B)
+        # the motion over the interval besides the azimuth drift's [rad]: the loop's, less the
+        # tilt's coupling into the azimuth channel (at the estimate)
+        coupling = (x[:, km.I_U_ETA] * (x[:, km.I_ALPHA_X] - x[:, km.I_BIAS_X])
+                    - x[:, km.I_U_XI] * (x[:, km.I_ALPHA_Y] - x[:, km.I_BIAS_Y]))
+        self.motion_step = (w1 - coupling) * dt
         x, P = two_position_predict(x, P, F, Q, na, dt, step.fraction, self.p.k_n_m_s, w0, w1, wm,
                                     self._w_bound, dt ** 3 / (12 * h ** 2), loop2, gap)
         if step.ended:
