@@ -41,18 +41,18 @@ STORE = get_typestore(Stores.ROS2_JAZZY)
 STORED = {
     'paper_double': {
         'double': (0.010273, 0.033641, 899.5, 899.5, 2.995149, 3.007041),
-        'kalman_two_position': (0.018489, 0.031799, 555.5, 554.0, 2.995419, 3.004883),
+        'kalman_two_position': (0.018191, 0.031841, 555.5, 554.0, 2.995387, 3.004875),
         'kalman_consistent': (32.540866, 24.317337, math.nan, math.nan, 0.928953, -0.481946),
         'single': (32.391515, 21.748718, math.nan, math.nan, math.nan, math.nan),
     },
     'paper_two_position': {
-        'kalman_two_position': (0.063650, 0.037381, 58.5, 60.0, 3.014416, 3.008877),
-        'double': (0.037873, 0.040498, 300.0, 300.0, 3.008694, 3.012994),
-        'kalman_consistent': (32.478109, 24.039422, math.nan, math.nan, 0.936943, -0.488979),
+        'kalman_two_position': (0.066765, 0.037592, 59.0, 60.5, 3.015088, 3.008344),
+        'double': (0.040812, 0.040415, 300.0, 300.0, 3.008316, 3.013643),
+        'kalman_consistent': (32.449586, 24.013116, math.nan, math.nan, 0.937804, -0.489825),
     },
     'heading250_two_position': {
-        'kalman_two_position': (0.042179, 0.043473, 60.0, 60.0, 3.013851, 3.006275),
-        'kalman_consistent': (-34.001659, 27.071052, math.nan, math.nan, -0.551184, 0.759627),
+        'kalman_two_position': (0.046659, 0.043905, 60.0, 60.5, 3.014403, 3.005554),
+        'kalman_consistent': (-34.026501, 27.105839, math.nan, math.nan, -0.550274, 0.758799),
     },
 }
 ANGLE_TOL = 2e-6        # deg and deg/h: the stored numbers have 6 decimals
@@ -187,7 +187,7 @@ def test_command_line_prints_the_table_and_writes_csv_and_plots(tmp_path, capsys
     error = STORED['paper_two_position']['kalman_two_position'][0]
     assert row.split()[1:4] == [f'{30.0 + error:.3f}', '30.000', f'{error:+.3f}']
     assert any(line.startswith('truth (bag mean)') for line in lines)
-    assert 'double: position 1 ends at the turn at 40.5 s' in captured.out
+    assert 'double: position 1 ends at the turn at 41.0 s' in captured.out
     assert captured.err.count('analyze: reading') == 10 and 'Traceback' not in captured.err
     series = np.genfromtxt(out / 'kalman_two_position.csv', delimiter=',', names=True, dtype=None,
                            encoding=None)
@@ -442,4 +442,4 @@ def test_live_trace_reads_the_node_s_published_sigma(sample_results):
     sigma = live.sigma[np.isfinite(live.sigma[:, 0]), 0]
     assert sigma[0] == pytest.approx(np.pi)           # unaligned: the node reports 180 deg
     assert sigma[-1] < 0.1 * DEG
-    assert live.time_aligned == pytest.approx(60.0)
+    assert live.time_aligned == pytest.approx(60.5)

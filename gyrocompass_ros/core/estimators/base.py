@@ -172,7 +172,8 @@ class Estimator:
         self.drift_sigma = np.full((self.B, 2), np.inf)
         self.time_aligned = None
         self._earth_rate_reported = False
-        self.inconsistent = np.zeros(self.B, bool)
+        if not isinstance(getattr(type(self), 'inconsistent', None), property):   # an estimator's own test
+            self.inconsistent = np.zeros(self.B, bool)
 
     # ------------------------------------------------------------------ helpers
     @property

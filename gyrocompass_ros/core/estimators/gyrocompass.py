@@ -6,8 +6,9 @@ import numpy as np
 from .. import double_fit as _df
 from .. import linalg as la
 from ..angles import wrap_pi
-from ..units import DEG_PER_H, EARTH_RADIUS
+from ..units import ARCMIN, DEG_PER_H, EARTH_RADIUS
 from .base import UNALIGNED_SIGMA, Estimator
+from .parked import GimbalWindows
 
 _LINEAR_SIGMA = 0.2       # double: a sigma [rad] past which its linearisation is not trusted
 
@@ -118,6 +119,10 @@ class DoubleGyrocompass(Estimator):
         self.fit1 = _df.PositionFit(self.p, self.B)
         self.fit2 = None
         self.swing = self._swing_tracker()
+        # a parked vehicle: a position inside which it turned is invalid (core.estimators.parked)
+        noise_var = (self.p.gimbal_noise_arcmin * ARCMIN) ** 2
+        self.parked = GimbalWindows(self.p.parked_window_s, noise_var, self.B)
+        self.vehicle_moved = np.zeros(self.B, bool)
         self._t_prev = None
         self._chi1 = None
         self._v1_transient = None
@@ -155,12 +160,16 @@ class DoubleGyrocompass(Estimator):
         tilt = np.asarray(tilt, float)
         was_turning = self.turn_started is not None and self.turn_ended is None
         self._track_turn(gimbal_rate, gimbal_angle)
+        if self.turning:
+            self.parked.take(t, gimbal_angle, self.position, turning=True)
         P, W = self.p.position2_time_s, self.p.window_s
         e = self.elapsed
         if self.phase == 'failed' or (self.phase == 'done' and self.mode == 'window'):
             return
         if self.turn_started is None:                # position 1
             turn = self.swing.update(dt, gimbal_angle, self.position)
+            if self._watch_parked(t, gimbal_angle, self.position, turn):
+                return
             self.fit1.update(t, tilt, velocity, turn, self.swing.doubt)
             self._recent.append((e, velocity))
             while self._recent and self._recent[0][0] <= e - W + 1e-9:
@@ -188,6 +197,8 @@ class DoubleGyrocompass(Estimator):
             self.fit2.update(t, tilt, velocity, None)
         else:
             turn = self.swing.update(dt, gimbal_angle, command)
+            if self._watch_parked(t, gimbal_angle, command, turn):
+                return
             self.fit2.update(t, tilt, velocity, turn, self.swing.doubt)
         e2 = e - self.turn_ended
         if self.phase == 'turning':
@@ -201,6 +212,33 @@ class DoubleGyrocompass(Estimator):
                 self._solve()
             elif self.mode == 'fit':
                 self._solve()                       # the position-2 fit goes on refining
+
+    def _watch_parked(self, t: float, gimbal_angle, command: float, turn) -> bool:
+        """Take the sample into the parked vehicle's windows; a window that jumps beyond
+        ``innovation_gate`` of what the windows so far allow says the vehicle turned inside
+        the position, which invalidates it: the alignment starts again (one run, or every
+        run), or those runs answer 'unknown' (a batch).  True: it started again."""
+        self.parked.add_motion(turn)
+        win = self.parked.take(t, gimbal_angle, command, turning=False)
+        if win is None:
+            return False
+        jumped = self.parked.jumped(win, self.p.innovation_gate)
+        self.parked.close(win, t, win.due & ~jumped)
+        if not jumped.any():
+            return False
+        where = 'position 1' if self.turn_started is None else 'position 2'
+        if self.B == 1 or jumped.all():
+            self.restarts += 1
+            moved = np.degrees(np.nanmax(np.abs(win.diff)))
+            self.events.append(f'restarted at t = {t:.1f} s: the vehicle turned in {where} (a window of '
+                               f'gimbal readings moved {moved:.3f} deg), which invalidates it')
+            self.reset()
+            return True
+        if (jumped & ~self.vehicle_moved).any():
+            self.events.append(f'the vehicle turned in {where} at t = {t:.1f} s in {int(jumped.sum())} of '
+                               f'{self.B} runs: their heading is published as unknown')
+        self.vehicle_moved |= jumped
+        return False
 
     # ------------------------------------------------------------------ the answer
     def _age(self) -> float:
@@ -282,7 +320,7 @@ class DoubleGyrocompass(Estimator):
         g = d / r[:, None] / 2.0
         var_m = la.quadratic(g, Cd)
         wrong = self._check_earth_rate(r / 2.0, var_m)
-        self.azimuth_sigma = np.where(wrong, UNALIGNED_SIGMA, self.azimuth_sigma)
+        self.azimuth_sigma = np.where(wrong | self.vehicle_moved, UNALIGNED_SIGMA, self.azimuth_sigma)
         self.drift_sigma = np.sqrt(np.broadcast_to(dvar, (self.B, 2)))
         self._mark_aligned()
         self.phase = 'done'
