@@ -51,6 +51,7 @@ from .units import DEG, EARTH_RATE
 
 N = km.N_STATE
 I_U = slice(4, 6)
+FIT_DENSE_ROWS = 4          # rows of F that mix states (tilt, velocity) and of D_tilt F that are not zero
 SWING_MEAN_S = 100.0        # the azimuth loop's slow mean (its drift balance) is taken over this
 # f = ebar - u in terms of the states u_xi, u_eta, ebar_x, ebar_y (4..7)
 _C_F = np.zeros((2, N))
@@ -192,6 +193,7 @@ class PositionFit:
         D[I_U] = 0.0                    # the swing turns the tilt (and V through k_n); u's
         self.D_tilt = D                 # turn is zero-mean and referred to at the end
         self.Rm = km.measurement_noise(p)
+        self._r = np.ascontiguousarray(np.diag(self.Rm))
         if previous is None:
             self._J_u[:] = 0.0
             self._J_u[0, 4] = self._J_u[1, 5] = 1.0
@@ -207,12 +209,20 @@ class PositionFit:
         self.n = 0
 
     def _transition(self, dt: float):
+        """``(F, Q, DF, na)`` over ``dt``: ``DF = D_tilt F`` (the change per radian of turn) and
+        ``na``, the rows of ``F`` and ``DF`` below which ``F`` is diagonal and ``DF`` zero (what
+        :func:`_fit_step_kernel` multiplies densely; -1: not so structured)."""
         key = int(round(float(dt) * 1e6))          # microseconds
         if key not in self._cache:
             if len(self._cache) > 64:
                 self._cache.clear()
             F, Q = km.discretise(self.A, self.Qc, dt)
-            self._cache[key] = (F, Q, la.matmul(self.D_tilt, F))
+            DF = la.matmul(self.D_tilt, F)
+            moving = np.flatnonzero(np.any(DF != 0.0, axis=1))
+            na = max(kb.active_rows(F), int(moving[-1]) + 1 if moving.size else 0)
+            if not np.all(np.isfinite(F)):
+                na = -1
+            self._cache[key] = (F, Q, DF, na)
         return self._cache[key]
 
     def start(self, t: float, tilt, velocity) -> None:
@@ -283,8 +293,23 @@ class PositionFit:
             self.start(t, tilt, velocity)
             return
         dt = t - self.t
+        z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         if dt > 0:
-            F, Q, DF = self._transition(dt)
+            F, Q, DF, na = self._transition(dt)
+            if (turn is not None and _fit_step_kernel is not None and na == FIT_DENSE_ROWS
+                    and self.P.shape[0] in (1, self.B)):
+                # one compiled loop over the runs: the predict and the update below, the same
+                # arithmetic in the same order (equal bit for bit), F's structure used
+                x_out, P_out = np.empty_like(self.x), np.empty((self.B, self.n_state, self.n_state))
+                doubt = np.zeros(self.B) if turn_doubt is None else np.asarray(turn_doubt, float)
+                doubt = np.ascontiguousarray(np.broadcast_to(doubt, (self.B,)))
+                _fit_step_kernel(np.ascontiguousarray(self.x), np.ascontiguousarray(self.P), F, Q, DF,
+                                 self._J_u, na, np.ascontiguousarray(turn, dtype=float), doubt, float(dt),
+                                 self.i_ez, z, self._r, x_out, P_out)
+                self.x, self.P = x_out, P_out
+                self.t = t
+                self.n += 1
+                return
             if turn is None:
                 self.x = la.rows(self.x, F)
                 self.P = la.sandwich(F, self.P, Q)
@@ -308,7 +333,6 @@ class PositionFit:
                     self.P = self.P + (np.asarray(turn_doubt, float) ** 2)[:, None, None] \
                         * dxda[:, :, None] * dxda[:, None, :]
             self.t = t
-        z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
         self.n += 1
 
@@ -380,3 +404,117 @@ def velocity_heading_jacobian(v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
     r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
     return np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
 
+
+
+def _fit_step_kernel_py(x, P, F, Q, DF, J_u, na, turn, doubt, dt, i_ez, z, r, x_out, P_out):
+    """:meth:`PositionFit.update`'s predict through the turn and its update, run by run, into
+    ``x_out`` (B, n) and ``P_out`` (B, n, n).
+
+    Per run the numpy path's arithmetic in its order (``la.rows``, ``la.sandwich``, the
+    turn's doubt, ``kb.update_direct``: equal bit for bit for finite inputs and a
+    symmetric ``P``), with the structure of the model: ``F`` is diagonal and ``DF`` zero
+    from row ``na`` = :data:`FIT_DENSE_ROWS` on, so the Jacobian ``J = F + angle DF - dt
+    (DF x) grad^T`` is dense in its first four rows only and ``J P J^T`` costs a third of
+    the dense product.  Every entry is still summed over ``k`` ascending from 0, as a dot
+    product; the four rows' sums run side by side (independent chains, which the CPU
+    overlaps).  ``P`` is (1 or B, n, n), symmetric.
+    """
+    B, n = x.shape
+    Jd = np.empty((4, n))
+    W = np.empty((4, n))
+    grad = np.empty(n)
+    dxda = np.zeros(n)
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = F[i, i]
+    for b in range(B):
+        xb = x[b]
+        Pb = P[0] if P.shape[0] == 1 else P[b]
+        # the Earth rate (la.rows of J_u) and the coupling u_eta ax - u_xi ay
+        u0 = 0.0
+        u1 = 0.0
+        for k in range(n):
+            u0 += J_u[0, k] * xb[k]
+        for k in range(n):
+            u1 += J_u[1, k] * xb[k]
+        coupling = u1 * xb[0] - u0 * xb[1]
+        angle = turn[b] - (coupling + xb[i_ez]) * dt
+        for k in range(n):
+            grad[k] = xb[0] * J_u[1, k] - xb[1] * J_u[0, k]
+        grad[0] += u1
+        grad[1] -= u0
+        grad[i_ez] += 1.0
+        for i in range(4):                       # dxda = DF x (zero from row 4 on)
+            acc = 0.0
+            for k in range(n):
+                acc += DF[i, k] * xb[k]
+            dxda[i] = acc
+        for i in range(n):                       # x' = Fb x, Fb = F + angle DF
+            acc = 0.0
+            if i < 4:
+                for k in range(n):
+                    acc += (F[i, k] + angle * DF[i, k]) * xb[k]
+            else:
+                acc = d[i] * xb[i]
+            x_out[b, i] = acc
+        for i in range(4):                       # the dense rows of J
+            a = dt * dxda[i]
+            for k in range(n):
+                Jd[i, k] = (F[i, k] + angle * DF[i, k]) - a * grad[k]
+        for j in range(n):                       # W = J P (its dense rows)
+            W[0, j] = 0.0
+            W[1, j] = 0.0
+            W[2, j] = 0.0
+            W[3, j] = 0.0
+        for k in range(n):
+            f0, f1, f2, f3 = Jd[0, k], Jd[1, k], Jd[2, k], Jd[3, k]
+            for j in range(n):
+                pk = Pb[k, j]
+                W[0, j] += f0 * pk
+                W[1, j] += f1 * pk
+                W[2, j] += f2 * pk
+                W[3, j] += f3 * pk
+        Po = P_out[b]
+        for i in range(n):                       # J P J^T + Q, lower triangle, mirrored
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            a3 = 0.0
+            if i < 4:                            # W[i] J^T: row i's four sums (j <= i used)
+                for k in range(n):
+                    w = W[i, k]
+                    a0 += w * Jd[0, k]
+                    a1 += w * Jd[1, k]
+                    a2 += w * Jd[2, k]
+                    a3 += w * Jd[3, k]
+            else:                                # J's row i is d_i e_i: W[i] = d_i P[i]
+                di = d[i]
+                for k in range(n):
+                    w = di * Pb[i, k]
+                    a0 += w * Jd[0, k]
+                    a1 += w * Jd[1, k]
+                    a2 += w * Jd[2, k]
+                    a3 += w * Jd[3, k]
+                for j in range(4, i + 1):
+                    v = (di * Pb[i, j]) * d[j] + Q[i, j]
+                    Po[i, j] = v
+                    Po[j, i] = v
+            for j in range(min(i + 1, 4)):
+                acc = a0 if j == 0 else (a1 if j == 1 else (a2 if j == 2 else a3))
+                v = acc + Q[i, j]
+                Po[i, j] = v
+                Po[j, i] = v
+        d2 = doubt[b] ** 2
+        if doubt[b] != 0.0:                      # the turn's own doubt along d x / d angle
+            for i in range(4):
+                for j in range(4):
+                    Po[i, j] = Po[i, j] + (d2 * dxda[i]) * dxda[j]
+        _update_kernel(x_out[b:b + 1], P_out[b:b + 1], z[b:b + 1], r)
+
+
+try:                                   # numba: the fit's step as one compiled loop over the runs
+    from numba import njit as _njit
+    from .kalman_batch import _update_kernel
+    _fit_step_kernel = _njit(cache=True, nogil=True)(_fit_step_kernel_py)
+except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
+    _fit_step_kernel = None
