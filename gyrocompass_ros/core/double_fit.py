@@ -102,6 +102,11 @@ class SwingTracker:
     def residual(self) -> np.ndarray:
         return self.theta - self.theta_mean
 
+    def _w_bound_in(self) -> np.ndarray:
+        """The rate's recent bound as :func:`_swing_kernel` reads it (the running means, which it
+        updates in place, are float arrays of their own from the start)."""
+        return np.ascontiguousarray(np.broadcast_to(self._w_bound, self.theta.shape), dtype=float)
+
     def leakage(self) -> np.ndarray:
         """Error of ``residual`` [rad]: what the two slow means leak of the swing and their start.
 
@@ -136,9 +141,19 @@ class SwingTracker:
         # across a gap the unseen readings' commands are a guess, off by up to the rate's
         # recent bound over the unseen time; the residual keeps that doubt until its slow
         # mean has taken it in
-        self._w_bound = np.maximum(np.maximum(np.abs(w_prev), np.abs(w)), self._w_bound * np.exp(-dt / 60.0))
-        self.doubt = self._w_bound * max(dt - self.h, 0.0) if dt > 1.5 * self.h else np.zeros_like(w)
+        decay, unseen = np.exp(-dt / 60.0), (max(dt - self.h, 0.0) if dt > 1.5 * self.h else 0.0)
         a = 1.0 - np.exp(-dt / SWING_MEAN_S)
+        if _swing_kernel is not None:            # one loop over the runs, the arithmetic below
+            bound = self._w_bound_in()
+            self._w_bound, self.doubt = np.empty(self.theta.shape), np.empty(self.theta.shape)
+            _swing_kernel(np.ascontiguousarray(w_prev, dtype=float), np.ascontiguousarray(w, dtype=float),
+                          np.ascontiguousarray(step, dtype=float), float(dt), float(decay), float(unseen),
+                          dt > 1.5 * self.h, float(a), bound, self.doubt, self._w_bound, self.unseen_var,
+                          self.rate_mean, self.theta, self.theta_mean, self.mean_square, self.rate_square)
+            self.time += dt
+            return step
+        self._w_bound = np.maximum(np.maximum(np.abs(w_prev), np.abs(w)), self._w_bound * decay)
+        self.doubt = self._w_bound * unseen if dt > 1.5 * self.h else np.zeros_like(w)
         self.unseen_var = self.unseen_var * (1.0 - a) ** 2 + self.doubt ** 2
         self.rate_mean += (w_prev - self.rate_mean) * a
         self.theta += step - self.rate_mean * dt
@@ -512,9 +527,34 @@ def _fit_step_kernel_py(x, P, F, Q, DF, J_u, na, turn, doubt, dt, i_ez, z, r, x_
         _update_kernel(x_out[b:b + 1], P_out[b:b + 1], z[b:b + 1], r)
 
 
+def _swing_kernel_py(w_prev, w, step, dt, decay, unseen, gap, a, w_bound, doubt, w_bound_out, unseen_var,
+                    rate_mean, theta, theta_mean, mean_square, rate_square):
+    """:meth:`SwingTracker.update`'s running means, run by run, in place (the numpy path's arithmetic:
+    equal bit for bit; ``np.maximum``'s NaN propagation kept).  ``w_bound`` is read, the new bound
+    and the doubt go to ``w_bound_out`` and ``doubt``."""
+    for b in range(w.shape[0]):
+        p, c = abs(w_prev[b]), abs(w[b])
+        m = p if (p >= c or p != p) else c
+        q = w_bound[b] * decay
+        wb = m if (m >= q or m != m) else q
+        w_bound_out[b] = wb
+        db = wb * unseen if gap else 0.0
+        doubt[b] = db
+        unseen_var[b] = unseen_var[b] * (1.0 - a) ** 2 + db ** 2
+        rm = rate_mean[b] + (w_prev[b] - rate_mean[b]) * a
+        rate_mean[b] = rm
+        th = theta[b] + (step[b] - rm * dt)
+        theta[b] = th
+        tm = theta_mean[b] + (th - theta_mean[b]) * a
+        theta_mean[b] = tm
+        mean_square[b] = mean_square[b] + ((th - tm) ** 2 - mean_square[b]) * a
+        rate_square[b] = rate_square[b] + ((w_prev[b] - rm) ** 2 - rate_square[b]) * a
+
+
 try:                                   # numba: the fit's step as one compiled loop over the runs
     from numba import njit as _njit
     from .kalman_batch import _update_kernel
     _fit_step_kernel = _njit(cache=True, nogil=True)(_fit_step_kernel_py)
+    _swing_kernel = _njit(cache=True, nogil=True)(_swing_kernel_py)
 except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _fit_step_kernel = None
+    _fit_step_kernel = _swing_kernel = None

@@ -177,7 +177,8 @@ def test_an_early_turn_never_gives_a_confident_wrong_heading(mode):
 @pytest.mark.parametrize('free', [False, True], ids=['held', 'free'])
 def test_compiled_fit_step_equals_the_numpy_path(monkeypatch, free):
     """``PositionFit.update``'s compiled step (predict through the turn + update, one loop over
-    the runs) gives the numpy path's numbers bit for bit, gaps (the turn's doubt) included."""
+    the runs) and ``SwingTracker.update``'s give the numpy path's numbers bit for bit, gaps (the
+    turn's doubt) included."""
     from gyrocompass_ros.core import double_fit
     rng = np.random.default_rng(8)
     runs = [PlatformParams(vehicle_heading_deg=h, seed=i, azimuth_free=free)
@@ -187,9 +188,11 @@ def test_compiled_fit_step_equals_the_numpy_path(monkeypatch, free):
     p = AlignmentParams(method='double', azimuth_free=free)
     assert double_fit._fit_step_kernel is not None       # numba is pinned
     out = []
-    for kernel in (double_fit._fit_step_kernel, None):
-        monkeypatch.setattr(double_fit, '_fit_step_kernel', kernel)
+    for kernels in ((double_fit._fit_step_kernel, double_fit._swing_kernel), (None, None)):
+        monkeypatch.setattr(double_fit, '_fit_step_kernel', kernels[0])
+        monkeypatch.setattr(double_fit, '_swing_kernel', kernels[1])
         est, err = _run(p, runs, phases, lambda t: round(t / 0.5) not in drop)
-        out.append((err, est.azimuth_sigma, est.drift, est.fit2.x, est.fit2.P))
+        out.append((err, est.azimuth_sigma, est.drift, est.fit2.x, est.fit2.P, est.swing.theta,
+                    est.swing.unseen_var))
     for a, b in zip(*out):
         assert np.array_equal(a, b)
