@@ -406,7 +406,8 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, id
 
     Per run, exactly the arithmetic of ``PlatformModel.earth_rate``/``derivative``,
     ``_loop_command`` and ``_step_numpy`` in the same order (no fast-math, so no
-    reassociation or fused multiply-adds); ``c`` holds the run's constants
+    reassociation or fused multiply-adds; the basis's sine and cosine are taken once when
+    the stages share its azimuth, at rest); ``c`` holds the run's constants
     (``_kernel_constants``), ``std`` the noise levels.
     """
     B = y.shape[0]
@@ -422,7 +423,7 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, id
         t0 = idx_t0[b]
         ramp = (mid > t0) and (mid < t0 + dur)
         idx_rate = span / dur if ramp else 0.0
-        u_xi = u_eta = chi_rate = 0.0
+        u_xi = u_eta = chi_rate = chi_prev = 0.0
         for s in range(4):
             if s != 2:                             # stages 2 and 3 share the midpoint's basis
                 tau = t if s == 0 else (mid if s == 1 else t_end)
@@ -431,8 +432,10 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, id
                 prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
                 chi = psi0 + (idx_from[b] + span * prog)
                 chi_rate = idx_rate
-                u_xi = -u_N * np.sin(chi)
-                u_eta = u_N * np.cos(chi)
+                if s == 0 or chi != chi_prev:      # at rest the basis is the same all step
+                    u_xi = -u_N * np.sin(chi)
+                    u_eta = u_N * np.cos(chi)
+                    chi_prev = chi
             if s == 0:
                 ax, ay, az, vx, vy = y[b, 0], y[b, 1], y[b, 2], y[b, 3], y[b, 4]
             else:
