@@ -102,10 +102,17 @@ class SwingTracker:
     def residual(self) -> np.ndarray:
         return self.theta - self.theta_mean
 
-    def _w_bound_in(self) -> np.ndarray:
-        """The rate's recent bound as :func:`_swing_kernel` reads it (the running means, which it
-        updates in place, are float arrays of their own from the start)."""
-        return np.ascontiguousarray(np.broadcast_to(self._w_bound, self.theta.shape), dtype=float)
+    def _kernel(self, g, command, compute, w_prev, w, step, dt, decay, unseen, gap, a) -> None:
+        """:func:`_swing_kernel` on this tracker (the running means, which it updates in place, are
+        float arrays of their own from the start)."""
+        bound = np.ascontiguousarray(np.broadcast_to(self._w_bound, self.theta.shape), dtype=float)
+        self._w_bound, self.doubt = np.empty(self.theta.shape), np.empty(self.theta.shape)
+        c = lambda v: np.ascontiguousarray(v, dtype=float)      # noqa: E731
+        _swing_kernel(g, float(command), self.gain / self.h, compute, c(w_prev), c(w), c(step), float(dt),
+                      float(decay), float(unseen), bool(gap), float(a), bound, self.doubt, self._w_bound,
+                      self.unseen_var, self.rate_mean, self.theta, self.theta_mean, self.mean_square,
+                      self.rate_square)
+        self.time += dt
 
     def leakage(self) -> np.ndarray:
         """Error of ``residual`` [rad]: what the two slow means leak of the swing and their start.
@@ -130,27 +137,29 @@ class SwingTracker:
         """
         if self.tau <= 0:
             return np.zeros_like(self.theta)
-        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) * (self.gain / self.h)
+        h = self.h
+        decay, a = np.exp(-dt / 60.0), 1.0 - np.exp(-dt / SWING_MEAN_S)
+        if _swing_kernel is not None and self._w is not None and dt > 0 and max(1, int(round(dt / h))) == 1:
+            # consecutive readings (no gap): the rate, the motion and the means in one loop over the runs
+            g = np.ascontiguousarray(np.broadcast_to(np.asarray(gimbal_angle, float), self.theta.shape))
+            w_prev, w, step = self._w, np.empty(self.theta.shape), np.empty(self.theta.shape)
+            self._kernel(g, command, True, w_prev, w, step, dt, decay, 0.0, dt > 1.5 * h, a)
+            self._w_before, self._dt_before, self._w = w_prev, dt, w
+            return step
+        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) * (self.gain / h)
         if self._w is None or dt <= 0:
             self._w = w
             self.doubt = np.zeros_like(self.theta)
             return np.zeros_like(self.theta)
-        step = loop_motion(self._w, w, dt, self.h, self._w_before, self._dt_before)
+        step = loop_motion(self._w, w, dt, h, self._w_before, self._dt_before)
         w_prev = self._w
         self._w_before, self._dt_before, self._w = w_prev, dt, w
         # across a gap the unseen readings' commands are a guess, off by up to the rate's
         # recent bound over the unseen time; the residual keeps that doubt until its slow
         # mean has taken it in
-        decay, unseen = np.exp(-dt / 60.0), (max(dt - self.h, 0.0) if dt > 1.5 * self.h else 0.0)
-        a = 1.0 - np.exp(-dt / SWING_MEAN_S)
+        unseen = max(dt - h, 0.0) if dt > 1.5 * h else 0.0
         if _swing_kernel is not None:            # one loop over the runs, the arithmetic below
-            bound = self._w_bound_in()
-            self._w_bound, self.doubt = np.empty(self.theta.shape), np.empty(self.theta.shape)
-            _swing_kernel(np.ascontiguousarray(w_prev, dtype=float), np.ascontiguousarray(w, dtype=float),
-                          np.ascontiguousarray(step, dtype=float), float(dt), float(decay), float(unseen),
-                          dt > 1.5 * self.h, float(a), bound, self.doubt, self._w_bound, self.unseen_var,
-                          self.rate_mean, self.theta, self.theta_mean, self.mean_square, self.rate_square)
-            self.time += dt
+            self._kernel(self.theta, 0.0, False, w_prev, w, step, dt, decay, unseen, dt > 1.5 * h, a)
             return step
         self._w_bound = np.maximum(np.maximum(np.abs(w_prev), np.abs(w)), self._w_bound * decay)
         self.doubt = self._w_bound * unseen if dt > 1.5 * self.h else np.zeros_like(w)
@@ -527,11 +536,17 @@ def _fit_step_kernel_py(x, P, F, Q, DF, J_u, na, turn, doubt, dt, i_ez, z, r, x_
         _update_kernel(x_out[b:b + 1], P_out[b:b + 1], z[b:b + 1], r)
 
 
-def _swing_kernel_py(w_prev, w, step, dt, decay, unseen, gap, a, w_bound, doubt, w_bound_out, unseen_var,
-                    rate_mean, theta, theta_mean, mean_square, rate_square):
-    """:meth:`SwingTracker.update`'s running means, run by run, in place (the numpy path's arithmetic:
-    equal bit for bit; ``np.maximum``'s NaN propagation kept).  ``w_bound`` is read, the new bound
-    and the doubt go to ``w_bound_out`` and ``doubt``."""
+def _swing_kernel_py(g, command, scale, compute, w_prev, w, step, dt, decay, unseen, gap, a, w_bound, doubt,
+                    w_bound_out, unseen_var, rate_mean, theta, theta_mean, mean_square, rate_square):
+    """:meth:`SwingTracker.update` run by run, in place (the numpy path's arithmetic: equal bit for
+    bit; ``np.maximum``'s NaN propagation kept).  With ``compute`` the loop's rate ``w`` and the
+    motion ``step`` (consecutive readings: the previous rate over ``dt``) are made here from the
+    gimbal reading ``g`` (``wrap_pi``'s arithmetic; numba's float ``%`` is numpy's); otherwise they
+    are given.  ``w_bound`` is read, the new bound and the doubt go to ``w_bound_out`` and ``doubt``."""
+    for b in range(w.shape[0]):
+        if compute:
+            w[b] = -(((g[b] - command) + np.pi) % (2.0 * np.pi) - np.pi) * scale
+            step[b] = w_prev[b] * dt
     for b in range(w.shape[0]):
         p, c = abs(w_prev[b]), abs(w[b])
         m = p if (p >= c or p != p) else c
