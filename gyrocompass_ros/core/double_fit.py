@@ -59,6 +59,15 @@ _C_F[0, 4], _C_F[0, 6] = -1.0, 1.0
 _C_F[1, 5], _C_F[1, 7] = -1.0, 1.0
 
 
+def _runs(a, shape) -> np.ndarray:
+    """``a`` as a C-contiguous float array of ``shape`` (broadcast only when it must be: a
+    kernel's argument, without ``np.broadcast_to``'s cost every sample)."""
+    a = np.asarray(a, float)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a)
+
+
 class SwingTracker:
     """The platform's small azimuth motion under the azimuth loop, from the gimbal reading.
 
@@ -105,7 +114,7 @@ class SwingTracker:
     def _kernel(self, g, command, compute, w_prev, w, step, dt, decay, unseen, gap, a) -> None:
         """:func:`_swing_kernel` on this tracker (the running means, which it updates in place, are
         float arrays of their own from the start)."""
-        bound = np.ascontiguousarray(np.broadcast_to(self._w_bound, self.theta.shape), dtype=float)
+        bound = _runs(self._w_bound, self.theta.shape)
         self._w_bound, self.doubt = np.empty(self.theta.shape), np.empty(self.theta.shape)
         c = lambda v: np.ascontiguousarray(v, dtype=float)      # noqa: E731
         _swing_kernel(g, float(command), self.gain / self.h, compute, c(w_prev), c(w), c(step), float(dt),
@@ -141,7 +150,7 @@ class SwingTracker:
         decay, a = np.exp(-dt / 60.0), 1.0 - np.exp(-dt / SWING_MEAN_S)
         if _swing_kernel is not None and self._w is not None and dt > 0 and max(1, int(round(dt / h))) == 1:
             # consecutive readings (no gap): the rate, the motion and the means in one loop over the runs
-            g = np.ascontiguousarray(np.broadcast_to(np.asarray(gimbal_angle, float), self.theta.shape))
+            g = _runs(gimbal_angle, self.theta.shape)
             w_prev, w, step = self._w, np.empty(self.theta.shape), np.empty(self.theta.shape)
             self._kernel(g, command, True, w_prev, w, step, dt, decay, 0.0, dt > 1.5 * h, a)
             self._w_before, self._dt_before, self._w = w_prev, dt, w
@@ -325,8 +334,7 @@ class PositionFit:
                 # one compiled loop over the runs: the predict and the update below, the same
                 # arithmetic in the same order (equal bit for bit), F's structure used
                 x_out, P_out = np.empty_like(self.x), np.empty((self.B, self.n_state, self.n_state))
-                doubt = np.zeros(self.B) if turn_doubt is None else np.asarray(turn_doubt, float)
-                doubt = np.ascontiguousarray(np.broadcast_to(doubt, (self.B,)))
+                doubt = _runs(np.zeros(self.B) if turn_doubt is None else turn_doubt, (self.B,))
                 _fit_step_kernel(np.ascontiguousarray(self.x), np.ascontiguousarray(self.P), F, Q, DF,
                                  self._J_u, na, np.ascontiguousarray(turn, dtype=float), doubt, float(dt),
                                  self.i_ez, z, self._r, x_out, P_out)
