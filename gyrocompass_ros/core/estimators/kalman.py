@@ -482,14 +482,15 @@ def _monitor_kernel_py(nis_window, rej_window, dof, bound, t, inconsistent, bad_
     C-ordered array (equal bit for bit); ``np.maximum``/``np.minimum`` keep a NaN.
     """
     W, B = nis_window.shape
+    s_nis = np.zeros(B)                 # the sums row by row (contiguous), each run's over k ascending
+    s_rej = np.zeros(B)
+    for k in range(W):
+        for b in range(B):
+            s_nis[b] += nis_window[k, b]
+            s_rej[b] += rej_window[k, b]
     for b in range(B):
-        s_nis = 0.0
-        s_rej = 0.0
-        for k in range(W):
-            s_nis += nis_window[k, b]
-            s_rej += rej_window[k, b]
-        ratio = s_nis / dof
-        share = s_rej / dof
+        ratio = s_nis[b] / dof
+        share = s_rej[b] / dof
         is_bad = (ratio > bound) or (share > 0.05)
         bad[b] = is_bad
         since = t if (is_bad and not inconsistent[b]) else bad_since[b]
