@@ -87,8 +87,10 @@ def bench_numba_bought(runs: int = 250) -> None:
     """CPU of one chunk of every method group, compiled loops vs the numpy references, in turn."""
     from gyrocompass_ros.analysis import study as st
     from gyrocompass_ros.core.estimators import kalman as es
+    from gyrocompass_ros.core import double_fit as df
     from gyrocompass_ros.core import platform as pm
     kernels = {(pm, '_rk4_kernel'): pm._rk4_kernel, (pm, '_sample_kernel'): pm._sample_kernel,
+               (df, '_fit_step_kernel'): df._fit_step_kernel, (df, '_swing_kernel'): df._swing_kernel,
                (kb, '_update_kernel'): kb._update_kernel, (kb, '_predict_kernel'): kb._predict_kernel,
                (kb, '_update_gated_kernel'): kb._update_gated_kernel,
                (km, '_two_position_kernel'): km._two_position_kernel,
@@ -196,7 +198,7 @@ def main(argv=None) -> int:
               f'{bench_platform_step(250, True) * 1e6:8.2f} us')
         print(f'  numpy reference                                '
               f'{bench_platform_step(250, False) * 1e6:8.2f} us')
-        print('== what numba bought (platform step/sample, Kalman update)')
+        print("== what numba bought (platform step/sample, the Kalman kernels, double's fit and tracker)")
         bench_numba_bought()
     if 'cores' not in skip:
         print('== parallel capacity of this machine')

@@ -24,7 +24,6 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from gyrocompass_ros.analysis import reduce as rd  # noqa: E402
 from gyrocompass_ros.analysis import study as st  # noqa: E402
 from gyrocompass_ros.core import double_fit as df  # noqa: E402
 from gyrocompass_ros.core import kalman_batch as kb  # noqa: E402
@@ -54,7 +53,7 @@ COMPONENTS = [
     ('  kalman publish', 'estimator', ek.KalmanEstimator, '_publish_estimate'),
     ('  kalman monitor', 'estimator', ek.KalmanEstimator, '_monitor'),
     ('  update_gated', 'estimator', kb, 'update_gated'),
-    ('reduce', None, rd, 'chunk_arrays'),
+    ('reduce', None, st, 'chunk_arrays'),
 ]
 KERNELS = [
     ('platform kernels', pm, '_rk4_kernel'), ('platform kernels', pm, '_sample_kernel'),
@@ -63,7 +62,7 @@ KERNELS = [
     ('k: kb.update_gated', kb, '_update_gated_kernel'), ('k: km.two_position', km, '_two_position_kernel'),
     ('k: monitor', ek, '_monitor_kernel'), ('k: publish', ek, '_publish_kernel'),
 ]
-for _name in ('_fit_step_kernel',):                  # kernels that exist only in some versions
+for _name in ('_fit_step_kernel', '_swing_kernel'):      # kernels that exist only in some versions
     if getattr(df, _name, None) is not None:
         KERNELS.append((f'k: df.{_name.strip("_")}', df, _name))
 
