@@ -81,11 +81,13 @@ def _measured(work) -> WarmUp:
 
 
 def _short(p: AlignmentParams) -> AlignmentParams:
-    """``p`` with a short schedule: a 2 s monitor window and a 4-step turn, so a warm-up
-    takes a few samples whatever the node's step, slew rate or window (the kernels' types
-    do not depend on them)."""
+    """``p`` with a short schedule: a 2 s monitor window, a 4-step turn and 1 s windows and
+    position 2 (so double gets through both positions to its answer), so a warm-up takes
+    a few samples whatever the node's step, slew rate or window (the kernels' types do not
+    depend on them)."""
     try:
-        return replace(p, step_s=0.5, slew_rate_deg_s=90.0, monitor_window_s=2.0, index_count=1)
+        return replace(p, step_s=0.5, slew_rate_deg_s=90.0, monitor_window_s=2.0, index_count=1,
+                       window_s=1.0, position2_time_s=1.0)
     except ParameterError:                 # pragma: no cover - the replacement is in range
         return p
 
