@@ -182,7 +182,7 @@ def main(argv=None) -> int:
               f'{bench_platform_step(250, True) * 1e6:8.2f} us')
         print(f'  numpy reference                                '
               f'{bench_platform_step(250, False) * 1e6:8.2f} us')
-        print('== what numba bought (platform step/sample, Kalman update)')
+        print("== what numba bought (platform step/sample, the Kalman kernels, double's fit and tracker)")
         bench_numba_bought()
     if 'cores' not in skip:
         print('== parallel capacity of this machine')

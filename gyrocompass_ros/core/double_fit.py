@@ -43,7 +43,10 @@ import numpy as np
 
 from . import kalman_batch as kb
 from . import kalman_model as km
+from . import compiled
 from . import linalg as la
+from .compiled import kernel
+from .kalman_batch import _update_kernel
 from .params import AlignmentParams
 from .platform import azimuth_loop_gain, loop_motion
 from .angles import wrap_pi
@@ -51,11 +54,21 @@ from .units import DEG, EARTH_RATE
 
 N = km.N_STATE
 I_U = slice(4, 6)
+FIT_DENSE_ROWS = 4          # rows of F that mix states (tilt, velocity) and of D_tilt F that are not zero
 SWING_MEAN_S = 100.0        # the azimuth loop's slow mean (its drift balance) is taken over this
 # f = ebar - u in terms of the states u_xi, u_eta, ebar_x, ebar_y (4..7)
 _C_F = np.zeros((2, N))
 _C_F[0, 4], _C_F[0, 6] = -1.0, 1.0
 _C_F[1, 5], _C_F[1, 7] = -1.0, 1.0
+
+
+def _runs(a, shape) -> np.ndarray:
+    """``a`` as a C-contiguous float array of ``shape`` (broadcast only when it must be: a
+    kernel's argument, without ``np.broadcast_to``'s cost every sample)."""
+    a = np.asarray(a, float)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a)
 
 
 class SwingTracker:
@@ -101,6 +114,18 @@ class SwingTracker:
     def residual(self) -> np.ndarray:
         return self.theta - self.theta_mean
 
+    def _kernel(self, g, command, compute, w_prev, w, step, dt, decay, unseen, gap, a) -> None:
+        """:func:`_swing_kernel` on this tracker (the running means, which it updates in place, are
+        float arrays of their own from the start)."""
+        bound = _runs(self._w_bound, self.theta.shape)
+        self._w_bound, self.doubt = np.empty(self.theta.shape), np.empty(self.theta.shape)
+        c = lambda v: np.ascontiguousarray(v, dtype=float)      # noqa: E731
+        _swing_kernel(g, float(command), self.gain / self.h, compute, c(w_prev), c(w), c(step), float(dt),
+                      float(decay), float(unseen), bool(gap), float(a), bound, self.doubt, self._w_bound,
+                      self.unseen_var, self.rate_mean, self.theta, self.theta_mean, self.mean_square,
+                      self.rate_square)
+        self.time += dt
+
     def leakage(self) -> np.ndarray:
         """Error of ``residual`` [rad]: what the two slow means leak of the swing and their start.
 
@@ -124,20 +149,32 @@ class SwingTracker:
         """
         if self.tau <= 0:
             return np.zeros_like(self.theta)
-        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) * (self.gain / self.h)
+        h = self.h
+        decay, a = np.exp(-dt / 60.0), 1.0 - np.exp(-dt / SWING_MEAN_S)
+        if compiled.enabled() and self._w is not None and dt > 0 and max(1, int(round(dt / h))) == 1:
+            # consecutive readings (no gap): the rate, the motion and the means in one loop over the runs
+            g = _runs(gimbal_angle, self.theta.shape)
+            w_prev, w, step = self._w, np.empty(self.theta.shape), np.empty(self.theta.shape)
+            self._kernel(g, command, True, w_prev, w, step, dt, decay, 0.0, dt > 1.5 * h, a)
+            self._w_before, self._dt_before, self._w = w_prev, dt, w
+            return step
+        w = -wrap_pi(np.asarray(gimbal_angle, float) - command) * (self.gain / h)
         if self._w is None or dt <= 0:
             self._w = w
             self.doubt = np.zeros_like(self.theta)
             return np.zeros_like(self.theta)
-        step = loop_motion(self._w, w, dt, self.h, self._w_before, self._dt_before)
+        step = loop_motion(self._w, w, dt, h, self._w_before, self._dt_before)
         w_prev = self._w
         self._w_before, self._dt_before, self._w = w_prev, dt, w
         # across a gap the unseen readings' commands are a guess, off by up to the rate's
         # recent bound over the unseen time; the residual keeps that doubt until its slow
         # mean has taken it in
-        self._w_bound = np.maximum(np.maximum(np.abs(w_prev), np.abs(w)), self._w_bound * np.exp(-dt / 60.0))
-        self.doubt = self._w_bound * max(dt - self.h, 0.0) if dt > 1.5 * self.h else np.zeros_like(w)
-        a = 1.0 - np.exp(-dt / SWING_MEAN_S)
+        unseen = max(dt - h, 0.0) if dt > 1.5 * h else 0.0
+        if compiled.enabled():                   # one loop over the runs, the arithmetic below
+            self._kernel(self.theta, 0.0, False, w_prev, w, step, dt, decay, unseen, dt > 1.5 * h, a)
+            return step
+        self._w_bound = np.maximum(np.maximum(np.abs(w_prev), np.abs(w)), self._w_bound * decay)
+        self.doubt = self._w_bound * unseen if dt > 1.5 * self.h else np.zeros_like(w)
         self.unseen_var = self.unseen_var * (1.0 - a) ** 2 + self.doubt ** 2
         self.rate_mean += (w_prev - self.rate_mean) * a
         self.theta += step - self.rate_mean * dt
@@ -192,6 +229,7 @@ class PositionFit:
         D[I_U] = 0.0                    # the swing turns the tilt (and V through k_n); u's
         self.D_tilt = D                 # turn is zero-mean and referred to at the end
         self.Rm = km.measurement_noise(p)
+        self._r = np.ascontiguousarray(np.diag(self.Rm))
         if previous is None:
             self._J_u[:] = 0.0
             self._J_u[0, 4] = self._J_u[1, 5] = 1.0
@@ -207,12 +245,20 @@ class PositionFit:
         self.n = 0
 
     def _transition(self, dt: float):
+        """``(F, Q, DF, na)`` over ``dt``: ``DF = D_tilt F`` (the change per radian of turn) and
+        ``na``, the rows of ``F`` and ``DF`` below which ``F`` is diagonal and ``DF`` zero (what
+        :func:`_fit_step_kernel` multiplies densely; -1: not so structured)."""
         key = int(round(float(dt) * 1e6))          # microseconds
         if key not in self._cache:
             if len(self._cache) > 64:
                 self._cache.clear()
             F, Q = km.discretise(self.A, self.Qc, dt)
-            self._cache[key] = (F, Q, la.matmul(self.D_tilt, F))
+            DF = la.matmul(self.D_tilt, F)
+            moving = np.flatnonzero(np.any(DF != 0.0, axis=1))
+            na = max(kb.active_rows(F), int(moving[-1]) + 1 if moving.size else 0)
+            if not np.all(np.isfinite(F)):
+                na = -1
+            self._cache[key] = (F, Q, DF, na)
         return self._cache[key]
 
     def start(self, t: float, tilt, velocity) -> None:
@@ -283,8 +329,22 @@ class PositionFit:
             self.start(t, tilt, velocity)
             return
         dt = t - self.t
+        z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         if dt > 0:
-            F, Q, DF = self._transition(dt)
+            F, Q, DF, na = self._transition(dt)
+            if (turn is not None and compiled.enabled() and na == FIT_DENSE_ROWS
+                    and self.P.shape[0] in (1, self.B)):
+                # one compiled loop over the runs: the predict and the update below, the same
+                # arithmetic in the same order (equal bit for bit), F's structure used
+                x_out, P_out = np.empty_like(self.x), np.empty((self.B, self.n_state, self.n_state))
+                doubt = _runs(np.zeros(self.B) if turn_doubt is None else turn_doubt, (self.B,))
+                _fit_step_kernel(np.ascontiguousarray(self.x), np.ascontiguousarray(self.P), F, Q, DF,
+                                 self._J_u, na, np.ascontiguousarray(turn, dtype=float), doubt, float(dt),
+                                 self.i_ez, z, self._r, x_out, P_out)
+                self.x, self.P = x_out, P_out
+                self.t = t
+                self.n += 1
+                return
             if turn is None:
                 self.x = la.rows(self.x, F)
                 self.P = la.sandwich(F, self.P, Q)
@@ -308,7 +368,6 @@ class PositionFit:
                     self.P = self.P + (np.asarray(turn_doubt, float) ** 2)[:, None, None] \
                         * dxda[:, :, None] * dxda[:, None, :]
             self.t = t
-        z = np.concatenate([np.asarray(tilt, float), np.asarray(velocity, float)], axis=1)
         self.x, self.P = kb.update_direct(self.x, self.P, z, self.Rm)
         self.n += 1
 
@@ -380,3 +439,145 @@ def velocity_heading_jacobian(v1: np.ndarray, v2: np.ndarray) -> np.ndarray:
     r2 = np.maximum(np.sum(d ** 2, axis=1), 1e-30)
     return np.stack([-d[:, 1], d[:, 0]], axis=1) / r2[:, None]
 
+
+
+def _fit_step_kernel_py(x, P, F, Q, DF, J_u, na, turn, doubt, dt, i_ez, z, r, x_out, P_out):
+    """:meth:`PositionFit.update`'s predict through the turn and its update, run by run, into
+    ``x_out`` (B, n) and ``P_out`` (B, n, n).
+
+    Per run the numpy path's arithmetic in its order (``la.rows``, ``la.sandwich``, the
+    turn's doubt, ``kb.update_direct``: equal bit for bit for finite inputs and a
+    symmetric ``P``), with the structure of the model: ``F`` is diagonal and ``DF`` zero
+    from row ``na`` = :data:`FIT_DENSE_ROWS` on, so the Jacobian ``J = F + angle DF - dt
+    (DF x) grad^T`` is dense in its first four rows only and ``J P J^T`` costs a third of
+    the dense product.  Every entry is still summed over ``k`` ascending from 0, as a dot
+    product; the four rows' sums run side by side (independent chains, which the CPU
+    overlaps).  ``P`` is (1 or B, n, n), symmetric.
+    """
+    B, n = x.shape
+    Jd = np.empty((4, n))
+    W = np.empty((4, n))
+    grad = np.empty(n)
+    dxda = np.zeros(n)
+    d = np.empty(n)
+    for i in range(n):
+        d[i] = F[i, i]
+    for b in range(B):
+        xb = x[b]
+        Pb = P[0] if P.shape[0] == 1 else P[b]
+        # the Earth rate (la.rows of J_u) and the coupling u_eta ax - u_xi ay
+        u0 = 0.0
+        u1 = 0.0
+        for k in range(n):
+            u0 += J_u[0, k] * xb[k]
+        for k in range(n):
+            u1 += J_u[1, k] * xb[k]
+        coupling = u1 * xb[0] - u0 * xb[1]
+        angle = turn[b] - (coupling + xb[i_ez]) * dt
+        for k in range(n):
+            grad[k] = xb[0] * J_u[1, k] - xb[1] * J_u[0, k]
+        grad[0] += u1
+        grad[1] -= u0
+        grad[i_ez] += 1.0
+        for i in range(4):                       # dxda = DF x (zero from row 4 on)
+            acc = 0.0
+            for k in range(n):
+                acc += DF[i, k] * xb[k]
+            dxda[i] = acc
+        for i in range(n):                       # x' = Fb x, Fb = F + angle DF
+            acc = 0.0
+            if i < 4:
+                for k in range(n):
+                    acc += (F[i, k] + angle * DF[i, k]) * xb[k]
+            else:
+                acc = d[i] * xb[i]
+            x_out[b, i] = acc
+        for i in range(4):                       # the dense rows of J
+            a = dt * dxda[i]
+            for k in range(n):
+                Jd[i, k] = (F[i, k] + angle * DF[i, k]) - a * grad[k]
+        for j in range(n):                       # W = J P (its dense rows)
+            W[0, j] = 0.0
+            W[1, j] = 0.0
+            W[2, j] = 0.0
+            W[3, j] = 0.0
+        for k in range(n):
+            f0, f1, f2, f3 = Jd[0, k], Jd[1, k], Jd[2, k], Jd[3, k]
+            for j in range(n):
+                pk = Pb[k, j]
+                W[0, j] += f0 * pk
+                W[1, j] += f1 * pk
+                W[2, j] += f2 * pk
+                W[3, j] += f3 * pk
+        Po = P_out[b]
+        for i in range(n):                       # J P J^T + Q, lower triangle, mirrored
+            a0 = 0.0
+            a1 = 0.0
+            a2 = 0.0
+            a3 = 0.0
+            if i < 4:                            # W[i] J^T: row i's four sums (j <= i used)
+                for k in range(n):
+                    w = W[i, k]
+                    a0 += w * Jd[0, k]
+                    a1 += w * Jd[1, k]
+                    a2 += w * Jd[2, k]
+                    a3 += w * Jd[3, k]
+            else:                                # J's row i is d_i e_i: W[i] = d_i P[i]
+                di = d[i]
+                for k in range(n):
+                    w = di * Pb[i, k]
+                    a0 += w * Jd[0, k]
+                    a1 += w * Jd[1, k]
+                    a2 += w * Jd[2, k]
+                    a3 += w * Jd[3, k]
+                for j in range(4, i + 1):
+                    v = (di * Pb[i, j]) * d[j] + Q[i, j]
+                    Po[i, j] = v
+                    Po[j, i] = v
+            for j in range(min(i + 1, 4)):
+                acc = a0 if j == 0 else (a1 if j == 1 else (a2 if j == 2 else a3))
+                v = acc + Q[i, j]
+                Po[i, j] = v
+                Po[j, i] = v
+        d2 = doubt[b] ** 2
+        if doubt[b] != 0.0:                      # the turn's own doubt along d x / d angle
+            for i in range(4):
+                for j in range(4):
+                    Po[i, j] = Po[i, j] + (d2 * dxda[i]) * dxda[j]
+        _update_kernel(x_out[b:b + 1], P_out[b:b + 1], z[b:b + 1], r)
+
+
+def _swing_kernel_py(g, command, scale, compute, w_prev, w, step, dt, decay, unseen, gap, a, w_bound, doubt,
+                    w_bound_out, unseen_var, rate_mean, theta, theta_mean, mean_square, rate_square):
+    """:meth:`SwingTracker.update` run by run, in place (the numpy path's arithmetic: equal bit for
+    bit; ``np.maximum``'s NaN propagation kept).  With ``compute`` the loop's rate ``w`` and the
+    motion ``step`` (consecutive readings: the previous rate over ``dt``) are made here from the
+    gimbal reading ``g`` (``wrap_pi``'s arithmetic; numba's float ``%`` is numpy's); otherwise they
+    are given.  ``w_bound`` is read, the new bound and the doubt go to ``w_bound_out`` and ``doubt``."""
+    for b in range(w.shape[0]):
+        if compute:
+            w[b] = -(((g[b] - command) + np.pi) % (2.0 * np.pi) - np.pi) * scale
+            step[b] = w_prev[b] * dt
+    for b in range(w.shape[0]):
+        p, c = abs(w_prev[b]), abs(w[b])
+        m = p if (p >= c or p != p) else c
+        q = w_bound[b] * decay
+        wb = m if (m >= q or m != m) else q
+        w_bound_out[b] = wb
+        db = wb * unseen if gap else 0.0
+        doubt[b] = db
+        unseen_var[b] = unseen_var[b] * (1.0 - a) ** 2 + db ** 2
+        rm = rate_mean[b] + (w_prev[b] - rate_mean[b]) * a
+        rate_mean[b] = rm
+        th = theta[b] + (step[b] - rm * dt)
+        theta[b] = th
+        tm = theta_mean[b] + (th - theta_mean[b]) * a
+        theta_mean[b] = tm
+        mean_square[b] = mean_square[b] + ((th - tm) ** 2 - mean_square[b]) * a
+        rate_square[b] = rate_square[b] + ((w_prev[b] - rm) ** 2 - rate_square[b]) * a
+
+
+# compiled (core.compiled): the fit's step and the tracker's running means as loops over the
+# runs; their references are the numpy paths of PositionFit.update and SwingTracker.update
+_fit_step_kernel = kernel(reference=PositionFit.update)(_fit_step_kernel_py)
+_swing_kernel = kernel(reference=SwingTracker.update)(_swing_kernel_py)
