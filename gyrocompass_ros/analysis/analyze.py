@@ -42,13 +42,12 @@ from ..core.estimators import make_estimator
 from ..core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
 from ..core.procedure import Trace
 from ..core.schema import load_yaml
-from ..core.units import DEG
+from ..core.units import DEG, DEG_PER_H
 from .bag_replay import STEP_TOLERANCE, BagStreams, Schedule, bag_schedule, live_trace, \
     read_streams, run_over_samples, turns
 
 PROG = 'analyze'
 BOUND_DEG = 0.1                  # the paper's accuracy goal
-DEG_H = DEG / 3600.0             # rad/s per deg/h
 PROGRESS_MIN_MESSAGES = 50_000   # work this long reports progress without --progress
 PROGRESS_MIN_SAMPLES = 20_000
 DESCRIPTION = 'Run the alignment estimators over a recorded bag and report.'
@@ -127,10 +126,10 @@ class MethodResult:
             sigma_deg=math.degrees(float(tr.sigma[-1, 0])) if estimated else math.nan,
             time_to_bound_s=float(tr.time_to(BOUND_DEG * DEG)[0]),
             time_aligned_s=math.nan if tr.time_aligned is None else float(tr.time_aligned),
-            drift_x_deg_h=float(tr.drift[-1, 0, 0]) / DEG_H,
-            drift_y_deg_h=float(tr.drift[-1, 0, 1]) / DEG_H,
-            drift_x_sigma_deg_h=float(tr.drift_sigma[-1, 0, 0]) / DEG_H,
-            drift_y_sigma_deg_h=float(tr.drift_sigma[-1, 0, 1]) / DEG_H,
+            drift_x_deg_h=float(tr.drift[-1, 0, 0]) / DEG_PER_H,
+            drift_y_deg_h=float(tr.drift[-1, 0, 1]) / DEG_PER_H,
+            drift_x_sigma_deg_h=float(tr.drift_sigma[-1, 0, 0]) / DEG_PER_H,
+            drift_y_sigma_deg_h=float(tr.drift_sigma[-1, 0, 1]) / DEG_PER_H,
         )
 
 
@@ -217,7 +216,7 @@ def truth_drift_deg_h(streams: BagStreams) -> tuple[float, float]:
     """The mean true x/y drift over the bag [deg/h] (nan without truth)."""
     if streams.truth_drift is None:
         return math.nan, math.nan
-    mean = np.nanmean(streams.truth_drift[:, :2], axis=0) / DEG_H
+    mean = np.nanmean(streams.truth_drift[:, :2], axis=0) / DEG_PER_H
     return float(mean[0]), float(mean[1])
 
 
@@ -265,7 +264,7 @@ def write_csv(out: Path, streams: BagStreams, results) -> list[Path]:
         inputs['truth_heading_deg'] = np.degrees(streams.truth_heading)
     if streams.truth_drift is not None:
         for i, axis in enumerate('xyz'):
-            inputs[f'truth_drift_{axis}_deg_h'] = streams.truth_drift[:, i] / DEG_H
+            inputs[f'truth_drift_{axis}_deg_h'] = streams.truth_drift[:, i] / DEG_PER_H
     paths.append(_columns(out / 'inputs.csv', inputs))
     for r in results:
         tr = r.trace
@@ -274,9 +273,9 @@ def write_csv(out: Path, streams: BagStreams, results) -> list[Path]:
         paths.append(_columns(out / f'{r.label}.csv', {
             't_s': tr.t, 'heading_deg': np.degrees(tr.heading[:, 0]) % 360.0,
             'sigma_deg': np.degrees(tr.sigma[:, 0]), 'error_deg': np.degrees(tr.error[:, 0]),
-            'drift_x_deg_h': tr.drift[:, 0, 0] / DEG_H, 'drift_y_deg_h': tr.drift[:, 0, 1] / DEG_H,
-            'drift_x_sigma_deg_h': tr.drift_sigma[:, 0, 0] / DEG_H,
-            'drift_y_sigma_deg_h': tr.drift_sigma[:, 0, 1] / DEG_H,
+            'drift_x_deg_h': tr.drift[:, 0, 0] / DEG_PER_H, 'drift_y_deg_h': tr.drift[:, 0, 1] / DEG_PER_H,
+            'drift_x_sigma_deg_h': tr.drift_sigma[:, 0, 0] / DEG_PER_H,
+            'drift_y_sigma_deg_h': tr.drift_sigma[:, 0, 1] / DEG_PER_H,
             'phase': tr.extra['phase']}))
     summary = out / 'summary.csv'
     with open(summary, 'w', newline='') as fh:

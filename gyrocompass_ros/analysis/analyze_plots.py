@@ -26,11 +26,10 @@ from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import NullLocator  # noqa: E402
 
 from ..core.params import AlignmentParams  # noqa: E402
-from ..core.units import ARCMIN, DEG  # noqa: E402
+from ..core.units import ARCMIN, DEG_PER_H  # noqa: E402
 from .bag_replay import BagStreams, turns  # noqa: E402
 
 BOUND_DEG = 0.1
-DEG_H = DEG / 3600.0
 COLORS = {'double': 'tab:blue', 'kalman_two_position': 'tab:green',
           'kalman_consistent': 'tab:orange', 'kalman_paper': 'tab:brown', 'single': 'tab:purple',
           'alignment_node': 'black'}
@@ -160,7 +159,7 @@ def plot_drift(path: Path, streams: BagStreams, results, p: AlignmentParams) -> 
     e = streams.elapsed
     has_truth = streams.truth_drift is not None
     for i, axis in enumerate('xy'):
-        truth = streams.truth_drift[:, i] / DEG_H if has_truth else None
+        truth = streams.truth_drift[:, i] / DEG_PER_H if has_truth else None
         for zoomed, ax in enumerate(axes[i]):
             _shade_turns(ax, streams, p)
             if truth is not None:
@@ -193,8 +192,8 @@ def _drift_estimate(ax, r, i: int) -> None:
     tr = r.trace
     if tr is None or not np.isfinite(tr.drift[:, 0, i]).any():
         return
-    d = tr.drift[:, 0, i] / DEG_H
-    s = tr.drift_sigma[:, 0, i] / DEG_H
+    d = tr.drift[:, 0, i] / DEG_PER_H
+    s = tr.drift_sigma[:, 0, i] / DEG_PER_H
     finite = np.isfinite(d)
     c = color(r.label)
     if finite.sum() <= SOLVE_POINTS:

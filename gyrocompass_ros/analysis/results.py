@@ -20,7 +20,7 @@ from ..core.kalman_model import LinearWorld
 from ..core.params import AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel, correction_rate
 from ..core.procedure import run_alignment
-from ..core.units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE
+from ..core.units import ARCMIN, DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE
 
 
 def _plt():
@@ -39,7 +39,7 @@ def limits(p: PlatformParams, ap: AlignmentParams) -> dict:
     return {
         'single_gc_closed_form_error_deg': single / DEG,
         'indexing_half_error_deg': p.indexing_error_arcmin * ARCMIN / 2 / DEG,
-        'drift_change_floor_deg': (p.random_drift_sigma_deg_h * DEG / 3600) / (2 * u_n) / DEG,
+        'drift_change_floor_deg': (p.random_drift_sigma_deg_h * DEG_PER_H) / (2 * u_n) / DEG,
         'platform_swing_closed_form_deg': p.swing_amplitude_deg / np.sqrt(
             1 + (2 * np.pi * p.azimuth_stabilisation_tau_s / p.swing_period_s) ** 2),
         'levelling_decay_per_s': p.k_n_m_s / EARTH_RADIUS / 2,
@@ -105,7 +105,7 @@ def figure5_double(p: PlatformParams, ap: AlignmentParams, out: Path) -> dict:
     fig.savefig(out / 'fig5_double.png', dpi=110)
     plt.close(fig)
     return {'double_error_deg': final, 'double_sigma_deg': float(tr.sigma[-1, 0] / DEG),
-            'double_drift_error_deg_h': ((tr.drift[-1, 0] - truth.drift[-1, 0, :2]) / DEG * 3600).tolist(),
+            'double_drift_error_deg_h': ((tr.drift[-1, 0] - truth.drift[-1, 0, :2]) / DEG_PER_H).tolist(),
             'peak_levelling_rate_per_s': float(max(rates))}
 
 
@@ -143,7 +143,7 @@ def figure7_kalman(p: PlatformParams, ap: AlignmentParams, out: Path) -> dict:
     # the paper variant in the world of its own A (Kalman case: ebar_y = -ebar_x, h = 1 s)
     pp = ap.replace(kalman_variant='paper', step_s=1.0)
     world = LinearWorld(pp, 'paper', p.vehicle_heading_deg * DEG,
-                        np.array([p.drift_x_deg_h, -p.drift_x_deg_h]) * DEG / 3600,
+                        np.array([p.drift_x_deg_h, -p.drift_x_deg_h]) * DEG_PER_H,
                         tilt_rad=(p.initial_tilt_x_deg * DEG, p.initial_tilt_y_deg * DEG))
     est = KalmanEstimator(pp, 1, 'paper')
     u, tp = [], []

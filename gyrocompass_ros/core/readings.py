@@ -38,7 +38,7 @@ import numpy as np
 
 from ..contract import PLATFORM_FRAME
 from .params import AlignmentParams, PlatformParams
-from .units import DEG, EARTH_RADIUS, EARTH_RATE
+from .units import DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE
 
 TILT, VELOCITY, GIMBAL = 'tilt', 'velocity', 'gimbal'
 ROLES = (TILT, VELOCITY, GIMBAL)
@@ -90,7 +90,7 @@ class Plausibility:
     def from_params(cls, p: AlignmentParams) -> Plausibility:
         fields = PlatformParams.field_map()
         tilt = 2.0 * fields['initial_tilt_x_deg'].metadata['max'] * DEG
-        drift = fields['drift_x_deg_h'].metadata['max'] * DEG / 3600.0
+        drift = fields['drift_x_deg_h'].metadata['max'] * DEG_PER_H
         velocity = 2.0 * (p.k_n_m_s * tilt + EARTH_RADIUS * (EARTH_RATE + drift))
         rate = 2.0 * p.slew_rate_deg_s * DEG + 45.0 * DEG * 2 * np.pi
         return cls(tilt, velocity, rate)

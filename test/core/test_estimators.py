@@ -8,7 +8,7 @@ from gyrocompass_ros.core.estimators import make_estimator
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import run_alignment
-from gyrocompass_ros.core.units import DEG, EARTH_RATE
+from gyrocompass_ros.core.units import DEG, DEG_PER_H, EARTH_RATE
 
 HEADINGS = (0.0, 30.0, 135.0, 250.0)
 
@@ -49,7 +49,7 @@ def test_double_gyrocompassing_paper_case(traces):
     # averaged: every course within the paper's 0.1 deg, and within 3 sigma
     assert np.all(err <= 0.1)
     assert np.all(np.abs(tr.error[-1]) <= 3 * tr.sigma[-1])
-    drift_err = np.abs(tr.drift[-1] - truth.drift[-1][:, :2]) / (DEG / 3600.0)
+    drift_err = np.abs(tr.drift[-1] - truth.drift[-1][:, :2]) / DEG_PER_H
     assert np.all(drift_err <= 0.02)                     # deg/h, of 3 deg/h
     assert tr.t[-1] <= 900.0
 
@@ -79,7 +79,7 @@ def test_single_position_consistent_kalman_is_honest(traces):
     """Its sigma never falls below the east-drift floor; its error stays inside 3 sigma."""
     tr, _ = traces['kalman']
     p = AlignmentParams()
-    floor = np.arctan(p.drift_prior_deg_h / (EARTH_RATE * 3600 / DEG * np.cos(p.latitude_deg * DEG)))
+    floor = np.arctan(p.drift_prior_deg_h / (EARTH_RATE / DEG_PER_H * np.cos(p.latitude_deg * DEG)))
     late = tr.t >= 60.0
     assert np.all(tr.sigma[late] >= 0.5 * floor)
     assert np.all(np.abs(tr.error[late]) <= 3 * tr.sigma[late])

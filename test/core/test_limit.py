@@ -4,7 +4,7 @@ import pytest
 
 from gyrocompass_ros.core import limit
 from gyrocompass_ros.core.params import AlignmentParams
-from gyrocompass_ros.core.units import DEG, EARTH_RATE
+from gyrocompass_ros.core.units import DEG, DEG_PER_H, EARTH_RATE
 
 P = AlignmentParams()
 
@@ -27,7 +27,7 @@ def test_one_position_is_the_east_drift_floor():
     d / sqrt(u_N^2 + d^2) rad for drift prior d and Earth-rate prior u_N."""
     t, s = limit.heading_sigma(P, [600.0], duration_s=600.0)
     u_n = EARTH_RATE * np.cos(P.latitude_deg * DEG)
-    d = P.drift_prior_deg_h * DEG / 3600
+    d = P.drift_prior_deg_h * DEG_PER_H
     assert s[-1] == pytest.approx(d / np.hypot(u_n, d), rel=1e-4)
 
 
@@ -98,7 +98,7 @@ def test_an_unknown_azimuth_drift_walks_the_heading_after_the_last_turn():
     observable from the Earth rate's slow rotation), never faster."""
     t, s = limit.heading_sigma(P, [40.0], 900.0, azimuth_drift=True)
     t0, s0 = limit.heading_sigma(P, [40.0], 900.0)
-    d = P.azimuth_drift_deg_h * DEG / 3600.0
+    d = P.azimuth_drift_deg_h * DEG_PER_H
     k = (t >= 120.0)
     assert np.all(np.diff(s[k]) > 0)                                   # it walks
     walk = np.sqrt(np.maximum(s[k] ** 2 - s0[k] ** 2, 0.0))

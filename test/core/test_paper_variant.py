@@ -7,10 +7,10 @@ from gyrocompass_ros.core.kalman_model import LinearWorld
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
 from gyrocompass_ros.core.procedure import feed
-from gyrocompass_ros.core.units import DEG
+from gyrocompass_ros.core.units import DEG, DEG_PER_H
 
 HEADINGS = np.array([0.0, 30.0, 135.0, 250.0]) * DEG
-DRIFT = np.array([3.0, -3.0]) * DEG / 3600.0       # the paper's Kalman case: ebar_y = -ebar_x
+DRIFT = np.array([3.0, -3.0]) * DEG_PER_H       # the paper's Kalman case: ebar_y = -ebar_x
 PAPER = AlignmentParams(kalman_variant='paper', step_s=1.0)
 
 
@@ -32,7 +32,7 @@ def test_paper_variant_in_its_own_world_converges_in_about_ten_minutes():
         world.step()
     err = np.abs(wrap_pi(averaged_heading(history) - HEADINGS)) / DEG
     assert np.all(err <= 0.3)                                  # the paper: ~10 min, <= 0.3 deg
-    assert np.allclose(est.drift, DRIFT, atol=0.3 * DEG / 3600.0)
+    assert np.allclose(est.drift, DRIFT, atol=0.3 * DEG_PER_H)
     # Q = I: the instantaneous heading is dominated by the tilt noise, its sigma meaningless
     assert np.all(est.azimuth_sigma > 1.0)
 

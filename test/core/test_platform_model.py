@@ -6,7 +6,7 @@ from gyrocompass_ros.core.angles import wrap_pi
 from gyrocompass_ros.core.params import PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel, correction_rate, turn_steps
 from gyrocompass_ros.core.schema import ParameterError
-from gyrocompass_ros.core.units import DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
+from gyrocompass_ros.core.units import DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
 QUIET = dict(random_drift_sigma_deg_h=0.0, tilt_noise_rad=0.0, velocity_noise_m_s=0.0,
              gimbal_noise_arcmin=0.0, swing_amplitude_deg=0.0, accel_bias_g=0.0)
@@ -104,7 +104,7 @@ def test_gauss_markov_drift_variance_and_correlation_time():
     m = PlatformModel(runs)
     samples = run(m, 1000, every=20)                          # every 10 s
     d = np.array([s.drift[:, 0] for s in samples]) - m.eps_bar[:, 0]   # (T, B)
-    d /= DEG / 3600.0
+    d /= DEG_PER_H
     assert np.std(d) == pytest.approx(sigma, rel=0.05)
     lag = 10                                                  # 100 s
     rho = np.mean(d[:-lag] * d[lag:]) / np.mean(d * d)

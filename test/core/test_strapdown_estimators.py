@@ -12,7 +12,7 @@ from gyrocompass_ros.core.strapdown.imu import ImuBlock
 from gyrocompass_ros.core.strapdown.model import StrapdownModel
 from gyrocompass_ros.core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
 from gyrocompass_ros.core.strapdown.procedure import run_strapdown
-from gyrocompass_ros.core.units import DEG, EARTH_RATE
+from gyrocompass_ros.core.units import DEG, DEG_PER_H, EARTH_RATE
 
 CONFIG = __import__('pathlib').Path(__file__).resolve().parents[2] / 'config'
 METHODS = ('strapdown_coarse', 'strapdown_kalman')
@@ -67,7 +67,7 @@ def test_coarse_sigma_is_its_closed_form():
     un = EARTH_RATE * np.cos(ap.latitude_deg * DEG)
     N, vrw, T = ap.gyro_arw_deg_rt_h * DEG / 60, ap.accel_vrw_m_s_rt_h / 60, 59.0
     g = 9.80619920
-    want = np.sqrt((ap.gyro_bias_deg_h * DEG / 3600 / un) ** 2 + 6 * N ** 2 / (5 * T * un ** 2)
+    want = np.sqrt((ap.gyro_bias_deg_h * DEG_PER_H / un) ** 2 + 6 * N ** 2 / (5 * T * un ** 2)
                    + 12 * vrw ** 2 / (T ** 3 * (g * un) ** 2) + N ** 2 * T / 2)
     assert at(traces[0], 60.0)[1][0] == pytest.approx(want, rel=0.02)
 

@@ -4,7 +4,7 @@ import pytest
 
 from gyrocompass_ros.core.strapdown.limit import heading_sigma, sigma_at
 from gyrocompass_ros.core.strapdown.params import StrapdownAlignmentParams
-from gyrocompass_ros.core.units import DEG, EARTH_RATE
+from gyrocompass_ros.core.units import DEG, DEG_PER_H, EARTH_RATE
 
 QUIET = dict(gyro_bias_instability_deg_h=0.0, gyro_scale_factor_ppm=0.0, gyro_misalignment_urad=0.0,
              accel_vrw_m_s_rt_h=1e-4, zero_velocity_sigma_m_s=1e-6)
@@ -15,7 +15,7 @@ def test_one_position_is_held_at_the_east_bias():
     """sigma -> sigma(e_E) / (Omega cos lat): 0.027 deg for 0.005 deg/h at 45 deg (DESIGN §8)."""
     ap = StrapdownAlignmentParams(gyro_bias_deg_h=0.005, gyro_arw_deg_rt_h=1e-5, **QUIET)
     t, s = heading_sigma(ap, (), duration_s=900.0)
-    floor = 0.005 * DEG / 3600 / UN
+    floor = 0.005 * DEG_PER_H / UN
     assert floor / DEG == pytest.approx(0.0269, abs=1e-4)
     assert sigma_at(t, s, 900.0) == pytest.approx(floor, rel=0.01)
     assert np.all(s[1:] <= s[:-1] + 1e-15) and np.all(s >= floor * (1 - 1e-9))

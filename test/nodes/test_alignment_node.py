@@ -34,7 +34,7 @@ from gyrocompass_ros.core.params import PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402
 from gyrocompass_ros.core.schema import ParameterError  # noqa: E402
-from gyrocompass_ros.core.units import DEG  # noqa: E402
+from gyrocompass_ros.core.units import DEG, DEG_PER_H  # noqa: E402
 from gyrocompass_ros.nodes.alignment import AlignmentNode, heading_msg  # noqa: E402
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos  # noqa: E402
 
@@ -220,7 +220,7 @@ def test_outputs_covariance_and_rep103_over_dds(rig, executor):
 
     drift = feeder.drifts[-1]
     assert math.isnan(drift.vector.z) and drift.header.frame_id == 'platform'
-    assert drift.vector.x == pytest.approx(3.0 * DEG / 3600, abs=0.2 * DEG / 3600)
+    assert drift.vector.x == pytest.approx(3.0 * DEG_PER_H, abs=0.2 * DEG_PER_H)
 
     d = wait_diag(executor, feeder, lambda m: diag_values(m)['result'] == 'aligned')
     values = diag_values(d)
