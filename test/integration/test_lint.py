@@ -39,17 +39,43 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-def test_core_imports_nothing_above_it():
-    """core imports neither ROS nor the layers built on it (bag, analysis, nodes, main job)."""
-    above = ('gyrocompass_ros.bag', 'gyrocompass_ros.analysis', 'gyrocompass_ros.nodes',
-             'gyrocompass_ros.main_job', 'rclpy')
-    bad = {f'{p.relative_to(REPO)}: {n}' for p in (PACKAGE / 'core').rglob('*.py') for n in _imports(p)
-           if n.startswith(above)}
+P = 'gyrocompass_ros'
+# what each layer must not import (README, "Layout": contract <- core <- analysis <- nodes <-
+# main_job, bag beside core); checked in every module of the layer and of its subpackages
+FORBIDDEN = {
+    'contract.py': (P, 'rclpy'),
+    'core': (f'{P}.bag', f'{P}.analysis', f'{P}.nodes', f'{P}.main_job', 'rclpy'),
+    'bag': (P, 'rclpy'),
+    'analysis': (f'{P}.nodes', f'{P}.main_job', 'rclpy'),
+    'nodes': (f'{P}.main_job',),
+}
+
+
+def _modules(layer: str) -> list[Path]:
+    path = PACKAGE / layer
+    return [path] if path.suffix == '.py' else sorted(path.rglob('*.py'))
+
+
+def _in(name: str, packages) -> bool:
+    return any(name == p or name.startswith(p + '.') for p in packages)
+
+
+def test_the_layering_walk_sees_every_module():
+    """The walk goes into subpackages (core/estimators, core/strapdown) and resolves their
+    relative imports: a module two levels down importing ``..params`` is seen as core's."""
+    core = {p.relative_to(PACKAGE).as_posix() for p in _modules('core')}
+    assert {'core/estimators/base.py', 'core/strapdown/model.py', 'core/readings.py'} <= core
+    assert 'gyrocompass_ros.core.params' in _imports(PACKAGE / 'core' / 'estimators' / 'base.py')
+    walked = {p for layer in [*FORBIDDEN, 'main_job'] for p in _modules(layer)}
+    assert walked | {PACKAGE / '__init__.py'} == set(PACKAGE.rglob('*.py'))
+
+
+def test_imports_go_one_way():
+    """No layer imports one built on it, nor (below nodes) rclpy; bag/ and contract.py
+    import nothing of the project (bag's relative imports stay inside bag/)."""
+    bad = {f'{p.relative_to(REPO)}: {n}' for layer, above in FORBIDDEN.items() for p in _modules(layer)
+           for n in _imports(p) if _in(n, above) and not (layer == 'bag' and _in(n, [f'{P}.bag']))}
     assert not bad, sorted(bad)
-
-
-def test_contract_imports_nothing_of_the_project():
-    assert not {n for n in _imports(PACKAGE / 'contract.py') if n.startswith(('gyrocompass_ros', 'rclpy'))}
 
 
 def test_core_bag_and_analysis_never_import_rclpy():
