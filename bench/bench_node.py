@@ -26,8 +26,8 @@ between steps, so the node commands its turn as in the main job.  Stages:
 - ``callbacks: message -> values``: the node's subscription callbacks themselves;
 - ``matching and gate``: ``InputGate.offer`` (checks, stamp matching);
 - ``estimator step``: ``Estimator.update``;
-- ``feed: bookkeeping``: the rest of ``_feed`` (counters, events, schedule, logging);
-- ``index command``: ``_command_index`` and its reply;
+- ``feed: bookkeeping``: the rest of ``AlignmentSession._feed`` (counters, events, schedule, log lines);
+- ``index command``: ``AlignmentSession.command_index`` and the reply;
 - ``publishing``: ``_publish_estimate`` (heading, heading_deg, drift: messages and publish);
 - ``diagnostics``: ``_publish_diagnostics`` (snapshot, status, KeyValues, publish) and the
   timers that call it (stale check).
@@ -71,6 +71,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.time_source import TimeSource  # noqa: E402
 
 from gyrocompass_ros.core.readings import InputGate  # noqa: E402
+from gyrocompass_ros.core.session import AlignmentSession  # noqa: E402
 from gyrocompass_ros.nodes.alignment import AlignmentNode  # noqa: E402
 from gyrocompass_ros.nodes.platform_simulator import PlatformSimulator  # noqa: E402
 
@@ -118,10 +119,10 @@ class Stages:
 NODE_STAGES = {
     '_on_tilt': 'callbacks: message -> values', '_on_velocity': 'callbacks: message -> values',
     '_on_gimbal': 'callbacks: message -> values', '_receive': 'callbacks: message -> values',
-    '_feed': 'feed: bookkeeping', '_command_index': 'index command', '_on_index_reply': 'index command',
-    '_publish_estimate': 'publishing', '_publish_diagnostics': 'diagnostics',
-    '_on_diag_timer': 'diagnostics', '_on_wall_timer': 'diagnostics',
+    '_on_index_reply': 'index command', '_publish_estimate': 'publishing',
+    '_publish_diagnostics': 'diagnostics', '_on_diag_timer': 'diagnostics', '_on_wall_timer': 'diagnostics',
 }
+SESSION_STAGES = {'_feed': 'feed: bookkeeping', 'command_index': 'index command'}
 ORDER = ('rclpy: executor', 'rclpy: take + deserialise', 'rclpy: /clock', 'callbacks: message -> values',
          'matching and gate', 'estimator step', 'feed: bookkeeping', 'index command', 'publishing',
          'diagnostics')
@@ -130,6 +131,8 @@ ORDER = ('rclpy: executor', 'rclpy: take + deserialise', 'rclpy: /clock', 'callb
 def instrument(stages: Stages) -> None:
     for name, stage in NODE_STAGES.items():
         setattr(AlignmentNode, name, stages.wrap(stage, getattr(AlignmentNode, name)))
+    for name, stage in SESSION_STAGES.items():
+        setattr(AlignmentSession, name, stages.wrap(stage, getattr(AlignmentSession, name)))
     InputGate.offer = stages.wrap('matching and gate', InputGate.offer)
     TimeSource.clock_callback = stages.wrap('rclpy: /clock', TimeSource.clock_callback)
     Executor._take_subscription = stages.wrap('rclpy: take + deserialise', Executor._take_subscription)

@@ -249,7 +249,7 @@ def read_streams(path, namespace: str | None = None,
                 malformed += role in SENSORS   # the alignment node rejects these too
             elif role in SENSORS:
                 last[role] = max(last[role], stamp)
-                readings = gate.offer(role, stamp, msg.header.frame_id, values)
+                readings = gate.offer(role, stamp, msg.header.frame_id, values).readings
                 if readings is not None:
                     samples[readings.stamp_ns] = readings
             elif np.all(np.isfinite(values)):

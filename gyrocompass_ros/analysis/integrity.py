@@ -10,9 +10,11 @@ a restart -- and counts, as a consumer of ``alignment/heading`` would see it:
 * **within 3 sigma**: the share of published aligned samples inside 3 sigma;
 * **NEES** at 2 and 15 min against its chi-square bounds, and the time to aligned.
 
-Faults go through :class:`~gyrocompass_ros.core.readings.InputGate`, the component the
-node uses, so what the gate rejects never reaches the estimator.  Run
-``python bench/integrity.py`` for the table; the tests run a subset with fewer runs.
+The runs go through :class:`~gyrocompass_ros.core.session.AlignmentSession`, the alignment
+node's own path (its input gate, so what the gate rejects never reaches the estimator;
+its restarts, turn commanding and published sigma), with the model turned where the node
+calls ``platform/index``.  Run ``python bench/integrity.py`` for the table; the tests run a
+subset with fewer runs.
 """
 from __future__ import annotations
 
@@ -22,15 +24,15 @@ import numpy as np
 
 from ..contract import PLATFORM_FRAME, VEHICLE_FRAME
 from ..core.angles import wrap_pi
-from ..core.estimators import make_estimator
-from ..core.params import AlignmentParams, PlatformParams
+from ..core.params import AlignmentNodeParams, AlignmentParams, PlatformParams
 from ..core.platform import PlatformModel
-from ..core.readings import GIMBAL, TILT, VELOCITY, InputGate
+from ..core.readings import GIMBAL, TILT, VELOCITY
+from ..core.session import AlignmentSession
 from ..core.units import DEG
 from . import stats
 from .montecarlo import scenario
 
-UNALIGNED_DEG = 180.0
+UNALIGNED_DEG = AlignmentNodeParams().unaligned_sigma_deg     # what the node publishes until aligned
 
 
 @dataclass
@@ -155,6 +157,33 @@ def _messages(s, k: int, fault: str, rng):
     return msgs
 
 
+class _ModelTurns:
+    """The session's :class:`~gyrocompass_ros.core.session.Turns` over the model: the turn
+    starts at once (before the model's next step), its reply comes after the sample."""
+
+    def __init__(self, model: PlatformModel):
+        self.model = model
+        self.calls = 0
+        self.sent: int | None = None
+
+    def ready(self) -> bool:
+        return True
+
+    def send(self) -> int:
+        self.model.command_index()
+        self.calls += 1
+        self.sent = self.calls
+        return self.calls
+
+    def abandon(self, call) -> None:
+        pass
+
+    def reply(self, session: AlignmentSession) -> None:
+        if self.sent is not None:
+            session.on_index_reply(self.sent, session.generation, True, 'turning')
+            self.sent = None
+
+
 def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int = 11,
              schedule: dict | None = None, method: str = 'kalman_two_position') -> CaseResult:
     """Run one case over ``n_runs`` random headings; count what a consumer would see.
@@ -168,8 +197,8 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
         ap = ap.replace(**{k: v for k, v in schedule.items() if k not in case.alignment})
     runs = scenario(base, n_runs, seed=seed)
     model = PlatformModel(runs)
-    est = make_estimator(ap, n_runs, method)
-    gate = InputGate(ap)
+    turns = _ModelTurns(model)
+    session = AlignmentSession(ap, AlignmentNodeParams(), n_runs, method, turns=turns)
     rng = np.random.default_rng(seed + 1)
     n = int(round(duration_s / model.h)) + 1
     if case.fault == 'start_turned':            # turned before the alignment starts
@@ -177,40 +206,27 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
         model.step(int(round(60.0 / model.h)))
     restart_at = 300.0 if case.fault == 'restart_after_turn' else None
     t_s, err, sig = [], [], []
-    aligned_once = np.zeros(n_runs, bool)
-    restarts, first_all = 0, None
+    first_all = None
     for k in range(n):
         s = model.sample()
         fed = False
         for msg in _messages(s, k, case.fault, rng):
-            r = gate.offer(*msg)
-            if r is not None:
-                r.feed(est)
+            if session.offer(*msg) is not None:
                 fed = True
+            turns.reply(session)
         if restart_at is not None and s.t >= restart_at:
-            est.reset()
-            gate.reset()
+            session.restart('the case restarts it')
             restart_at = None
-            aligned_once[:] = False
-        unseen = (case.fault == 'gap_turn' and k == 80) or (case.fault == 'gap_turn2' and k == 440)
-        if est.wants_index() or unseen:                                  # unseen: a turn it never sees
-            model.command_index()
+        if (case.fault == 'gap_turn' and k == 80) or (case.fault == 'gap_turn2' and k == 440):
+            model.command_index()                    # a turn it never sees
         # as a node per run publishes: the unaligned sigma until the run is aligned
-        if restart_at is None and case.fault == 'restart_after_turn' and est.t0 is None:
-            aligned_once[:] = False
-        aligned_once |= est.azimuth_sigma < ap.aligned_sigma_deg * DEG
-        if est.restarts != restarts:
-            aligned_once[:] = est.azimuth_sigma < ap.aligned_sigma_deg * DEG
-            restarts = est.restarts
-        published = np.where(aligned_once, est.azimuth_sigma,
-                             np.maximum(est.azimuth_sigma, UNALIGNED_DEG * DEG))
-        if aligned_once.all() and first_all is None:
+        published = session.estimate(s.gimbal_angle)
+        if session.aligned_runs.all() and first_all is None:
             first_all = s.t
         t_s.append(s.t)
         # a node publishes only for the samples it is fed
-        err.append(wrap_pi(est.heading(s.gimbal_angle) - s.vehicle_heading) if fed
-                   else np.full(n_runs, np.nan))
-        sig.append(published)
+        err.append(wrap_pi(published.heading - s.vehicle_heading) if fed else np.full(n_runs, np.nan))
+        sig.append(published.sigma)
         if k < n - 1:
             model.step()
     t = np.array(t_s)
@@ -231,9 +247,10 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
     est_sigma_hist = np.where(sig >= UNALIGNED_DEG * DEG, np.nan, sig)
     n2, p2 = at(120.0)
     n15, p15 = at(duration_s)
+    gate = session.gate
     rejected = {**{k: v for k, v in gate.rejected.items() if v}, 'unmatched': gate.unmatched,
-                'innovation': getattr(est, 'rejected', {}).get('innovation', 0),
-                'estimator_restarts': est.restarts}
+                'innovation': session.rejected['innovation'],
+                'estimator_restarts': session.estimator.restarts}
     ratio = np.where(valid, np.abs(err) / sig, 0.0)
     k, b = np.unravel_index(np.argmax(ratio), ratio.shape)
     worst = (float(t[k]), float(err[k, b] / DEG), float(sig[k, b] / DEG))

@@ -1,4 +1,7 @@
-"""The parameter schemas of the platform and of the alignment.
+"""The parameter schemas of the platform, of the alignment and of the alignment node's own
+options (:class:`AlignmentNodeParams`: what :class:`~gyrocompass_ros.core.session.AlignmentSession`
+reads, and the node's frames, QoS and reporting; the other nodes' options are in
+``nodes/options.py``).
 
 The machinery (:func:`~gyrocompass_ros.core.schema.param`,
 :class:`~gyrocompass_ros.core.schema.Schema`, YAML loading) is in
@@ -13,6 +16,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from ..contract import PLATFORM_FRAME, QOS_DEPTH, VEHICLE_FRAME
 from .schema import ParameterError, Schema, param
 from .units import DEG, DEG_PER_H
 
@@ -244,3 +248,38 @@ class AlignmentParams(Schema):
             raise ParameterError('index_period_s', self.index_period_s,
                                  f'a turn lasts {turn_s:g} s at slew_rate_deg_s = {self.slew_rate_deg_s:g}: '
                                  f'the next cannot start before {turn_s + self.step_s:g} s')
+
+
+@dataclass(frozen=True)
+class AlignmentNodeParams(Schema):
+    """Parameters of the alignment node itself (frames, timeouts, reporting)."""
+    frame_id: str = param(VEHICLE_FRAME, '', 'frame_id of alignment/heading (the vehicle)',
+                          read_only=True)
+    qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the sensor subscriptions (as the '
+                           'simulator publishes)', min=1, max=1000000, read_only=True)
+    stale_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much time of its '
+                                   'stamps (or of /clock) without a usable message while the others '
+                                   'arrive', min=0.0, min_open=True, max=3600.0)
+    stale_wall_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much wall-clock '
+                                        'time without a usable message', min=0.0, min_open=True, max=3600.0)
+    max_future_s: float = param(2.0, 's', 'on sim time, a message stamped more than this ahead of '
+                                '/clock is rejected (it was in flight when the clock jumped back)',
+                                min=0.0, max=3600.0)
+    diagnostics_period_s: float = param(1.0, 's', 'period of /diagnostics in node-clock time',
+                                        min=0.01, max=3600.0)
+    roll_pitch_sigma_deg: float = param(1.0, 'deg', 'sigma given to roll and pitch in '
+                                        'alignment/heading (not measured: the vehicle is taken level)',
+                                        min=0.0, min_open=True, max=180.0)
+    unaligned_sigma_deg: float = param(180.0, 'deg', 'yaw sigma given in alignment/heading until the '
+                                       'alignment is aligned', min=0.0, min_open=True, max=1e6)
+    index_retry_s: float = param(5.0, 's', 'a refused or unreachable platform/index is tried again '
+                                 'after this much (sim) time', min=0.01, max=3600.0)
+    index_reply_timeout_s: float = param(2.0, 's', 'a platform/index call without a reply after '
+                                         'this much node-clock (/clock) time counts as lost and is '
+                                         'tried again at once (a lost reply costs this, not '
+                                         'index_retry_s)',
+                                         min=0.01, max=3600.0)
+    index_attempts: int = param(3, '1', 'platform/index calls before the turn is given up',
+                                min=1, max=100)
+    sensor_frame_id: str = param(PLATFORM_FRAME, '', 'frame_id the tilt and velocity messages must '
+                                 'carry (others are rejected)', read_only=True)

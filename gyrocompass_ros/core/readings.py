@@ -17,7 +17,7 @@ Every message that is not used is counted by reason (:attr:`InputGate.rejected`)
 ``frame``
     a tilt or velocity message in another frame than the platform's;
 ``malformed``
-    a gimbal message without the angle and rate of the azimuth joint;
+    a gimbal message without the angle and rate of the azimuth joint (``values`` None);
 ``duplicate``
     a stamp the topic already delivered;
 ``out_of_order``
@@ -34,9 +34,11 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass
+from typing import NamedTuple
+
 import numpy as np
 
-from ..contract import PLATFORM_FRAME
+from ..contract import GIMBAL_JOINT, PLATFORM_FRAME
 from .params import AlignmentParams, PlatformParams
 from .units import DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE
 
@@ -71,6 +73,23 @@ class Readings:
     def feed(self, estimator) -> None:
         """Give these readings to an estimator."""
         estimator.update(self.t, self.tilt, self.velocity, self.gimbal_angle, self.gimbal_rate)
+
+
+class Offered(NamedTuple):
+    """What :meth:`InputGate.offer` made of one message.
+
+    Attributes
+    ----------
+    readings : Readings or None
+        The sample the message completed, if it completed one.
+    reason : str
+        Why the message was rejected (one of :data:`REASONS`), '' if it was taken.
+    detail : str
+        The rejection in words ('' if it was taken).
+    """
+    readings: Readings | None = None
+    reason: str = ''
+    detail: str = ''
 
 
 @dataclass(frozen=True)
@@ -137,7 +156,7 @@ class InputGate:
         self.limits = Plausibility.from_params(p)
         self.rejected: Counter[str] = Counter()
         self.unmatched = self.gaps = self.missing = self.fed = 0
-        self.last_detail = ''
+        self.last_detail = self._why = ''
         self.reset()
 
     def reset(self) -> None:
@@ -149,11 +168,18 @@ class InputGate:
 
     def _reject(self, reason: str, detail: str) -> None:
         self.rejected[reason] += 1
+        self._why = detail
         self.last_detail = f'{reason}: {detail}'
-        return None
 
     def check(self, role: str, stamp_ns: int, frame_id: str, values, now_ns: int | None = None) -> str:
-        """The rejection reason of a message ('' if it is usable); counts it if rejected."""
+        """The rejection reason of a message ('' if it is usable); counts it if rejected.
+
+        ``values`` None is a message the caller could not read (a gimbal message without
+        the azimuth joint's angle and rate): ``malformed``."""
+        if values is None:
+            self._reject('malformed', f"no angle and rate of joint '{GIMBAL_JOINT}'" if role == GIMBAL
+                         else f'{role} without values')
+            return 'malformed'
         arr = np.asarray(values, float)
         if not np.all(np.isfinite(arr)):
             self._reject('nonfinite', f'{role} {values}')
@@ -182,25 +208,26 @@ class InputGate:
         return ''
 
     def offer(self, role: str, stamp_ns: int, frame_id: str, values,
-              now_ns: int | None = None) -> Readings | None:
-        """One message; returns the sample it completes, if it completes one.
+              now_ns: int | None = None) -> Offered:
+        """One message: the sample it completes, if it completes one, or why it was rejected.
 
         ``values`` is ``(x, y)`` for tilt and velocity, ``(angle, rate)`` for the gimbal
-        (or arrays with a leading run axis).
+        (or arrays with a leading run axis), None for a message that could not be read.
         """
-        if self.check(role, stamp_ns, frame_id, values, now_ns):
-            return None
+        reason = self.check(role, stamp_ns, frame_id, values, now_ns)
+        if reason:
+            return Offered(None, reason, self._why)
         self.last_stamp[role] = stamp_ns
         if self.first_stamp is None:
             self.first_stamp = stamp_ns
         entry = self._pending.setdefault(stamp_ns, {})
         entry[role] = values
         if len(entry) == len(ROLES):
-            return self._complete(stamp_ns)
+            return Offered(self._complete(stamp_ns))
         if len(self._pending) > MAX_PENDING:
             del self._pending[min(self._pending)]
             self.unmatched += 1
-        return None
+        return Offered()
 
     def _complete(self, stamp_ns: int) -> Readings:
         """The sample at ``stamp_ns``; older incomplete ones can no longer complete (each

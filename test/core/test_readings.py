@@ -17,25 +17,33 @@ NS = 1_000_000_000
 def offer_all(gate, t_ns, tilt=(0.0, 0.0), velocity=(0.0, 0.0), gimbal=(0.0, 0.0), frame='platform'):
     out = [gate.offer(TILT, t_ns, frame, tilt), gate.offer(VELOCITY, t_ns, frame, velocity),
            gate.offer(GIMBAL, t_ns, '', gimbal)]
-    return [r for r in out if r is not None]
+    return [o.readings for o in out if o.readings is not None]
 
 
 def test_complete_samples_in_stamp_order_and_every_rejection_by_reason():
     gate = InputGate(P)
     (r,) = offer_all(gate, 1 * NS, tilt=(1e-3, -1e-3))
     assert r.t == 1.0 and r.stamp_ns == NS and r.tilt.shape == (1, 2)
-    assert gate.offer(TILT, 2 * NS, 'platform', (np.nan, 0.0)) is None
-    assert gate.offer(TILT, 2 * NS, 'platform', (1.0, 0.0)) is None            # 1 rad is no tilt
-    assert gate.offer(TILT, 2 * NS, 'base_link', (0.0, 0.0)) is None           # wrong frame
-    assert gate.offer(VELOCITY, 1 * NS, 'platform', (0.0, 0.0)) is None         # duplicate
-    assert gate.offer(VELOCITY, NS // 2, 'platform', (0.0, 0.0)) is None        # out of order
+    reasons = [gate.offer(TILT, 2 * NS, 'platform', (np.nan, 0.0)),
+               gate.offer(TILT, 2 * NS, 'platform', (1.0, 0.0)),            # 1 rad is no tilt
+               gate.offer(TILT, 2 * NS, 'base_link', (0.0, 0.0)),           # wrong frame
+               gate.offer(VELOCITY, 1 * NS, 'platform', (0.0, 0.0)),        # duplicate
+               gate.offer(VELOCITY, NS // 2, 'platform', (0.0, 0.0)),       # out of order
+               gate.offer(GIMBAL, 2 * NS, 'platform', None)]                # no azimuth joint
+    assert [o.reason for o in reasons] == ['nonfinite', 'implausible', 'frame', 'duplicate',
+                                           'out_of_order', 'malformed']
+    assert all(o.readings is None and o.detail for o in reasons)
+    assert reasons[2].detail == "tilt in frame 'base_link', expected 'platform'"
+    assert reasons[5].detail == "no angle and rate of joint 'azimuth'"
     assert dict(gate.rejected) == {'nonfinite': 1, 'implausible': 1, 'frame': 1, 'duplicate': 1,
-                                   'out_of_order': 1}
+                                   'out_of_order': 1, 'malformed': 1}
+    taken = gate.offer(TILT, 2 * NS, 'platform', (0.0, 0.0))
+    assert taken.reason == '' and taken.readings is None      # taken, its partners still to come
 
 
 def test_future_stamps_are_refused_on_a_clock():
     gate = InputGate(P, max_future_s=2.0)
-    assert gate.offer(TILT, 10 * NS, 'platform', (0.0, 0.0), now_ns=5 * NS) is None
+    assert gate.offer(TILT, 10 * NS, 'platform', (0.0, 0.0), now_ns=5 * NS).reason == 'future'
     assert gate.rejected['future'] == 1
 
 

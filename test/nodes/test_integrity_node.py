@@ -162,7 +162,7 @@ def replay_offline(zero: float, at: int, n: int):
         stamp = round(s.t * 1e9)
         gate.offer('tilt', stamp, 'platform', tuple(s.tilt[0]))
         gate.offer('velocity', stamp, 'platform', tuple(s.velocity[0]))
-        r = gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0])))
+        r = gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0]))).readings
         r.feed(est)
         if est.wants_index():
             model.command_index()

@@ -185,16 +185,16 @@ def test_stale_before_and_after_the_result_logs_both_severities(rig, executor, d
             assert spin_until(executor, lambda: node.samples + node.restarts > taken, 20.0)
 
     feed(4)
-    assert spin_until(executor, lambda: node._stale, 10.0), 'inputs never stale'
+    assert spin_until(executor, lambda: node.session.stale, 10.0), 'inputs never stale'
     assert node.result == 'aligning'
     deadline = time.monotonic() + 20.0
-    while node._stale:                      # fed continuously, the inputs are back
+    while node.session.stale:                      # fed continuously, the inputs are back
         assert time.monotonic() < deadline, 'inputs never back'
         feed(1)
     while not node.aligned:
         assert node.samples < 400, 'never aligned'
         feed(1)
-    assert spin_until(executor, lambda: node._stale, 10.0), 'inputs never stopped'
+    assert spin_until(executor, lambda: node.session.stale, 10.0), 'inputs never stopped'
     assert node.aligned and node.diagnostic_status().level == bytes([1])    # WARN, not ERROR
 
 

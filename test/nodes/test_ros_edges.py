@@ -484,7 +484,7 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
         Parameter('index_attempts', value=3)])
     try:
         client = node._index_client = _FakeIndexClient()
-        est = node.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
+        est = node.session.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
                                                    last_turn_started=None)
         clock, wall = [40.0], [0.0]
         node._clock_s = lambda: clock[0]                   # /clock
@@ -503,11 +503,11 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
         assert len(client.calls) == 2 and client.removed == [client.calls[0]]
         assert node.index.attempts == 2 and not node.index.given_up
         client.calls[0].set_result(Trigger.Response(success=False, message='late'))
-        node._on_index_reply(client.calls[0], node._generation)   # the abandoned one
+        node._on_index_reply(client.calls[0], node.session.generation)   # the abandoned one
         assert node.index.call is client.calls[1]
         reply = Trigger.Response(success=True, message='turning')
         client.calls[1].set_result(reply)
-        node._on_index_reply(client.calls[1], node._generation)
+        node._on_index_reply(client.calls[1], node.session.generation)
         assert not node.index.wanted and node.index.status == 'commanded: turning'
     finally:
         node.destroy_node()
@@ -520,7 +520,7 @@ def test_a_turn_seen_after_the_request_counts_as_commanded(ros_context):
     node = AlignmentNode(context=ros_context)
     try:
         client = node._index_client = _FakeIndexClient()
-        est = node.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
+        est = node.session.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
                                                    last_turn_started=None)
         node.index.wanted, node.index.wanted_at = True, 40.0
         node._command_index()
