@@ -68,8 +68,10 @@ from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.session import AlignmentSession, Estimate
 from gyrocompass_ros.core.warmup import warm_up_estimator
+from gyrocompass_ros.nodes.lifecycle import guard_clock, run_node
+from gyrocompass_ros.nodes.options import NODE_SCHEMAS
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
-from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
 
 __all__ = ['AlignmentNode', 'AlignmentNodeParams', 'heading_msg', 'main']
 
@@ -147,7 +149,7 @@ class AlignmentNode(Node):
         A start-up parameter value is refused; the message names the parameter.
     """
 
-    SCHEMAS = (AlignmentParams, AlignmentNodeParams)
+    SCHEMAS = NODE_SCHEMAS[NODE_NAME]
     USAGE = """Azimuth alignment (true north) of the platform by gyrocompassing.  Subscribes
 platform/tilt, platform/integrator_velocity, platform/gimbal (run it with
 use_sim_time:=true), commands the 180 deg turn through platform/index, and publishes

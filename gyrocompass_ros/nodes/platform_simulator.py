@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 import sys
 from collections import Counter
-from dataclasses import dataclass
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.clock import Clock, ClockType
@@ -28,42 +27,22 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from gyrocompass_ros.contract import (CLOCK_TOPIC, GIMBAL_JOINT, GIMBAL_TOPIC, INDEX_SERVICE,
-                                      PLATFORM_FRAME, QOS_DEPTH, RESET_SERVICE,
+                                      PLATFORM_FRAME, RESET_SERVICE,
                                       TILT_TOPIC, TRUTH_DRIFT_TOPIC, TRUTH_HEADING_TOPIC,
                                       VEHICLE_FRAME, VELOCITY_TOPIC)
 from gyrocompass_ros.core.params import PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel, Sample
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
-from gyrocompass_ros.core.schema import Schema, param
 from gyrocompass_ros.core.warmup import warm_up_platform
+from gyrocompass_ros.nodes.lifecycle import guard_clock, run_node
+from gyrocompass_ros.nodes.options import NODE_SCHEMAS, SimulatorNodeParams
 from gyrocompass_ros.nodes.qos import sensor_qos
-from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
+from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
 
 NODE_NAME = 'platform_simulator'
 TRUTH_VARIANCE = 1e-12          # rad^2 on the truth orientation (it is exact)
 TICK_S = 0.01                   # wall period of the pacing timer
 LOG_PERIOD_S = 30.0             # wall period of the real-time-factor log line
-
-
-@dataclass(frozen=True)
-class SimulatorNodeParams(Schema):
-    """Parameters of the simulator node itself (pacing, clock, QoS)."""
-    real_time_factor: float = param(1.0, '1', 'simulated seconds per wall-clock second',
-                                    min=1e-3, max=1e5)
-    publish_clock: bool = param(True, '', 'publish simulation time on /clock', read_only=True)
-    duration_s: float = param(0.0, 's', 'stop stepping at this simulation time; 0 runs forever',
-                              min=0.0, max=1e7)
-    wait_for_subscribers: int = param(0, '1', 'hold at t = 0 until this many subscriptions match '
-                                      'platform/integrator_velocity and every subscription the '
-                                      'graph shows on any of the published topics is matched',
-                                      min=0, max=100, read_only=True)
-    wait_settle_s: float = param(1.0, 's', 'with wait_for_subscribers: the wall time for which '
-                                 'all subscriptions must have stayed matched before t = 0 is '
-                                 'published (a subscriber creates its subscriptions one by one)',
-                                 min=0.0, max=60.0, read_only=True)
-    qos_depth: int = param(QOS_DEPTH, '1', 'history depth of the reliable publishers; a subscriber may '
-                           'fall this many steps behind without loss (use the same depth)',
-                           min=1, max=1000000, read_only=True)
 
 
 class Pacer:
@@ -139,7 +118,7 @@ class PlatformSimulator(Node):
         A start-up parameter value is refused; the message names the parameter.
     """
 
-    SCHEMAS = (PlatformParams, SimulatorNodeParams)
+    SCHEMAS = NODE_SCHEMAS[NODE_NAME]
     USAGE = """The simulated gimballed inertial platform (paper eq. 1), paced at
 real_time_factor and stamped with simulation time.  Publishes /clock,
 platform/tilt, platform/integrator_velocity, platform/gimbal, sim/truth/heading,

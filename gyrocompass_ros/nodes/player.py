@@ -31,7 +31,6 @@ wait_for_subscribers : int
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -43,30 +42,12 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 
 from gyrocompass_ros.bag import BagError, BagReader
 from gyrocompass_ros.contract import CLOCK_TOPIC
-from gyrocompass_ros.core.schema import Schema, param
-from gyrocompass_ros.nodes.recorder import message_class, number
-from gyrocompass_ros.nodes.ros_params import declare_schema, run_node
+from gyrocompass_ros.nodes.lifecycle import run_node
+from gyrocompass_ros.nodes.options import NODE_SCHEMAS, PlayerParams
+from gyrocompass_ros.nodes.recorder import message_class
+from gyrocompass_ros.nodes.ros_params import declare_schema
 
 NODE_NAME = 'player'
-
-
-@dataclass(frozen=True)
-class PlayerParams(Schema):
-    """Parameters of the player node."""
-    bag: str = param('', '', 'bag directory or .mcap file to play (required)', read_only=True)
-    rate: float = number(1.0, '1', 'playback speed factor (2.0 plays twice as fast)',
-                         min=1e-3, max=1e4)
-    publish_clock: bool = param(False, '', "publish /clock with the bag's time",
-                                read_only=True)
-    clock_rate_hz: float = number(100.0, 'Hz', 'rate of /clock between bag messages',
-                                  min=0.1, max=1000.0)
-    start_offset_s: float = number(0.0, 's', "skip this much of the bag's beginning",
-                                   min=0.0, max=1e7)
-    loop: bool = param(False, '', 'start again at the end instead of stopping', read_only=True)
-    topics: tuple = param((), '', 'replay only these topics; empty = all', read_only=True)
-    wait_for_subscribers: int = param(0, '1', 'hold playback until this many subscriptions, '
-                                      'summed over the replayed topics and /clock, are matched',
-                                      min=0, max=10000, read_only=True)
 
 
 TICK_S = 0.001
@@ -122,7 +103,7 @@ class Player(Node):
         If a parameter is invalid (a ParameterError names it).
     """
 
-    SCHEMAS = (PlayerParams,)
+    SCHEMAS = NODE_SCHEMAS[NODE_NAME]
     USAGE = """Replay a rosbag2 bag onto its original topics: the recorded bytes at the
 recorded spacing divided by rate, with the QoS the original publishers offered
 (the heading topics transient-local)."""

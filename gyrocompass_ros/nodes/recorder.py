@@ -28,12 +28,10 @@ queue_depth : int
 """
 from __future__ import annotations
 
-import dataclasses
 import datetime
 import importlib
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
@@ -42,40 +40,14 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from gyrocompass_ros.bag import BagError, BagWriter
-from gyrocompass_ros.bag.writer import COMPRESSIONS
 from gyrocompass_ros.contract import CONTRACT_TOPICS
-from gyrocompass_ros.core.schema import Schema, param
-from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, run_node
+from gyrocompass_ros.nodes.lifecycle import guard_clock, run_node
+from gyrocompass_ros.nodes.options import NODE_SCHEMAS, RecorderParams
+from gyrocompass_ros.nodes.ros_params import declare_schema
 
 NODE_NAME = 'recorder'
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
 DRAIN_TIMEOUT_S = 1.0    # ... which never lasts longer than this
-
-
-def number(default: float, unit: str, description: str, **bounds):
-    """A float schema field that also takes an integer (``-p split_duration_s:=600``)."""
-    f = param(default, unit, description, **bounds)
-    return dataclasses.field(default=default, metadata={**f.metadata, 'int_as_float': True})
-
-
-@dataclass(frozen=True)
-class RecorderParams(Schema):
-    """Parameters of the recorder node."""
-    output_dir: str = param('', '', "bag directory to create (never overwritten); '' = "
-                            'bags/rec_YYYYmmdd_HHMMSS under the current directory', read_only=True)
-    topics: tuple = param((), '', 'topics to record; empty = every contract topic that appears',
-                          read_only=True)
-    compression: str = param('none', '', 'MCAP chunk compression', choices=tuple(COMPRESSIONS),
-                             read_only=True)
-    split_size_mb: float = number(0.0, 'MiB', 'start a new file at this size; 0 never splits',
-                                  min=0.0, max=1e6)
-    split_duration_s: float = number(0.0, 's', 'start a new file once its messages span this '
-                                     'much time; 0 never splits', min=0.0, max=1e7)
-    flush_period_s: float = number(0.5, 's', 'longest wall time a received message stays in '
-                                   'memory (what a SIGKILL can lose)', min=0.01, max=60.0)
-    discovery_period_s: float = number(0.5, 's', 'wall period of the search for topics not yet '
-                                       'recorded', min=0.01, max=60.0)
-    queue_depth: int = param(1000, '1', 'history depth of each subscription', min=1, max=1000000)
 
 
 def message_class(msgtype: str):
@@ -145,7 +117,7 @@ class Recorder(Node):
         If a parameter is invalid (the message names it).
     """
 
-    SCHEMAS = (RecorderParams,)
+    SCHEMAS = NODE_SCHEMAS[NODE_NAME]
     USAGE = """Record topics into a rosbag2 bag (metadata.yaml version 9, MCAP storage):
 the CDR bytes as received, stamped with the node clock (use_sim_time:=true stamps
 them with /clock).  SIGINT/SIGTERM finalise the bag; a killed recording is

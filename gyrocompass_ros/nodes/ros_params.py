@@ -11,7 +11,12 @@ only translates it for rclpy:
   the dataclass (raising :class:`~gyrocompass_ros.core.params.ParameterError` that
   names the parameter for a bad start-up value) and installs a validator so values
   set later are refused unless the dataclass accepts them;
-* :func:`read_schema` builds the dataclass from the node's current values.
+* :func:`read_schema` builds the dataclass from the node's current values;
+* :func:`usage` is a node's ``--help`` text from its schemas;
+* :func:`warn_unknown_parameters` names the parameters given that no node has
+  (:data:`~gyrocompass_ros.nodes.options.NODE_SCHEMAS`: no node module is imported here).
+
+Running a node (signals, ``rclpy.init``, the spin loop) is ``nodes.lifecycle``'s.
 
 Example
 -------
@@ -21,7 +26,6 @@ Example
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 from typing import Callable, TypeVar
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
@@ -31,6 +35,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from gyrocompass_ros.core.schema import ParameterError, check_value
+from gyrocompass_ros.nodes.options import NODE_SCHEMAS
 
 S = TypeVar('S')
 
@@ -214,22 +219,6 @@ def usage(executable: str, summary: str, schemas) -> str:
     return '\n'.join(lines) + '\n'
 
 
-def wants_help(args=None) -> bool:
-    """True if ``-h``/``--help`` is among the non-ROS arguments (``sys.argv`` by default)."""
-    import sys
-
-    args = sys.argv[1:] if args is None else list(args)
-    in_ros = False
-    for token in args:
-        if token == '--ros-args':
-            in_ros = True
-        elif token == '--':
-            in_ros = False
-        elif not in_ros and token in ('-h', '--help'):
-            return True
-    return False
-
-
 # ---------------------------------------------------------------------------- unknown keys
 STANDARD_PARAMETERS = frozenset({'use_sim_time', 'start_type_description_service'})
 STANDARD_PREFIXES = ('qos_overrides.',)
@@ -237,12 +226,9 @@ STANDARD_PREFIXES = ('qos_overrides.',)
 
 def known_parameters() -> frozenset[str]:
     """Every parameter name of every gyrocompass_ros node (a ``/**`` section serves them all)."""
-    from gyrocompass_ros.nodes import alignment, platform_simulator, player, recorder
-
     names = set(STANDARD_PARAMETERS)
-    for node_class in (platform_simulator.PlatformSimulator, alignment.AlignmentNode,
-                       recorder.Recorder, player.Player):
-        for schema in node_class.SCHEMAS:
+    for schemas in NODE_SCHEMAS.values():
+        for schema in schemas:
             names.update(f.name for f in dataclasses.fields(schema))
     return frozenset(names)
 
@@ -267,183 +253,3 @@ def warn_unknown_parameters(node: Node) -> list[str]:
             f"unknown parameter '{name}' ignored: no gyrocompass_ros node has it "
             f"(misspelt? see {node.get_name()} --help)")
     return unknown
-
-
-# ---------------------------------------------------------------------------- running
-SIGNAL_POLL_S = 0.1      # longest wait before a SIGINT/SIGTERM is noticed
-
-
-class StopSignals:
-    """SIGINT/SIGTERM set :attr:`stop` instead of interrupting whatever runs.
-
-    rclpy's own handlers shut the context down at once, from the signal: a timer or
-    callback in flight then fails (``publisher's context is invalid``).  With these,
-    the spin loop notices the event between callbacks and the node is destroyed
-    before the context is shut down.  While :attr:`interrupting` is set (no spin loop
-    yet, e.g. a node constructor reading a bag), a signal raises KeyboardInterrupt as
-    well, so nothing that blocks there outlives it.  The previous handlers come back
-    on exit.
-    """
-
-    def __init__(self):
-        import threading
-
-        self.stop = threading.Event()
-        self.interrupting = False
-        self._previous = {}
-
-    def _handle(self, *_) -> None:
-        self.stop.set()
-        if self.interrupting:
-            raise KeyboardInterrupt
-
-    def __enter__(self) -> 'StopSignals':
-        import signal
-
-        for signum in (signal.SIGINT, signal.SIGTERM):
-            self._previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def __exit__(self, *exc) -> None:
-        import signal
-
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
-
-
-def init_rclpy(name: str, args=None) -> bool:
-    """``rclpy.init`` without rclpy's signal handlers; False (one error line) if rcl
-    refuses the arguments (e.g. ``-p output_dir:=`` or an unreadable params file)."""
-    import sys
-
-    import rclpy
-    from rclpy.signals import SignalHandlerOptions
-
-    argv = sys.argv if args is None else list(args)
-    for before, token in zip(argv, argv[1:]):
-        if before in ('-p', '--param') and token.endswith(':=') and token.count(':=') == 1:
-            # rcl's refusal is two lines without the reason; say it in one
-            print(f"{name}: parameter '{token[:-2]}' has no value (for an empty string "
-                  f"write -p \"{token}''\")", file=sys.stderr)
-            return False
-        if before == '--params-file' and not Path(token).is_file():     # a FIFO would block rcl
-            kind = 'no such file' if not Path(token).exists() else 'not a regular file'
-            print(f'{name}: params file {token}: {kind}', file=sys.stderr)
-            return False
-    try:
-        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    except RuntimeError as exc:         # RCLError
-        print(f'{name}: {" ".join(str(exc).split())}', file=sys.stderr)
-        return False
-    return True
-
-
-CLOCK_REPORT_EVERY = 100      # a refused /clock message is logged the first time and every 100th
-
-
-class ClockGuard:
-    """The ``/clock`` callback :func:`guard_clock` installs; ``refused`` counts the
-    messages it dropped."""
-
-    def __init__(self, node, callback):
-        self._node, self._callback = node, callback
-        self.refused = 0
-
-    def __call__(self, msg) -> None:
-        if msg.clock.sec < 0:
-            self.refused += 1
-            if self.refused == 1 or self.refused % CLOCK_REPORT_EVERY == 0:
-                self._node.get_logger().warning(
-                    f'/clock message at {msg.clock.sec} s {msg.clock.nanosec} ns refused '
-                    f'(a negative time); {self.refused} so far, the clock keeps its last time')
-            return
-        self._callback(msg)
-
-
-def guard_clock(node) -> ClockGuard | None:
-    """Drop ``/clock`` messages that rclpy cannot turn into a time, with a warning.
-
-    rclpy's ``TimeSource.clock_callback`` builds ``Time.from_msg(msg.clock)``, which
-    raises ``ValueError`` for a negative time; the exception leaves the executor and
-    ends whichever node runs on sim time (the alignment, a recorder on sim time), from
-    one message of any ``/clock`` publisher.  The guard replaces that callback on the
-    node's time source (the subscription it has now, and any it makes when
-    ``use_sim_time`` is set later) by a :class:`ClockGuard`, which refuses such a message
-    and passes the others on unchanged.  Calling it again returns the same guard; without
-    rclpy's private attributes it does nothing and returns None.
-    """
-    source = getattr(node, '_time_source', None)
-    callback = getattr(source, 'clock_callback', None)
-    if callback is None or isinstance(callback, ClockGuard):
-        return callback
-    guard = ClockGuard(node, callback)
-    source.clock_callback = guard
-    subscription = getattr(source, '_clock_sub', None)
-    if subscription is not None:
-        subscription.callback = guard
-    return guard
-
-
-def spin_until_stopped(executor, stop, done=None, poll_s: float = SIGNAL_POLL_S) -> None:
-    """Spin ``executor`` until the event ``stop`` is set, ``done()`` is true or the
-    context is shut down."""
-    while not stop.is_set() and executor.context.ok() and not (done is not None and done()):
-        executor.spin_once(timeout_sec=poll_s)
-
-
-def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
-             errors=(ParameterError,), level: str = 'fatal', exit_status=None) -> int:
-    """``main()`` of a node built from schema parameters (ros2/demos style).
-
-    ``-h``/``--help`` prints the usage from ``node_class.SCHEMAS`` and returns 0.
-    Spins ``node_class()`` (its ``/clock`` guarded: :func:`guard_clock`) until
-    SIGINT/SIGTERM, shutdown or ``done(node)``, calls
-    ``after_spin(executor, node)`` (e.g. to drain what the subscriptions hold), then
-    closes (``node.close()`` if it has one), destroys it and shuts down: exit status 0,
-    or ``exit_status(node)``, no traceback, whatever callback was in flight.  An
-    exception of ``errors`` (a refused start-up parameter by default) is one log line
-    at ``level`` (``'fatal'`` or ``'error'``) and exit status 1, and so is an argument
-    rcl refuses (e.g. an unreadable params file).
-    """
-    import sys
-
-    import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-
-    if wants_help(args):
-        sys.stdout.write(usage(name, node_class.USAGE, node_class.SCHEMAS))
-        return 0
-    with StopSignals() as signals:
-        if not init_rclpy(name, args):
-            return 1
-        node = None
-        try:
-            signals.interrupting = True          # constructing: a signal ends it at once
-            try:
-                node = node_class()
-            finally:
-                signals.interrupting = False
-            guard_clock(node)
-            warn_unknown_parameters(node)
-            executor = SingleThreadedExecutor()
-            executor.add_node(node)
-            spin_until_stopped(executor, signals.stop,
-                               done=None if done is None else (lambda: done(node)))
-            if after_spin is not None:
-                after_spin(executor, node)
-        except errors as exc:
-            # one call site per severity (rclpy refuses two severities from one line)
-            if level == 'error':
-                rclpy.logging.get_logger(name).error(str(exc))
-            else:
-                rclpy.logging.get_logger(name).fatal(str(exc))
-            return 1
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            if node is not None:
-                if hasattr(node, 'close'):
-                    node.close()
-                node.destroy_node()
-            rclpy.try_shutdown()
-    return exit_status(node) if exit_status is not None and node is not None else 0

@@ -78,6 +78,90 @@ def test_imports_go_one_way():
     assert not bad, sorted(bad)
 
 
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(REPO).with_suffix('').parts)
+    return '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)
+
+
+def _module_imports(path: Path) -> set[str]:
+    """Modules of the package that ``path`` imports, anywhere in it (a deferred import inside
+    a function too; ``from pkg import module`` names the module), except under
+    ``if TYPE_CHECKING:``."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        test = getattr(node, 'test', None)
+        if isinstance(node, ast.If) and getattr(test, 'id', getattr(test, 'attr', '')) == 'TYPE_CHECKING':
+            node.body = []
+    package = _module_name(path).split('.')
+    if path.name != '__init__.py':
+        package = package[:-1]
+    names = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            here = package[:len(package) - node.level + 1]
+            base = '.'.join([*here, *([node.module] if node.module else [])]) if node.level else node.module
+            names.add(base)
+            names.update(f'{base}.{a.name}' for a in node.names)
+    return names
+
+
+# the Monte Carlo study and its strapdown chunk share run_seed both ways (deferred imports);
+# it goes with the analysis/ regrouping (issue 20 item 5)
+KNOWN_CYCLES = [{'gyrocompass_ros.analysis.study', 'gyrocompass_ros.analysis.strapdown_study'}]
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[set[str]]:
+    """The strongly connected components of more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = set()
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.add(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(comp)
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def test_no_module_imports_itself_through_others():
+    """No import cycle among the package's modules, deferred imports counted: e.g. the
+    nodes' parameter helpers import no node (ros_params imported every node for the names
+    they know, and every node imported ros_params)."""
+    modules = {_module_name(p): p for p in PACKAGE.rglob('*.py')}
+    graph = {m: {n for n in _module_imports(p) if n in modules and n != m} for m, p in modules.items()}
+    assert f'{P}.nodes.options' in graph[f'{P}.nodes.ros_params']        # the walk sees imports
+    assert [c for c in _cycles(graph) if c not in KNOWN_CYCLES] == []
+    assert _cycles({'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': {'a'}}) == [{'a', 'b', 'c'}]
+
+
+def test_the_recorders_compression_choices_are_the_bag_writers():
+    """nodes/options.py names them without importing bag.writer (mcap and rosbags)."""
+    from gyrocompass_ros.bag.writer import COMPRESSIONS
+    from gyrocompass_ros.nodes.options import RecorderParams
+
+    assert RecorderParams.field_map()['compression'].metadata['choices'] == tuple(COMPRESSIONS)
+
+
 def test_core_bag_and_analysis_never_import_rclpy():
     """Importing every module of core, bag and analysis loads no rclpy (a fresh interpreter)."""
     code = f"""

@@ -2,7 +2,7 @@
 
 * A ``/clock`` message with a negative time: rclpy's time source raises ``ValueError``
   from ``Time.from_msg`` inside its ``/clock`` callback, which leaves the executor and ends
-  every node on sim time.  :func:`~gyrocompass_ros.nodes.ros_params.guard_clock` refuses it
+  every node on sim time.  :func:`~gyrocompass_ros.nodes.lifecycle.guard_clock` refuses it
   with a warning; the clock keeps its last time.
 * A sensor sample stamped before 1970: the alignment node built the heading's stamp with
   ``rclpy.time.Time(nanoseconds=...)``, which refuses a negative value.
@@ -26,7 +26,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 
 from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
 from gyrocompass_ros.nodes.recorder import Recorder  # noqa: E402
-from gyrocompass_ros.nodes.ros_params import guard_clock  # noqa: E402
+from gyrocompass_ros.nodes.lifecycle import guard_clock  # noqa: E402
 
 pytestmark = pytest.mark.ros
 

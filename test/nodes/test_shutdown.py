@@ -118,7 +118,7 @@ def test_player_stops_cleanly(tmp_path, small_bag):
 BLOCKED_CONSTRUCTOR = """
 import sys
 from rclpy.node import Node
-from gyrocompass_ros.nodes.ros_params import run_node
+from gyrocompass_ros.nodes.lifecycle import run_node
 
 class Blocked(Node):
     SCHEMAS = ()
