@@ -150,7 +150,8 @@ class IndexCommand:
             self.wanted = False
             self.status = f'commanded: turn seen from {started:.1f} s (reply not received)'
             return Step(abandon=abandon, logs=(Log('info', f'platform/index: {self.status}'),))
-        abandon, logs = None, []
+        abandon = None
+        logs: list[Log] = []
         if self.call is not None:
             if clock_s < self.reply_deadline or wall_s < self.reply_deadline_wall:
                 return Step()

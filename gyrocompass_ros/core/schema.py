@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import field
-from typing import Any, Mapping
+from typing import Any, ClassVar, Mapping
 
 import yaml
 
@@ -65,7 +65,8 @@ def _coerce(f: dataclasses.Field, value):
     An int is a float; a string that spells a number is one too, because YAML 1.1
     reads ``2e5`` (no decimal point) as a string.  Nothing else is converted.
     """
-    kind = {'float': float, 'int': int, 'str': str, 'bool': bool}.get(f.type, f.type)
+    kind = ({'float': float, 'int': int, 'str': str, 'bool': bool}.get(f.type, f.type)
+            if isinstance(f.type, str) else f.type)
     if kind is bool:
         if not isinstance(value, bool):
             raise ParameterError(f.name, value, 'must be true or false')
@@ -90,6 +91,8 @@ def _coerce(f: dataclasses.Field, value):
 
 class Schema:
     """Mixin for schema dataclasses: validation on construction, YAML and dict helpers."""
+
+    __dataclass_fields__: ClassVar[dict[str, dataclasses.Field]]   # every schema is a dataclass
 
     def __post_init__(self):
         for f in dataclasses.fields(self):

@@ -223,7 +223,7 @@ class AlignmentSession:
     # what the estimators' common interface does not say yet, read here and nowhere else
     def _estimator_rejected(self) -> Counter:
         """Measurements the estimator refused, by reason (the Kalman filters' ``rejected``)."""
-        return getattr(self.estimator, 'rejected', Counter())
+        return Counter(getattr(self.estimator, 'rejected', {}))
 
     def _estimator_inconsistent(self):
         """Per run, the estimator's own consistency check fails (the Kalman filters'
