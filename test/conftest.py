@@ -101,3 +101,168 @@ def private_ns():
     ns = f'/test_{uuid.uuid4().hex[:12]}'
     return dict(namespace=ns, cli_args=['--ros-args', '-r', f'/clock:={ns}/clock',
                                         '-r', f'/diagnostics:={ns}/diagnostics'])
+
+
+# ---------------------------------------------------------------------------- the node tests' rig
+try:
+    from rclpy.node import Node as _Node
+except ImportError:             # no ROS: the tests that use these skip (pytest.importorskip)
+    _Node = object
+
+
+def simulator_topics() -> dict:
+    """The simulator's topics and their message types; integrator_velocity last: the
+    simulator waits for it, so the others are matched first."""
+    from geometry_msgs.msg import Vector3Stamped
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import Imu, JointState
+
+    return {
+        '/clock': Clock,
+        'platform/tilt': Vector3Stamped,
+        'platform/gimbal': JointState,
+        'sim/truth/heading': Imu,
+        'sim/truth/gyro_drift': Vector3Stamped,
+        'platform/integrator_velocity': Vector3Stamped,
+    }
+
+
+def seconds(stamp):
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def q_heading(msg) -> float:
+    """True heading [rad] of an Imu's orientation."""
+    from gyrocompass_ros.core.rep103 import quaternion_to_heading
+
+    q = msg.orientation
+    return float(quaternion_to_heading((q.x, q.y, q.z, q.w)))
+
+
+def diag_values(msg) -> dict:
+    (status,) = [s for s in msg.status if s.name == 'alignment']
+    return {kv.key: kv.value for kv in status.values}
+
+
+class Feeder(_Node):
+    """Plays the platform for the alignment node: /clock, tilt, velocity, gimbal;
+    platform/index; keeps every heading, heading_deg, drift and diagnostics message."""
+
+    def __init__(self, context, where, index_ok=True, **physics):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.qos import QoSProfile
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import Imu, JointState
+        from std_msgs.msg import Float64
+        from std_srvs.srv import Trigger
+
+        from gyrocompass_ros.core.params import PlatformParams
+        from gyrocompass_ros.core.platform import PlatformModel
+        from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
+
+        super().__init__('feeder', context=context, **where)
+        self.model = PlatformModel(PlatformParams(**physics))
+        self.index_ok = index_ok
+        self.index_calls = 0
+        qos = sensor_qos()
+        self.pubs = {}
+        self.matched = []
+        for topic, kind in (('/clock', Clock), ('platform/tilt', Vector3Stamped),
+                            ('platform/integrator_velocity', Vector3Stamped),
+                            ('platform/gimbal', JointState)):
+            self.pubs[topic], matched = create_matched_publisher(self, kind, topic, qos)
+            self.matched.append(matched)
+        self.create_service(Trigger, 'platform/index', self._on_index)
+        self.headings, self.degrees, self.drifts, self.diags = [], [], [], []
+        latched = heading_qos()
+        deep = QoSProfile(depth=5000, reliability=latched.reliability, durability=latched.durability)
+        self.create_subscription(Imu, 'alignment/heading', self.headings.append, deep)
+        self.create_subscription(Float64, 'alignment/heading_deg',
+                                 lambda m: self.degrees.append(m.data), deep)
+        self.create_subscription(Vector3Stamped, 'alignment/gyro_drift', self.drifts.append, 100)
+        self.create_subscription(DiagnosticArray, '/diagnostics', self.diags.append, 100)
+
+    def _on_index(self, request, response):
+        self.index_calls += 1
+        response.success = self.index_ok
+        if self.index_ok:
+            self.model.command_index()
+            response.message = 'turning'
+        else:
+            response.message = 'refused by the test'
+        return response
+
+    def publish(self, t, tilt=(0.0, 0.0), velocity=(0.0, 0.0), gimbal=(0.0, 0.0), clock=True,
+                topics=('platform/tilt', 'platform/integrator_velocity', 'platform/gimbal'),
+                joint='azimuth'):
+        """Publish one sample stamped ``t`` (/clock first), only on ``topics``."""
+        from geometry_msgs.msg import Vector3Stamped
+        from rclpy.time import Time
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        stamp = Time(nanoseconds=round(t * 1e9)).to_msg()
+        if clock:
+            self.pubs['/clock'].publish(Clock(clock=stamp))
+        for topic, (x, y) in (('platform/tilt', tilt), ('platform/integrator_velocity', velocity)):
+            if topic in topics:
+                msg = Vector3Stamped()
+                msg.header.stamp = stamp
+                msg.header.frame_id = 'platform'
+                msg.vector.x, msg.vector.y = float(x), float(y)
+                self.pubs[topic].publish(msg)
+        if 'platform/gimbal' in topics:
+            msg = JointState(name=[joint], position=[float(gimbal[0])], velocity=[float(gimbal[1])])
+            msg.header.stamp = stamp
+            self.pubs['platform/gimbal'].publish(msg)
+
+    def publish_model(self, **kwargs):
+        """Publish the model's current sample (``kwargs`` override parts), then step it."""
+        s = self.model.sample()
+        values = dict(tilt=s.tilt[0], velocity=s.velocity[0],
+                      gimbal=(s.gimbal_angle[0], s.gimbal_rate[0]))
+        values.update(kwargs)
+        self.publish(s.t, **values)
+        self.model.step()
+        return s
+
+
+@pytest.fixture
+def rig(ros_context, executor, private_ns):
+    """rig(node_overrides, **physics) -> (alignment node, feeder), matched and spinning."""
+    from rclpy.parameter import Parameter
+
+    from gyrocompass_ros.nodes.alignment import AlignmentNode
+
+    def make(overrides=None, index_ok=True, **physics):
+        params = dict(use_sim_time=True, stale_wall_timeout_s=120.0)
+        params.update(overrides or {})
+        feeder = Feeder(ros_context, private_ns, index_ok=index_ok, **physics)
+        node = AlignmentNode(context=ros_context, **private_ns, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()])
+        executor.add_node(feeder)
+        executor.add_node(node)
+        assert spin_until(executor, lambda: all(m.count >= 1 for m in feeder.matched), 10.0), \
+            'the node did not match the feeder'
+        return node, feeder
+    return make
+
+
+def feed(executor, node, feeder, n, **kwargs):
+    """Publish ``n`` model samples, each once the node has taken the previous one; return
+    the last."""
+    for _ in range(n):
+        before = node.samples
+        s = feeder.publish_model(**kwargs)
+        assert spin_until(executor, lambda: node.samples > before, 20.0), 'sample not taken'
+    return s
+
+
+def wait_diag(executor, feeder, predicate, timeout_s=5.0):
+    """Spin until a diagnostics message (the latest) satisfies ``predicate``; return it."""
+    def ok():
+        return feeder.diags and predicate(feeder.diags[-1])
+    assert spin_until(executor, ok, timeout_s), \
+        f'no such diagnostics; last: {diag_values(feeder.diags[-1]) if feeder.diags else None}'
+    return feeder.diags[-1]

@@ -9,8 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import spin_until
-from test_alignment_node import diag_values, q_heading, rig, seconds, wait_diag  # noqa: F401 (rig)
+from conftest import diag_values, q_heading, seconds, spin_until, wait_diag
 
 rclpy = pytest.importorskip('rclpy')
 

@@ -150,7 +150,6 @@ rclpy = pytest.importorskip('rclpy')
 
 from rclpy.logging import LoggingSeverity  # noqa: E402
 
-from test_alignment_node import rig  # noqa: E402,F401 (fixture)
 
 
 @pytest.fixture

@@ -19,8 +19,7 @@ import time
 
 import pytest
 
-from conftest import create_matched_publisher, spin_until
-from test_alignment_node import Feeder, diag_values
+from conftest import Feeder, create_matched_publisher, diag_values, spin_until
 
 rclpy = pytest.importorskip('rclpy')
 

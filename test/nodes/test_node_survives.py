@@ -13,7 +13,6 @@ it asserts something that could fail.
 import pytest
 
 from conftest import create_matched_publisher, spin_until
-from test_alignment_node import rig  # noqa: F401 (fixture)
 
 rclpy = pytest.importorskip('rclpy')
 

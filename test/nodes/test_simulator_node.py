@@ -8,16 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import spin_until
+from conftest import simulator_topics, spin_until
 
 rclpy = pytest.importorskip('rclpy')
 
-from geometry_msgs.msg import Vector3Stamped  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
-from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
 from gyrocompass_ros.core.params import PlatformParams  # noqa: E402
@@ -30,15 +27,7 @@ from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
 pytestmark = pytest.mark.ros
 REPO = Path(__file__).resolve().parents[2]
 
-# integrator_velocity last: the simulator waits for it, so the others are matched first
-MSG_TYPES = {
-    '/clock': Clock,
-    'platform/tilt': Vector3Stamped,
-    'platform/gimbal': JointState,
-    'sim/truth/heading': Imu,
-    'sim/truth/gyro_drift': Vector3Stamped,
-    'platform/integrator_velocity': Vector3Stamped,
-}
+MSG_TYPES = simulator_topics()
 
 
 def isolated():

@@ -10,7 +10,7 @@ import uuid
 
 import pytest
 
-from conftest import spin_until
+from conftest import simulator_topics, spin_until
 
 pytest.importorskip('rclpy')
 pytestmark = pytest.mark.ros
@@ -19,7 +19,8 @@ from rclpy.event_handler import SubscriptionEventCallbacks  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
 from gyrocompass_ros.nodes.qos import sensor_qos  # noqa: E402
-from test_simulator_node import MSG_TYPES  # noqa: E402
+
+MSG_TYPES = simulator_topics()
 
 
 def test_simulator_waits_for_every_topic_of_a_subscriber(ros_context, executor):
