@@ -186,9 +186,7 @@ restart, node options at once."""
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self.published: Counter[str] = Counter()
         self._last_diag_wall = -math.inf
-        self.session = AlignmentSession(params, self.options, clock=lambda: self._clock_s(),
-                                        wall=lambda: self._wall_s(), future_check=self.use_sim_time,
-                                        turns=_IndexClient(self))
+        self.session = self._make_session(params)
         # compile the estimator's kernels, or load them from numba's cache, before any
         # subscription exists: a simulator waiting for subscribers starts once matched
         self.warm_up = warm_up_estimator(params)
@@ -206,10 +204,7 @@ restart, node options at once."""
         self._index_client = self.create_client(Trigger, INDEX_SERVICE)
         self.create_service(Trigger, RESTART_SERVICE, self._on_restart)
 
-        qos = sensor_qos(self.options.qos_depth)
-        self.create_subscription(Vector3Stamped, TILT, self._on_tilt, qos)
-        self.create_subscription(JointState, GIMBAL, self._on_gimbal, qos)
-        self.create_subscription(Vector3Stamped, VELOCITY, self._on_velocity, qos)
+        self._subscribe(sensor_qos(self.options.qos_depth))
 
         # rcl calls this from the /clock callback when sim time goes backwards
         self._jump_handle = self.get_clock().create_jump_callback(
@@ -228,6 +223,18 @@ restart, node options at once."""
             self.get_logger().warning(
                 'use_sim_time is false: set it true with the simulator or a bag (--clock), or '
                 'clock jumps cannot restart the alignment and timers follow the wall clock')
+
+    # ------------------------------------------------------------------ the input's two parts
+    # (the session and the subscriptions that feed it: another input brings its own pair)
+    def _make_session(self, params: AlignmentParams) -> AlignmentSession:
+        return AlignmentSession(params, self.options, clock=lambda: self._clock_s(),
+                                wall=lambda: self._wall_s(), future_check=self.use_sim_time,
+                                turns=_IndexClient(self))
+
+    def _subscribe(self, qos) -> None:
+        self.create_subscription(Vector3Stamped, TILT, self._on_tilt, qos)
+        self.create_subscription(JointState, GIMBAL, self._on_gimbal, qos)
+        self.create_subscription(Vector3Stamped, VELOCITY, self._on_velocity, qos)
 
     def _wall_s(self) -> float:
         return self._wall.now().nanoseconds * 1e-9
