@@ -42,6 +42,7 @@ from .units import DEG
 DEGRADED_HOLD_S = 30.0     # stamp time a gap or rejection keeps the status at WARN
 TOPIC = {TILT: TILT_TOPIC, VELOCITY: VELOCITY_TOPIC, GIMBAL: GIMBAL_TOPIC}   # role -> topic
 ROLE = {topic: role for role, topic in TOPIC.items()}
+_NO_REJECTIONS: Counter = Counter()      # an estimator without a measurement gate
 
 
 class Turns(Protocol):
@@ -223,7 +224,8 @@ class AlignmentSession:
     # what the estimators' common interface does not say yet, read here and nowhere else
     def _estimator_rejected(self) -> Counter:
         """Measurements the estimator refused, by reason (the Kalman filters' ``rejected``)."""
-        return Counter(getattr(self.estimator, 'rejected', {}))
+        rejected: Counter = getattr(self.estimator, 'rejected', _NO_REJECTIONS)
+        return rejected
 
     def _estimator_inconsistent(self):
         """Per run, the estimator's own consistency check fails (the Kalman filters'
@@ -275,11 +277,11 @@ class AlignmentSession:
         est = self.estimator
         before = (self.phase, self.result)
         restarts = est.restarts
-        gated = self.rejected['innovation']
+        gated = self._estimator_rejected()['innovation']
         r.feed(est)
-        if self.rejected['innovation'] != gated:
+        if self._estimator_rejected()['innovation'] != gated:
             self._degraded_at = r.t
-            n = self.rejected['innovation']
+            n = self._estimator_rejected()['innovation']
             if gated == 0 or n // 100 != gated // 100:
                 self._say('warning', f'measurement rejected by the innovation gate at t = {r.t:.1f} s '
                                      f'(beyond {self.params.innovation_gate:g} sigma); {n} so far')
