@@ -29,7 +29,6 @@ try:
     from numba import njit as _njit
     HAVE_NUMBA = True
 except ImportError:                    # pragma: no cover - numba is pinned in requirements.txt
-    _njit = None
     HAVE_NUMBA = False
 
 __all__ = ['KERNELS', 'Kernel', 'enabled', 'kernel', 'switched']

@@ -9,8 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import spin_until
-from test_alignment_node import diag_values, q_heading, rig, seconds, wait_diag  # noqa: F401 (rig)
+from conftest import diag_values, q_heading, seconds, spin_until, wait_diag
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -162,7 +161,7 @@ def replay_offline(zero: float, at: int, n: int):
         stamp = round(s.t * 1e9)
         gate.offer('tilt', stamp, 'platform', tuple(s.tilt[0]))
         gate.offer('velocity', stamp, 'platform', tuple(s.velocity[0]))
-        r = gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0])))
+        r = gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0]))).readings
         r.feed(est)
         if est.wants_index():
             model.command_index()
@@ -201,3 +200,40 @@ def test_negative_zero_gimbal_reading_is_zero(rig, executor):
     assert node.estimator.restarts == 2 and node.restarts == 2
     assert 'turned unseen' in node.last_restart
     assert misleading(feeder, truth) == []
+
+
+class StampTruth(dict):
+    """:class:`Truth` whatever the estimator restarts in between: each sample once the node
+    has taken the previous one by its last stamp."""
+
+    def publish(self, executor, node, feeder, n):
+        for _ in range(n):
+            s = feeder.publish_model()
+            self[round(s.t * 1e9)] = float(s.vehicle_heading[0])
+            assert spin_until(executor, lambda: node.last_stamp_s >= s.t - 1e-9, 20.0), 'sample not taken'
+        return s
+
+
+@pytest.mark.parametrize('rate_deg_s', [1.0, 5.0])
+def test_a_vehicle_turn_of_5_deg_restarts_and_aligns_again(rig, executor, rate_deg_s):
+    """5 deg at 300 s, slowly (the parked model's windows see it) and at the slew rate (taken
+    for a turn nobody asked for: heading unknown, then the gimbal reads another position):
+    WARN and a restart, 0 misleading headings, aligned again within 0.3 deg."""
+    node, feeder = rig({'method': 'kalman_two_position'}, heading_change_deg=5.0, heading_change_time_s=300.0,
+                       heading_change_rate_deg_s=rate_deg_s)
+    truth = StampTruth()
+    truth.publish(executor, node, feeder, 580)                  # 290 s: aligned, parked
+    assert node.aligned and node.restarts == 0
+    truth.publish(executor, node, feeder, 120)                  # to 350 s: the change at 300 s
+    assert node.estimator.restarts >= 1
+    warn = [d for d in feeder.diags
+            if [s.level for s in d.status if s.name == 'alignment'] == [DiagnosticStatus.WARN]
+            and int(diag_values(d)['estimator_restarts']) >= 1]
+    assert warn, 'no WARN after the restart'
+    last = truth.publish(executor, node, feeder, 300)           # to 500 s: aligned again
+    stamp = round(last.t * 1e9)
+    assert spin_until(executor, lambda: feeder.headings and feeder.headings[-1].header.stamp.sec * 10 ** 9
+                      + feeder.headings[-1].header.stamp.nanosec == stamp, 20.0), 'last heading not published'
+    assert misleading(feeder, truth) == []
+    assert node.aligned
+    assert abs(math.degrees(wrap_pi(node.heading - last.vehicle_heading[0]))) < 0.3

@@ -327,8 +327,8 @@ class TurningModel(KalmanModel):
         return list(p.index_times_s)
 
     def reset(self) -> None:
-        self._w_prev = None
-        self._dt_prev = None
+        self._w_prev: np.ndarray | None = None     # the loop rate at the reading before the last
+        self._dt_prev: float | None = None
         self._w_bound = np.zeros(self.B)      # recent bound of the loop rate [rad/s]
 
     def measurement_variances(self, tilt) -> np.ndarray:
