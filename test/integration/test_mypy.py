@@ -3,8 +3,9 @@
 mypy (pinned in requirements.txt) runs with the ``[mypy]`` section of setup.cfg on every
 module of ``gyrocompass_ros/core`` and on ``contract.py``; nothing is excluded.  The files
 in :data:`OWED` still have errors (attributes that are None until first use, typed without
-``Optional``; the strapdown estimators' parameters against the common ``Estimator``).  Any error in another file fails, and so does a file of :data:`OWED` that
-has none left -- then it leaves the list, which only shrinks.
+``Optional``; the strapdown estimators' parameters against the common ``Estimator``).
+Any error in another file fails, and so does a file of :data:`OWED` that has none left --
+then it leaves the list, which only shrinks.
 """
 import re
 import subprocess
