@@ -68,6 +68,7 @@ setup(
     entry_points={
         'console_scripts': [
             'platform_simulator = gyrocompass_ros.nodes.platform_simulator:main',
+            'imu_simulator = gyrocompass_ros.nodes.imu_simulator:main',
             'alignment = gyrocompass_ros.nodes.alignment:main',
             'recorder = gyrocompass_ros.nodes.recorder:main',
             'player = gyrocompass_ros.nodes.player:main',

@@ -28,6 +28,8 @@ HEADING_DEG_TOPIC = 'alignment/heading_deg'           # std_msgs/Float64 [deg fr
 DRIFT_TOPIC = 'alignment/gyro_drift'                  # geometry_msgs/Vector3Stamped [rad/s]
 DIAGNOSTICS_TOPIC = '/diagnostics'                    # diagnostic_msgs/DiagnosticArray
 
+IMU_TOPIC = 'imu/data_raw'                            # sensor_msgs/Imu (REP-145) of a strapdown IMU
+
 SENSOR_TOPICS = (TILT_TOPIC, VELOCITY_TOPIC, GIMBAL_TOPIC)
 """What the alignment node subscribes to."""
 SIMULATOR_TOPICS = (CLOCK_TOPIC, *SENSOR_TOPICS, TRUTH_HEADING_TOPIC, TRUTH_DRIFT_TOPIC)
@@ -36,11 +38,16 @@ ALIGNMENT_TOPICS = (HEADING_TOPIC, HEADING_DEG_TOPIC, DRIFT_TOPIC, DIAGNOSTICS_T
 """What the alignment node publishes."""
 CONTRACT_TOPICS = (*SIMULATOR_TOPICS, *ALIGNMENT_TOPICS)
 """Every topic of the contract (what the recorder records by default)."""
+IMU_SIMULATOR_TOPICS = (CLOCK_TOPIC, IMU_TOPIC, TRUTH_HEADING_TOPIC)
+"""What the IMU simulator publishes, ``/clock`` first."""
+STRAPDOWN_TOPICS = (*IMU_SIMULATOR_TOPICS, *ALIGNMENT_TOPICS)
+"""The strapdown pipeline's topics (what its launch has the recorder record)."""
 
 # ---------------------------------------------------------------------- services
 INDEX_SERVICE = 'platform/index'          # std_srvs/Trigger: start a 180 deg turn
 RESET_SERVICE = 'sim/reset'               # std_srvs/Trigger: restart the simulation at t = 0
 RESTART_SERVICE = 'alignment/restart'     # std_srvs/Trigger: start the alignment again
+TURNTABLE_SERVICE = 'turntable/rotate'    # std_srvs/Trigger: rotate the IMU about the vertical
 
 ALIGNMENT_STATUS = 'alignment'
 """Name of the alignment node's ``diagnostic_msgs/DiagnosticStatus``."""
@@ -48,9 +55,11 @@ ALIGNMENT_STATUS = 'alignment'
 # ---------------------------------------------------------------------- frames, joint
 PLATFORM_FRAME = 'platform'     # frame_id of tilt, velocity and drift: the platform's axes
 VEHICLE_FRAME = 'base_link'     # frame_id of the headings: the vehicle
+IMU_FRAME = 'imu_link'          # frame_id of a strapdown IMU's readings (REP-145)
 GIMBAL_JOINT = 'azimuth'        # the angle sensor (platform against vehicle) in platform/gimbal
 
 QOS_DEPTH = 2000                # > 1800 steps: a 15-min paper run fits in the history
+IMU_QOS_DEPTH = 20000           # IMU messages: 2 s of wall time at 200 Hz and 50x
 
 
 # ---------------------------------------------------------------------- conversions

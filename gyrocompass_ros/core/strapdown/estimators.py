@@ -205,10 +205,10 @@ class StrapdownEstimator(Estimator):
 
     def _take(self, t, gyro, accel, increments) -> None:
         """Samples without a gap, cut at the filter intervals' ends."""
-        if self.t0 is None:
-            self.t0 = float(t[0])
         h = 0.5 / self.p.sample_rate_hz
         while t.size:
+            if self.t0 is None:          # the start, or a restart inside the samples taken so far
+                self.t0 = float(t[0])
             e = t - self.t0
             k = int(np.searchsorted(e, self._boundary - h, side='left')) + 1   # samples up to the boundary
             k = min(k, t.size)

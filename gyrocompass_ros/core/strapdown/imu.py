@@ -116,20 +116,81 @@ class ImuGate:
             self.gaps += 1
         self._last = stamp_ns
         self.fed += 1
-        self._t.append(t)
-        self._w.append(gyro)
-        self._f.append(accel)
+        self._t.append(np.array([t]))
+        self._w.append(gyro.reshape(1, 3))
+        self._f.append(accel.reshape(1, 3))
         if self._start is None:
             self._start = t
         if t - self._start >= self.block_s - 0.5 * self.h:
             return self.flush()
         return None
 
+    def offer_many(self, stamp_ns, frame_ok, gyro, accel) -> list[ImuBlock]:
+        """Many readings at once, by the rules of :meth:`offer` and with its counts and blocks
+        (tested against it): ``stamp_ns`` (n,) int, ``frame_ok`` (n,) bool (the frame matched, or
+        None when no frame is required), ``gyro``, ``accel`` (n, 3).  Returns the blocks completed."""
+        stamp_ns = np.asarray(stamp_ns, np.int64)
+        gyro = np.asarray(gyro, float)
+        accel = np.asarray(accel, float)
+        if stamp_ns.size == 0:
+            return []
+        finite = np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
+        lim = self.limits
+        plausible = ((np.abs(np.where(finite[:, None], gyro, 0.0)).max(axis=1) <= lim.rate_rad_s)
+                     & (np.abs(np.where(finite[:, None], accel, 0.0)).max(axis=1) <= lim.force_m_s2))
+        self.rejected['nonfinite'] += int((~finite).sum())
+        ok = finite & plausible
+        self.rejected['implausible'] += int((finite & ~plausible).sum())
+        if self.frame_id is not None and frame_ok is not None:
+            frame_ok = np.asarray(frame_ok, bool)
+            self.rejected['frame'] += int((ok & ~frame_ok).sum())
+            ok &= frame_ok
+        idx = np.flatnonzero(ok)
+        s = stamp_ns[idx]
+        # the last accepted stamp before each candidate: the running maximum (a rejected one is
+        # never above it)
+        before = np.maximum.accumulate(np.concatenate([[self._last if self._last is not None
+                                                        else np.iinfo(np.int64).min], s]))[:-1]
+        first = self._last is None
+        dup = s == before
+        back = s < before
+        if first and s.size:
+            dup[0] = back[0] = False
+        self.rejected['duplicate'] += int(dup.sum())
+        self.rejected['out_of_order'] += int(back.sum())
+        keep = idx[~(dup | back)]
+        if keep.size == 0:
+            return []
+        ks = stamp_ns[keep]
+        t = ks * 1e-9
+        prev = np.concatenate([[self._last * 1e-9 if self._last is not None else t[0]], t[:-1]])
+        self.gaps += int(np.count_nonzero(t - prev > 1.5 * self.h))
+        self._last = int(ks[-1])
+        self.fed += int(keep.size)
+        w, f = gyro[keep], accel[keep]
+        blocks = []
+        start = 0
+        while start < t.size:
+            t0 = self._start if self._start is not None else t[start]
+            # the first reading at which the block is complete (sequential rule of offer)
+            k = start + int(np.searchsorted(t[start:] - t0, self.block_s - 0.5 * self.h, side='left'))
+            end = min(k + 1, t.size)
+            self._t.append(t[start:end])
+            self._w.append(w[start:end])
+            self._f.append(f[start:end])
+            if self._start is None:
+                self._start = t0
+            if k < t.size:
+                blocks.append(self.flush())
+            start = end
+        return blocks
+
     def flush(self) -> ImuBlock | None:
         """The readings gathered so far as a block (None if there are none)."""
         if not self._t:
             return None
-        block = ImuBlock(np.array(self._t), np.array(self._w)[None], np.array(self._f)[None])
+        block = ImuBlock(np.concatenate(self._t), np.concatenate(self._w)[None],
+                         np.concatenate(self._f)[None])
         self._t, self._w, self._f = [], [], []
         self._start = None
         return block

@@ -344,6 +344,41 @@ class StrapdownModel:
         return ImuBlock(t=t, gyro=w, accel=f, increments=self.increments, vehicle_heading=y[:, -1].copy(),
                         truth_heading=y)
 
+    # ------------------------------------------------------------------ a commanded rotation
+    def rotating(self, t: float | None = None) -> np.ndarray:
+        """Whether each run is in a rotation at ``t`` (the next sample's time by default), (B,)."""
+        t = self.k * self.h if t is None else float(t)
+        out = np.zeros(self.B, bool)
+        for b in range(self.B):
+            count, t1, period, _, dur, _ = self.prm[b, _ROT:_ROT + 6]
+            if count <= 0 or t <= t1:
+                continue
+            j = min(int((t - t1) / period), int(count) - 1)
+            out[b] = (t - (t1 + j * period)) / dur < 1.0
+        return out
+
+    def command_rotation(self, angle_rad: float | None = None, t: float | None = None) -> bool:
+        """Start a rotation about the vertical at ``t`` (the next sample's time by default), as a
+        turntable does when told to: ``angle_rad`` (default: the run's ``rotation_angle_deg``,
+        every other command turning back if ``rotation_alternate``) at its
+        ``rotation_rate_deg_s`` peak, with the profile of the scheduled rotations.  The rotations
+        done so far become part of the mean heading, and the schedule becomes this one rotation
+        (the same truth kernels run it).  Refused (False) while a rotation is under way."""
+        t = self.k * self.h if t is None else float(t)
+        if self.rotating(t).any():
+            return False
+        self._commanded = getattr(self, '_commanded', 0)
+        for b, r in enumerate(self.runs):
+            v = self.prm[b]
+            done, _ = _rotation(t, v)
+            angle = r.rotation_angle_deg * DEG if angle_rad is None else float(angle_rad)
+            if angle_rad is None and r.rotation_alternate and self._commanded % 2 == 1:
+                angle = -angle
+            v[_Y0] += done
+            v[_ROT:_ROT + 6] = (1.0, t, 86400.0, angle, 2.0 * abs(angle) / (r.rotation_rate_deg_s * DEG), 0.0)
+        self._commanded += 1
+        return True
+
     def total_bias(self) -> np.ndarray:
         """The gyro bias now (turn-on + Gauss-Markov) [rad/s], (B, 3)."""
         return self.err[:, 9:12] + self.gm

@@ -1,0 +1,317 @@
+"""ROS 2 node ``imu_simulator``: a parked strapdown IMU (DESIGN.md §8) on the ROS graph.
+
+Runs :class:`~gyrocompass_ros.core.strapdown.model.StrapdownModel` (one run, the model the
+offline tools and the Monte Carlo study run) paced against the wall clock at
+``real_time_factor`` and publishes, stamped with simulation time:
+
+- ``imu/data_raw`` (sensor_msgs/Imu, REP-145): rates [rad/s] and specific force [m/s^2] in
+  ``frame_id`` (``imu_link``), every sample; no orientation (``orientation_covariance[0] = -1``);
+  the covariance fields from the grade (``covariance: grade``: the white noise of one sample,
+  ARW^2 * rate and VRW^2 * rate on the diagonals), or all zero / -1 as some drivers do;
+- ``/clock`` every ``clock_period_s`` of simulation time (and before the first sample);
+- ``sim/truth/heading`` (sensor_msgs/Imu, REP-103, the vehicle heading) every ``truth_period_s``.
+
+Service ``turntable/rotate`` (std_srvs/Trigger), like ``platform/index``: with ``turntable``
+true the model's scheduled rotations are off and each call starts one rotation about the
+vertical (``rotation_angle_deg`` at ``rotation_rate_deg_s``, every other one back); refused
+while rotating.  With ``turntable`` false the schedule of ``rotation_*`` runs (the vehicle
+turned on the spot) and the service refuses.  ``sim/reset`` restarts at t = 0.
+
+The messages are serialized a block at a time (:func:`~gyrocompass_ros.core.strapdown.wire.encode_imu`)
+and published as bytes: at 200 Hz and 50x that is 10,000 messages a second.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+from rclpy.time import Time
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import Imu
+from std_srvs.srv import Trigger
+
+from gyrocompass_ros.contract import (CLOCK_TOPIC, IMU_FRAME, IMU_QOS_DEPTH, IMU_TOPIC, RESET_SERVICE,
+                                      TRUTH_HEADING_TOPIC, TURNTABLE_SERVICE)
+from gyrocompass_ros.core.schema import ParameterError, Schema, param
+from gyrocompass_ros.core.strapdown.model import StrapdownModel
+from gyrocompass_ros.core.strapdown.params import StrapdownParams, sensor_si
+from gyrocompass_ros.core.strapdown.wire import encode_imu
+from gyrocompass_ros.nodes.platform_simulator import Pacer, truth_heading_msg
+from gyrocompass_ros.nodes.qos import sensor_qos
+from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, read_schema, run_node
+
+NODE_NAME = 'imu_simulator'
+TICK_S = 0.01                   # wall period of the pacing timer
+MAX_BLOCK = 2000                # samples made and published per step of a tick
+LOG_PERIOD_S = 30.0
+COVARIANCES = ('grade', 'zeros', 'none')
+
+
+@dataclass(frozen=True)
+class ImuSimulatorNodeParams(Schema):
+    """Parameters of the IMU simulator node itself (pacing, clock, turntable, message form)."""
+    real_time_factor: float = param(1.0, '1', 'simulated seconds per wall-clock second', min=1e-3, max=1e5)
+    publish_clock: bool = param(True, '', 'publish simulation time on /clock', read_only=True)
+    clock_period_s: float = param(0.02, 's', 'simulation time between two /clock messages', min=1e-4,
+                                  max=10.0, read_only=True)
+    truth_period_s: float = param(0.1, 's', 'simulation time between two sim/truth/heading messages',
+                                  min=1e-3, max=60.0, read_only=True)
+    duration_s: float = param(0.0, 's', 'stop at this simulation time; 0 runs forever', min=0.0, max=1e7)
+    wait_for_subscribers: int = param(0, '1', 'hold at t = 0 until this many subscriptions match '
+                                      'imu/data_raw and every subscription on the published topics is '
+                                      'matched', min=0, max=100, read_only=True)
+    wait_settle_s: float = param(1.0, 's', 'with wait_for_subscribers: how long all must have stayed matched',
+                                 min=0.0, max=60.0, read_only=True)
+    turntable: bool = param(True, '', 'the IMU sits on a turntable: rotations only when turntable/rotate is '
+                            'called (the rotation_* schedule is off); false: the schedule runs and the '
+                            'service refuses', read_only=True)
+    imu_frame_id: str = param(IMU_FRAME, '', 'frame_id of imu/data_raw', read_only=True)
+    covariance: str = param('grade', '', "covariance fields of imu/data_raw: 'grade' (from the noise "
+                            "parameters), 'zeros' (unknown) or 'none' (-1: not provided)",
+                            choices=COVARIANCES, read_only=True)
+    qos_depth: int = param(IMU_QOS_DEPTH, '1', 'history depth of the reliable publishers (subscribe with as '
+                           'much)', min=1, max=1000000, read_only=True)
+
+
+def imu_covariances(p: StrapdownParams, kind: str):
+    """``(gyro_cov, accel_cov)`` (3x3 each) of the messages: the grade's per-sample white noise
+    (``N^2 * rate``, in (rad/s)^2 and (m/s^2)^2) on the diagonal, all zero, or -1 first."""
+    if kind == 'zeros':
+        return np.zeros((3, 3)), np.zeros((3, 3))
+    if kind == 'none':
+        no = np.zeros((3, 3))
+        no[0, 0] = -1.0
+        return no, no
+    s = sensor_si(p)
+    rate = p.sample_rate_hz
+    return (np.eye(3) * max(s['arw'] ** 2 * rate, 1e-18), np.eye(3) * max(s['vrw'] ** 2 * rate, 1e-18))
+
+
+class ImuSimulator(Node):
+    """The simulated parked IMU as a ROS 2 node; keyword arguments go to ``Node``."""
+
+    SCHEMAS = (StrapdownParams, ImuSimulatorNodeParams)
+    USAGE = """A parked strapdown IMU (the strapdown model), paced at real_time_factor and
+stamped with simulation time.  Publishes imu/data_raw (sensor_msgs/Imu, REP-145),
+/clock and sim/truth/heading; services turntable/rotate (a rotation about the
+vertical, with turntable:=true) and sim/reset."""
+
+    def __init__(self, **kwargs):
+        super().__init__(NODE_NAME, **kwargs)
+        self.physics = declare_schema(self, StrapdownParams)
+        self.options = declare_schema(self, ImuSimulatorNodeParams)
+        if self.physics.imu_output != 'rate':
+            raise ParameterError('imu_output', self.physics.imu_output,
+                                 "sensor_msgs/Imu carries rates: imu_output must be 'rate'")
+        self.model = self._make_model()
+        self.model.block(2)                    # the kernels compiled or loaded before a publisher exists
+        self.model = self._make_model()
+        o = self.options
+        qos = sensor_qos(o.qos_depth)
+        self._matched: dict[str, int] = {}
+        self._pubs = {}
+        self._clock_pub = self._publisher(ClockMsg, CLOCK_TOPIC, qos) if o.publish_clock else None
+        self._imu_pub = self._publisher(Imu, IMU_TOPIC, qos)
+        self._truth_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
+        self.create_service(Trigger, TURNTABLE_SERVICE, self._on_rotate)
+        self.create_service(Trigger, RESET_SERVICE, self._on_reset)
+        self.published: Counter[str] = Counter()
+        self._gyro_cov, self._accel_cov = imu_covariances(self.physics, o.covariance)
+        self._clock_msg = ClockMsg()
+        self._truth_msg = truth_heading_msg(Time().to_msg(), 0.0)
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._pacer = Pacer(o.real_time_factor, self._wall_s())
+        self._started = False
+        self._all_matched_since: float | None = None
+        self._restart_state()
+        self._last_log = self._pacer.wall0
+        self.create_timer(TICK_S, self._tick, clock=self._wall)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.clock_guard = guard_clock(self)
+        self.get_logger().info(
+            f'IMU at latitude {self.physics.latitude_deg} deg, heading '
+            f'{self.physics.vehicle_heading_deg} deg, '
+            f'{self.physics.sample_rate_hz:g} Hz, real-time factor {o.real_time_factor}, '
+            + ('turntable on turntable/rotate' if o.turntable else
+               f'{self.physics.rotation_count} scheduled rotation(s)')
+            + (f', waiting for {o.wait_for_subscribers} subscriber(s)' if o.wait_for_subscribers else ''))
+
+    def _make_model(self) -> StrapdownModel:
+        p = self.physics
+        if self.options.turntable:
+            p = dataclasses.replace(p, rotation_count=0)
+        return StrapdownModel(p)
+
+    def _restart_state(self) -> None:
+        self._last_t: float | None = None
+        self._next_clock_ns = 0
+        self._next_truth_ns = 0
+        self._finished_wall = math.nan
+
+    def _publisher(self, msg_type, topic: str, qos):
+        def on_matched(info, topic=topic):
+            self._matched[topic] = info.current_count
+        self._matched[topic] = 0
+        pub = self.create_publisher(msg_type, topic, qos,
+                                    event_callbacks=PublisherEventCallbacks(matched=on_matched))
+        self._pubs[topic] = pub
+        return pub
+
+    def subscribers_ready(self) -> bool:
+        """``wait_for_subscribers`` matched on imu/data_raw, and every subscription the graph shows
+        on each published topic matched."""
+        if self._matched[IMU_TOPIC] < self.options.wait_for_subscribers:
+            return False
+        return all(self._matched[t] >= pub.get_subscription_count() for t, pub in self._pubs.items())
+
+    # ------------------------------------------------------------------ state
+    @property
+    def t(self) -> float:
+        """Simulation time of the next sample [s]."""
+        return self.model.k * self.model.h
+
+    @property
+    def finished(self) -> bool:
+        d = self.options.duration_s
+        return d > 0 and self._last_t is not None and self._last_t > d - self.model.h / 2
+
+    def achieved_real_time_factor(self) -> float:
+        wall = self._finished_wall if self.finished else self._wall_s()
+        return self._pacer.achieved(wall, self.t)
+
+    def _wall_s(self) -> float:
+        return self._wall.now().nanoseconds * 1e-9
+
+    # ------------------------------------------------------------------ pacing
+    def _tick(self) -> None:
+        """Make and publish every sample that is due, a block at a time; never longer than a tick."""
+        now = self._wall_s()
+        if not self._started:
+            if self.options.wait_for_subscribers:
+                if not self.subscribers_ready():
+                    self._all_matched_since = None
+                    return
+                if self._all_matched_since is None:
+                    self._all_matched_since = now
+                if now - self._all_matched_since < self.options.wait_settle_s:
+                    return
+                self.get_logger().info('subscribers matched: ' + ', '.join(
+                    f'{t} {n}' for t, n in self._matched.items()))
+            self._started = True
+            self._pacer.anchor(self.options.real_time_factor, now, self.t)
+        due = self._pacer.due(now)
+        h = self.model.h
+        while not self.finished and self.t <= due and self._wall_s() - now < TICK_S:
+            n = min(MAX_BLOCK, int((due - self.t) / h) + 1)
+            if self.options.duration_s > 0:
+                n = min(n, int(round((self.options.duration_s - self.t) / h)) + 1)
+            if n <= 0:
+                break
+            self._publish(self.model.block(n))
+            if self.finished:
+                self._finished_wall = self._wall_s()
+                self._log_rate(f'reached duration_s = {self.options.duration_s} s')
+                break
+        if now - self._last_log >= LOG_PERIOD_S and not self.finished:
+            self._log_rate('running')
+
+    def _log_rate(self, what: str) -> None:
+        self._last_log = self._wall_s()
+        achieved = self.achieved_real_time_factor()
+        line = (f'{what}: t = {self.t:.1f} s, real-time factor {achieved:.1f} (requested '
+                f'{self._pacer.factor:g}')
+        if achieved < 0.9 * self._pacer.factor:
+            self.get_logger().warning(line + ', cannot keep up)')
+        else:
+            self.get_logger().info(line + ')')
+
+    def _publish(self, blk) -> None:
+        """One block: /clock (when due) before the sample it stamps, the IMU messages, the truth."""
+        stamps = np.round(blk.t * 1e9).astype(np.int64)
+        data = encode_imu(stamps, self.options.imu_frame_id, blk.gyro[0], blk.accel[0], self._gyro_cov,
+                          self._accel_cov)
+        clock_ns = int(round(self.options.clock_period_s * 1e9))
+        truth_ns = int(round(self.options.truth_period_s * 1e9))
+        imu, clock, truth = self._imu_pub, self._clock_pub, self._truth_pub
+        heading = blk.truth_heading[0]
+        n_clock = n_truth = 0
+        for k, stamp in enumerate(stamps.tolist()):
+            if clock is not None and stamp >= self._next_clock_ns:
+                self._clock_msg.clock = _time(stamp)
+                clock.publish(self._clock_msg)
+                n_clock += 1
+                self._next_clock_ns = (stamp // clock_ns + 1) * clock_ns
+            imu.publish(data[k])
+            if stamp >= self._next_truth_ns:
+                truth.publish(truth_heading_msg(_time(stamp), float(heading[k]), self._truth_msg))
+                n_truth += 1
+                self._next_truth_ns = (stamp // truth_ns + 1) * truth_ns
+        self._last_t = float(blk.t[-1])
+        self.published[IMU_TOPIC] += len(stamps)
+        self.published[CLOCK_TOPIC] += n_clock
+        self.published[TRUTH_HEADING_TOPIC] += n_truth
+
+    # ------------------------------------------------------------------ parameters, services
+    def _on_parameters_set(self, parameters) -> None:
+        if any(p.name in ImuSimulatorNodeParams.field_map() for p in parameters):
+            self.options = read_schema(self, ImuSimulatorNodeParams)
+            self._pacer.anchor(self.options.real_time_factor, self._wall_s(), self.t)
+        physics = [p for p in parameters if p.name in StrapdownParams.field_map()]
+        if physics:
+            self.get_logger().info(', '.join(f'{p.name} = {p.value}' for p in physics)
+                                   + ' take effect at the next sim/reset')
+
+    def _on_rotate(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Start a rotation about the vertical (refused without a turntable, while rotating, when
+        finished)."""
+        p = self.physics
+        if not self.options.turntable:
+            response.success = False
+            response.message = 'no turntable (turntable:=false): the rotation schedule runs'
+        elif self.finished:
+            response.success = False
+            response.message = f'simulation finished at duration_s = {self.options.duration_s} s'
+        elif not self.model.command_rotation():
+            response.success = False
+            response.message = f'still rotating at t = {self.t:.2f} s; rotate after it'
+        else:
+            response.success = True
+            response.message = (f'rotating {p.rotation_angle_deg:g} deg about the vertical at t = '
+                                f'{self.t:.2f} s '
+                                f'(peak {p.rotation_rate_deg_s:g} deg/s, {p.rotation_duration_s:.1f} s)')
+        self.get_logger().info(f'turntable/rotate: {response.message}')
+        return response
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self.physics = read_schema(self, StrapdownParams)
+        self.model = self._make_model()
+        self._gyro_cov, self._accel_cov = imu_covariances(self.physics, self.options.covariance)
+        self._restart_state()
+        self._pacer.anchor(self.options.real_time_factor, self._wall_s(), 0.0)
+        response.success = True
+        response.message = 'restarted at t = 0 with the current parameters'
+        self.get_logger().info(f'sim/reset: {response.message}')
+        return response
+
+
+def _time(stamp_ns: int):
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    msg = Time().to_msg()
+    msg.sec, msg.nanosec = sec, nanosec
+    return msg
+
+
+def main(args=None) -> int:
+    """Run the node; a refused start-up parameter is one error line and exit status 1."""
+    return run_node(ImuSimulator, NODE_NAME, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
