@@ -15,7 +15,7 @@ Service ``turntable/rotate`` (std_srvs/Trigger), like ``platform/index``: with `
 true the model's scheduled rotations are off and each call starts one rotation about the
 vertical (``rotation_angle_deg`` at ``rotation_rate_deg_s``, every other one back); refused
 while rotating.  With ``turntable`` false the schedule of ``rotation_*`` runs (the vehicle
-turned on the spot) and the service refuses.  ``sim/reset`` restarts at t = 0.
+turned on the spot) and there is no such service.  ``sim/reset`` restarts at t = 0.
 
 The messages are serialized a block at a time (:func:`~gyrocompass_ros.core.strapdown.wire.encode_imu`)
 and published as bytes: at 200 Hz and 50x that is 10,000 messages a second.
@@ -70,8 +70,8 @@ class ImuSimulatorNodeParams(Schema):
     wait_settle_s: float = param(1.0, 's', 'with wait_for_subscribers: how long all must have stayed matched',
                                  min=0.0, max=60.0, read_only=True)
     turntable: bool = param(True, '', 'the IMU sits on a turntable: rotations only when turntable/rotate is '
-                            'called (the rotation_* schedule is off); false: the schedule runs and the '
-                            'service refuses', read_only=True)
+                            'called (the rotation_* schedule is off); false: the schedule runs (the vehicle '
+                            'turned by hand) and there is no turntable/rotate', read_only=True)
     imu_frame_id: str = param(IMU_FRAME, '', 'frame_id of imu/data_raw', read_only=True)
     covariance: str = param('grade', '', "covariance fields of imu/data_raw: 'grade' (from the noise "
                             "parameters), 'zeros' (unknown) or 'none' (-1: not provided)",
@@ -120,7 +120,8 @@ vertical, with turntable:=true) and sim/reset."""
         self._clock_pub = self._publisher(ClockMsg, CLOCK_TOPIC, qos) if o.publish_clock else None
         self._imu_pub = self._publisher(Imu, IMU_TOPIC, qos)
         self._truth_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
-        self.create_service(Trigger, TURNTABLE_SERVICE, self._on_rotate)
+        if o.turntable:                         # a vehicle turned by hand has no such service
+            self.create_service(Trigger, TURNTABLE_SERVICE, self._on_rotate)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
         self.published: Counter[str] = Counter()
         self._gyro_cov, self._accel_cov = imu_covariances(self.physics, o.covariance)

@@ -50,6 +50,7 @@ from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, run_no
 NODE_NAME = 'recorder'
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
 DRAIN_TIMEOUT_S = 1.0    # ... which never lasts longer than this
+TAKE_MAX = 2000          # messages of one topic written in one callback at most
 
 
 def number(default: float, unit: str, description: str, **bounds):
@@ -284,10 +285,27 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
             with lock:
                 if not self._writer.closed:
                     try:
-                        write(topic, clock.now().nanoseconds, data, info['source_timestamp'])
+                        now = clock.now().nanoseconds
+                        write(topic, now, data, info['source_timestamp'])
+                        self._take_waiting(topic, now)
                     except OSError as exc:
                         self._write_failed(exc)
         return on_message
+
+    def _take_waiting(self, topic: str, now: int) -> None:
+        """Write the messages waiting behind the one the executor took (up to ``TAKE_MAX``), received
+        by now: one executor round per batch instead of per message (an IMU at 200 Hz and 50x
+        sends 10,000 a second, and an executor round costs more than writing one)."""
+        sub = self._recorded.get(topic)
+        if sub is None:
+            return
+        write = self._writer.write
+        with sub.handle:
+            for _ in range(TAKE_MAX):
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    return
+                write(topic, now, taken[0], taken[1]['source_timestamp'])
 
     def _flush(self) -> None:
         """Hand buffered messages to the OS even while the topics are quiet."""

@@ -203,8 +203,11 @@ alignment/heading_deg, alignment/gyro_drift and /diagnostics; service alignment/
         plan = s.plan
         elapsed = s.estimator.elapsed
         j = plan.current
+        # a call without a reply is lost after rotation_retry_s of alignment time *and* of wall time: at
+        # 50x 5 s of stamps are 0.1 s of wall time, less than a busy graph may take to answer
         if j is not None and plan.state[j] == 'requested' and self._rotation_sent_at is not None \
-                and elapsed - self._rotation_sent_at > self.input.rotation_retry_s:
+                and elapsed - self._rotation_sent_at > self.input.rotation_retry_s \
+                and self._wall_s() - self._rotation_sent_wall > self.input.rotation_retry_s:
             self._rotate_client.remove_pending_request(self._rotation_call)
             self._rotation_call = None
             self._rotation_failed(j, 'no reply')
@@ -223,6 +226,7 @@ alignment/heading_deg, alignment/gyro_drift and /diagnostics; service alignment/
         plan.state[j] = 'requested'
         plan.attempts += 1
         self._rotation_sent_at = elapsed
+        self._rotation_sent_wall = self._wall_s()
         generation = self._generation
         self._rotation_call = self._rotate_client.call_async(Trigger.Request())
         self.get_logger().info(f'asking the turntable for rotation {j + 1} of {len(plan.times)} at alignment '

@@ -94,7 +94,8 @@ def test_vectorised_gate_is_the_message_by_message_gate():
     assert set(one.rejected) == {'nonfinite', 'implausible', 'frame', 'duplicate', 'out_of_order'}
     assert len(blocks_one) == len(blocks_many) > 5
     for a, b in zip(blocks_one, blocks_many):
-        assert np.array_equal(a.t, b.t) and np.array_equal(a.gyro, b.gyro) and np.array_equal(a.accel, b.accel)
+        assert np.array_equal(a.t, b.t) and np.array_equal(a.gyro, b.gyro)
+        assert np.array_equal(a.accel, b.accel)
 
 
 # ------------------------------------------------------------------ model, orientation
