@@ -4,6 +4,7 @@
 # and m/s/sqrt(h), biases in deg/h and micro-g.
 /**:
   ros__parameters:
+    input: imu              # the alignment node aligns the IMU on imu/data_raw (not the platform)
     latitude_deg: 45.0
     height_m: 0.0
     gyro_bias_deg_h: 0.005

@@ -310,7 +310,14 @@ def _time(stamp_ns: int):
 
 
 def main(args=None) -> int:
-    """Run the node; a refused start-up parameter is one error line and exit status 1."""
+    """Run the node; a refused start-up parameter is one error line and exit status 1.
+
+    Fast DDS publishes asynchronously here unless ``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise:
+    a synchronous publish with two reliable subscribers costs this 2-core machine 110-170 us, an
+    asynchronous one 25-60 us (``bench/bench_strapdown_node.py``), and the IMU sends 10,000 a second.
+    """
+    import os
+    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
     return run_node(ImuSimulator, NODE_NAME, args)
 
 

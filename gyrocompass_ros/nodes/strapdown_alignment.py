@@ -437,3 +437,14 @@ class AlignmentWithInput:
         if is_imu_input(self.args):
             return StrapdownAlignmentNode(**kwargs)
         return self.platform_class(**kwargs)
+
+
+def main(args=None) -> int:
+    """The strapdown alignment alone (``python -m gyrocompass_ros.nodes.strapdown_alignment``);
+    ``alignment`` runs it with ``input:=imu``."""
+    from gyrocompass_ros.nodes.ros_params import run_node
+    return run_node(StrapdownAlignmentNode, NODE_NAME, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -152,7 +152,10 @@ def test_grade_files_name_only_schema_fields_and_are_valid(grade):
     from gyrocompass_ros.core.schema import load_yaml
     from gyrocompass_ros.core.strapdown.params import StrapdownAlignmentParams
     values = load_yaml(Path(__file__).resolve().parents[2] / 'config' / f'strapdown_{grade}.yaml')
-    known = set(StrapdownParams.field_map()) | set(StrapdownAlignmentParams.field_map())
+    from gyrocompass_ros.core.strapdown.session import ImuInputParams
+    known = (set(StrapdownParams.field_map()) | set(StrapdownAlignmentParams.field_map())
+             | set(ImuInputParams.field_map()))
     assert set(values) <= known, set(values) - known
     StrapdownParams.from_mapping(values, unknown='ignore')
     StrapdownAlignmentParams.from_mapping(values, unknown='ignore')
+    assert ImuInputParams.from_mapping(values, unknown='ignore').input == 'imu'

@@ -251,3 +251,65 @@ def test_imu_simulator_stops_cleanly(tmp_path):
     from test_shutdown import node, stress
     stress(node('imu_simulator', '-p', 'real_time_factor:=200.0', '-p', 'sample_rate_hz:=200.0'),
            'IMU at latitude', 6, tmp_path)
+
+
+# ------------------------------------------------------------------ the launch file
+def test_strapdown_launch_file_starts_a_consistent_run(monkeypatch, tmp_path):
+    """What ``launch/strapdown.launch.py`` relies on, without the launch packages (stand-ins, as
+    ``test_launch_file_starts_a_consistent_run``): its arguments, a params file per grade that
+    exists, the three nodes with their entry points, the alignment on its IMU input (which its
+    ``main()`` sees in the parameters launch_ros writes) on sim time, the recorder's topics, and
+    the simulator waiting for one or two subscribers."""
+    import importlib.util
+    import re
+    from pathlib import Path
+
+    import yaml
+    from test_ros_edges import _evaluate, _Recorded, _stub_launch
+
+    from gyrocompass_ros.core.strapdown.params import STRAPDOWN_METHODS
+    from gyrocompass_ros.nodes.strapdown_alignment import is_imu_input
+
+    repo = Path(__file__).resolve().parents[2]
+    _stub_launch(monkeypatch)
+    spec = importlib.util.spec_from_file_location('sd_launch', repo / 'launch' / 'strapdown.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    (entities,) = module.generate_launch_description().args
+    arguments = {e.args[0]: e.kwargs for e in entities if type(e).__name__ == 'DeclareLaunchArgument'}
+    nodes = {e.kwargs['executable']: e.kwargs for e in entities if type(e).__name__ == 'Node'}
+    assert set(arguments) >= {'grade', 'params_file', 'method', 'namespace', 'real_time_factor', 'duration_s',
+                              'turntable', 'record'}
+    assert sorted(arguments['method']['choices']) == sorted(STRAPDOWN_METHODS)
+    for grade in arguments['grade']['choices']:
+        # the default params file: share/<pkg>/config/strapdown_<grade>.yaml, a file of config/
+        path = arguments['params_file']['default_value'].args[0]
+        assert isinstance(path[-1], _Recorded)
+        assert (repo / 'config' / _evaluate(path[-1], {'grade': grade})).is_file()
+    assert set(nodes) == {'imu_simulator', 'alignment', 'recorder'}
+    scripts = (repo / 'setup.py').read_text()
+    for exe in nodes:
+        assert re.search(rf"'{exe} = gyrocompass_ros\.", scripts), exe
+
+    def overrides(exe):
+        merged = {}
+        for p in nodes[exe]['parameters']:
+            if isinstance(p, dict):
+                merged.update(p)
+        return merged
+    align = overrides('alignment')
+    assert align['use_sim_time'] is True and align['input'] == 'imu'
+    assert align['method'].args == ('method',)
+    # launch_ros hands dict parameters over in a params file under /**: main() reads the input there
+    written = tmp_path / 'launch_params.yaml'
+    written.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'input': 'imu'}}}))
+    assert is_imu_input(['alignment', '--ros-args', '--params-file', str(written)])
+    assert not is_imu_input(['alignment', '--ros-args', '-p', 'method:=double'])
+    assert overrides('recorder')['use_sim_time'] is True
+    assert tuple(overrides('recorder')['topics']) == STRAPDOWN_TOPICS
+    depth = overrides('imu_simulator')['qos_depth']
+    assert overrides('recorder')['queue_depth'] == depth == align['qos_depth']
+    wait = overrides('imu_simulator')['wait_for_subscribers']
+    for record, expected in (('true', 2), ('false', 1)):
+        assert _evaluate(wait.args[0], {'record': record}) == expected
+    assert nodes['recorder']['condition'].args[0].args == ('record',)

@@ -73,6 +73,9 @@ def decode_imu(messages) -> ImuBatch:
     are read as one array.  A message too short, of another encapsulation or with a frame
     length that does not fit is counted in ``malformed`` and left out."""
     n = len(messages)
+    fast = _decode_uniform(messages)
+    if fast is not None:
+        return fast
     stamps = np.empty(n, np.int64)
     values = np.empty((n, N_DOUBLES))
     frames: list = []
@@ -105,6 +108,38 @@ def decode_imu(messages) -> ImuBatch:
         stamps, values = stamps[keep], values[keep]
         frames = [f for f, k in zip(frames, keep) if k]
     return ImuBatch(stamps, frames, values, malformed)
+
+
+def _decode_uniform(messages) -> ImuBatch | None:
+    """The common case at one array operation a field: every message of one length and one frame
+    (a driver's stream); None when they are not (then :func:`decode_imu` reads them one by one)."""
+    n = len(messages)
+    if n == 0:
+        return ImuBatch(np.empty(0, np.int64), [], np.empty((0, N_DOUBLES)), 0)
+    first = messages[0]
+    size = len(first)
+    if size < 16 or first[:4] != HEADER:
+        return None
+    length = int.from_bytes(first[12:16], 'little')
+    if length < 1 or _doubles_offset(length - 1) + 8 * N_DOUBLES != size:
+        return None
+    joined = b''.join(messages)
+    if len(joined) != n * size:
+        return None
+    buf = np.frombuffer(joined, np.uint8).reshape(n, size)
+    prefix = buf[:, :16]
+    head = np.frombuffer(first[:16], np.uint8)
+    frame = buf[:, 16:16 + length]
+    # the same encapsulation and frame length, and the same frame bytes, in every message
+    if not (np.array_equal(prefix[:, :4], np.broadcast_to(head[:4], (n, 4)))
+            and np.array_equal(prefix[:, 12:16], np.broadcast_to(head[12:16], (n, 4)))
+            and np.array_equal(frame, np.broadcast_to(frame[0], frame.shape))):
+        return None
+    sec = prefix[:, 4:8].copy().view('<i4').ravel().astype(np.int64)
+    nsec = prefix[:, 8:12].copy().view('<u4').ravel().astype(np.int64)
+    values = buf[:, size - 8 * N_DOUBLES:].copy().view('<f8').reshape(n, N_DOUBLES)
+    name = bytes(frame[0, :-1]).decode('utf-8', 'replace')
+    return ImuBatch(sec * 1_000_000_000 + nsec, [name] * n, values, 0)
 
 
 def encode_imu(stamp_ns, frame_id: str, gyro, accel, gyro_cov=None, accel_cov=None,

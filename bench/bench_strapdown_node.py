@@ -1,0 +1,125 @@
+"""The IMU messages a second the strapdown alignment node sustains, the recorder running (issue 23;
+prints figures, asserts nothing).
+
+    python bench/bench_strapdown_node.py                          # 200 Hz at 50, 100, 150, 200x
+    python bench/bench_strapdown_node.py --rtf 100 --wall 10      # one factor, 10 s of wall time
+
+Three processes, as on a robot: ``imu_simulator`` (its own process, paced at ``--rtf``),
+``recorder`` (its own process, recording ``imu/data_raw``, ``/clock`` and the alignment's
+topics) and the ``alignment`` node with ``input:=imu`` in this process (its own executor, so its
+counters can be read while it runs).  Per factor, over ``--wall`` seconds of the simulator's
+wall time:
+
+- offered: the IMU messages a second the simulator achieved (its log's real-time factor x rate);
+- taken: what the alignment node received, and what the recorder wrote (from its bag): lost =
+  sent - taken (reliable DDS with a deep history: a loss is a history overflow);
+- backlog: messages the node had not yet taken when the simulator published its last one,
+  and how long (wall) it took to take them -- the node sustains the rate when both are small
+  (under a second's worth) and nothing is lost;
+- the node's CPU per message (this thread's CPU time over the run / messages), and the batches
+  (messages taken per executor callback).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RATE = 200.0
+
+
+def run_one(rtf: float, wall_s: float, domain: int) -> dict:
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+
+    from gyrocompass_ros.bag import BagReader
+    from gyrocompass_ros.nodes.strapdown_alignment import StrapdownAlignmentNode
+
+    duration = round(rtf * wall_s)
+    sent = int(duration * RATE) + 1
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+               PYTHONUNBUFFERED='1')
+    out = Path(tempfile.mkdtemp(prefix='bench_sd_')) / 'bag'
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = StrapdownAlignmentNode(context=ctx, parameter_overrides=[
+        Parameter('use_sim_time', value=True), Parameter('input', value='imu'),
+        Parameter('sample_rate_hz', value=RATE)])
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    topics = "['/clock', '/imu/data_raw', '/alignment/heading', '/alignment/heading_deg', '/diagnostics']"
+    rec = subprocess.Popen([sys.executable, '-m', 'gyrocompass_ros.nodes.recorder', '--ros-args',
+                            '-p', 'use_sim_time:=true', '-p', f'output_dir:={out}', '-p', f'topics:={topics}',
+                            '-p', 'queue_depth:=40000'], env=env, stderr=subprocess.PIPE, text=True)
+    sim = subprocess.Popen([sys.executable, '-m', 'gyrocompass_ros.nodes.imu_simulator', '--ros-args',
+                            '-p', f'real_time_factor:={float(rtf)}', '-p', f'duration_s:={float(duration)}',
+                            '-p', f'sample_rate_hz:={RATE}', '-p', 'wait_for_subscribers:=2',
+                            '-p', 'qos_depth:=40000'], env=env, stderr=subprocess.PIPE, text=True)
+    lines, finished = [], threading.Event()
+
+    def read():
+        for line in sim.stderr:
+            lines.append(line)
+            if 'reached duration_s' in line:
+                finished.set()
+    threading.Thread(target=read, daemon=True).start()
+    cpu0 = time.thread_time()
+    deadline = time.monotonic() + wall_s * 4 + 60
+    while not finished.is_set() and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+    at_end = node.received['imu/data_raw']
+    t_end = time.monotonic()
+    while node.received['imu/data_raw'] < sent and time.monotonic() < t_end + 30:
+        ex.spin_once(timeout_sec=0.01)
+    drain = time.monotonic() - t_end
+    cpu = time.thread_time() - cpu0
+    for _ in range(100):                 # the last headings and diagnostics out to the recorder
+        ex.spin_once(timeout_sec=0.01)
+    sim.terminate()
+    sim.wait(20)
+    rec.send_signal(2)
+    rec.wait(30)
+    got = node.received['imu/data_raw']
+    batches = node.batches
+    status = node.session.status()
+    ex.remove_node(node)
+    node.destroy_node()
+    rclpy.shutdown(context=ctx)
+    with BagReader(out) as bag:
+        counts = {t: m.message_count for t, m in bag.topics.items()}
+    achieved = [float(m.group(1)) for m in (re.search(r'real-time factor ([\d.]+)', x) for x in lines) if m]
+    factor = achieved[-1] if achieved else float('nan')
+    return dict(rtf=rtf, achieved=factor, offered=factor * RATE, sent=sent, taken=got,
+                recorded=counts.get('/imu/data_raw', 0), backlog=sent - at_end, drain_s=drain,
+                cpu_us=cpu / max(got, 1) * 1e6, per_batch=got / max(batches, 1),
+                result=status[1])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
+    ap.add_argument('--rtf', type=float, nargs='*', default=[50.0, 100.0, 150.0, 200.0])
+    ap.add_argument('--wall', type=float, default=8.0, help='wall seconds of simulation per factor')
+    ap.add_argument('--domain', type=int, default=int(os.environ.get('GC_TEST_DOMAIN_BASE', '1')) + 11)
+    args = ap.parse_args(argv)
+    print(f'{"rtf":>6} {"achieved":>8} {"offered/s":>10} {"sent":>7} {"taken":>7} {"recorded":>8} '
+          f'{"lost":>5} {"backlog":>7} {"drain s":>7} {"cpu us/msg":>10} {"msg/batch":>9}  result')
+    for rtf in args.rtf:
+        r = run_one(rtf, args.wall, args.domain)
+        lost = r['sent'] - min(r['taken'], r['recorded'])
+        print(f"{r['rtf']:6.0f} {r['achieved']:8.1f} {r['offered']:10.0f} {r['sent']:7d} {r['taken']:7d} "
+              f"{r['recorded']:8d} {lost:5d} {r['backlog']:7d} {r['drain_s']:7.2f} {r['cpu_us']:10.1f} "
+              f"{r['per_batch']:9.1f}  {r['result']}", flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
