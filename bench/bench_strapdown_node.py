@@ -2,13 +2,12 @@
 prints figures, asserts nothing).
 
     python bench/bench_strapdown_node.py                          # 200 Hz at 50, 100, 150, 200x
-    python bench/bench_strapdown_node.py --rtf 100 --wall 10      # one factor, 10 s of wall time
+    python bench/bench_strapdown_node.py --rtf 100 --duration 600   # one factor, 600 s of simulation
 
 Three processes, as on a robot: ``imu_simulator`` (its own process, paced at ``--rtf``),
 ``recorder`` (its own process, recording ``imu/data_raw``, ``/clock`` and the alignment's
 topics) and the ``alignment`` node with ``input:=imu`` in this process (its own executor, so its
-counters can be read while it runs).  Per factor, over ``--wall`` seconds of the simulator's
-wall time:
+counters can be read while it runs).  Per factor, over ``--duration`` seconds of simulation:
 
 - offered: the IMU messages a second the simulator achieved (its log's real-time factor x rate);
 - taken: what the alignment node received, and what the recorder wrote (from its bag): lost =
@@ -18,6 +17,11 @@ wall time:
   (under a second's worth) and nothing is lost;
 - the node's CPU per message (this thread's CPU time over the run / messages), and the batches
   (messages taken per executor callback).
+
+With ``--capacity`` the node takes nothing while the simulator publishes (``--duration`` of
+messages wait in its 40000-deep history), then takes them all as fast as it can: "offered/s" is
+then the node's own rate (messages over the wall time it took), which the simulator's pace on a
+shared 2-core machine does not bound.
 """
 from __future__ import annotations
 
@@ -35,7 +39,7 @@ REPO = Path(__file__).resolve().parents[1]
 RATE = 200.0
 
 
-def run_one(rtf: float, wall_s: float, domain: int) -> dict:
+def run_one(rtf: float, duration: float, domain: int, capacity: bool = False) -> dict:
     import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
@@ -44,7 +48,6 @@ def run_one(rtf: float, wall_s: float, domain: int) -> dict:
     from gyrocompass_ros.bag import BagReader
     from gyrocompass_ros.nodes.strapdown_alignment import StrapdownAlignmentNode
 
-    duration = round(rtf * wall_s)
     sent = int(duration * RATE) + 1
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                PYTHONUNBUFFERED='1')
@@ -73,17 +76,28 @@ def run_one(rtf: float, wall_s: float, domain: int) -> dict:
                 finished.set()
     threading.Thread(target=read, daemon=True).start()
     cpu0 = time.thread_time()
-    deadline = time.monotonic() + wall_s * 4 + 60
+    deadline = time.monotonic() + duration + 60
     while not finished.is_set() and time.monotonic() < deadline:
-        ex.spin_once(timeout_sec=0.01)
+        if capacity:              # the node does not take anything: the messages wait in its history
+            time.sleep(0.05)
+        else:
+            ex.spin_once(timeout_sec=0.01)
     at_end = node.received['imu/data_raw']
     t_end = time.monotonic()
-    while node.received['imu/data_raw'] < sent and time.monotonic() < t_end + 30:
+    cpu0 = time.thread_time() if capacity else cpu0
+    while node.received['imu/data_raw'] < sent and time.monotonic() < t_end + 60:
         ex.spin_once(timeout_sec=0.01)
     drain = time.monotonic() - t_end
     cpu = time.thread_time() - cpu0
     for _ in range(100):                 # the last headings and diagnostics out to the recorder
         ex.spin_once(timeout_sec=0.01)
+    # the recorder is done when its bag has stopped growing (it flushes every 0.5 s) for 2 s
+    size, quiet_since = -1, time.monotonic()
+    while time.monotonic() - quiet_since < 2.0 and time.monotonic() < t_end + 60:
+        now = sum(f.stat().st_size for f in out.glob('*.mcap')) if out.exists() else 0
+        if now != size:
+            size, quiet_since = now, time.monotonic()
+        ex.spin_once(timeout_sec=0.1)
     sim.terminate()
     sim.wait(20)
     rec.send_signal(2)
@@ -98,6 +112,8 @@ def run_one(rtf: float, wall_s: float, domain: int) -> dict:
         counts = {t: m.message_count for t, m in bag.topics.items()}
     achieved = [float(m.group(1)) for m in (re.search(r'real-time factor ([\d.]+)', x) for x in lines) if m]
     factor = achieved[-1] if achieved else float('nan')
+    if capacity:                  # what the node took per second of its own, from a full history
+        factor = (sent - at_end) / max(drain, 1e-9) / RATE
     return dict(rtf=rtf, achieved=factor, offered=factor * RATE, sent=sent, taken=got,
                 recorded=counts.get('/imu/data_raw', 0), backlog=sent - at_end, drain_s=drain,
                 cpu_us=cpu / max(got, 1) * 1e6, per_batch=got / max(batches, 1),
@@ -107,13 +123,17 @@ def run_one(rtf: float, wall_s: float, domain: int) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n')[0])
     ap.add_argument('--rtf', type=float, nargs='*', default=[50.0, 100.0, 150.0, 200.0])
-    ap.add_argument('--wall', type=float, default=8.0, help='wall seconds of simulation per factor')
+    ap.add_argument('--duration', type=float, default=300.0, help='simulated seconds per factor')
     ap.add_argument('--domain', type=int, default=int(os.environ.get('GC_TEST_DOMAIN_BASE', '1')) + 11)
+    ap.add_argument('--capacity', action='store_true',
+                    help='the node takes nothing while the simulator runs (the messages wait in its '
+                    '40000-deep history), then takes them as fast as it can: "offered/s" is then its '
+                    'rate, the recorder recording meanwhile')
     args = ap.parse_args(argv)
     print(f'{"rtf":>6} {"achieved":>8} {"offered/s":>10} {"sent":>7} {"taken":>7} {"recorded":>8} '
           f'{"lost":>5} {"backlog":>7} {"drain s":>7} {"cpu us/msg":>10} {"msg/batch":>9}  result')
     for rtf in args.rtf:
-        r = run_one(rtf, args.wall, args.domain)
+        r = run_one(rtf, args.duration, args.domain, args.capacity)
         lost = r['sent'] - min(r['taken'], r['recorded'])
         print(f"{r['rtf']:6.0f} {r['achieved']:8.1f} {r['offered']:10.0f} {r['sent']:7d} {r['taken']:7d} "
               f"{r['recorded']:8d} {lost:5d} {r['backlog']:7d} {r['drain_s']:7.2f} {r['cpu_us']:10.1f} "

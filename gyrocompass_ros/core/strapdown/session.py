@@ -320,7 +320,11 @@ class StrapdownSession:
         want = self.gate.frame_id
         frame_ok = None
         if want is not None:
-            frame_ok = np.fromiter((f == want for f in batch.frame_id), bool, n)
+            first = batch.frame_id[0]
+            if batch.frame_id.count(first) == n:           # one frame in the whole batch (a driver's stream)
+                frame_ok = np.full(n, first == want)
+            else:
+                frame_ok = np.fromiter((f == want for f in batch.frame_id), bool, n)
             if not frame_ok.all():
                 self.wrong_frame = batch.frame_id[int(np.flatnonzero(~frame_ok)[-1])]
         fed_before = self.gate.fed
