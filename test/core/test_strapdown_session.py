@@ -75,6 +75,19 @@ def test_wire_form_is_rclpys():
         assert np.array_equal(back.accel, f)
 
 
+def test_uniform_and_mixed_batches_decode_alike():
+    """A driver's stream (one frame: read as whole arrays) and a mixed one (read one by one) give
+    the same values; a frame that changes inside a batch is kept per message."""
+    rng = np.random.default_rng(8)
+    stamps = np.arange(6) * 5_000_000
+    w, f = rng.normal(size=(6, 3)), rng.normal(size=(6, 3))
+    one = decode_imu(encode_imu(stamps, 'imu_link', w, f))
+    mixed = decode_imu(encode_imu(stamps[:3], 'imu_link', w[:3], f[:3])
+                       + encode_imu(stamps[3:], 'imu_linj', w[3:], f[3:]))
+    assert one.frame_id == ['imu_link'] * 6 and mixed.frame_id == ['imu_link'] * 3 + ['imu_linj'] * 3
+    assert np.array_equal(one.values, mixed.values) and np.array_equal(one.stamp_ns, mixed.stamp_ns)
+
+
 def test_vectorised_gate_is_the_message_by_message_gate():
     """offer_many gives offer's blocks and counts, on a stream with every kind of bad reading."""
     rng = np.random.default_rng(2)

@@ -86,7 +86,7 @@ class ImuGate:
         self.rejected: Counter[str] = Counter()
         self.gaps = 0
         self.fed = 0
-        self._t: list[float] = []
+        self._t: list[np.ndarray] = []
         self._w: list = []
         self._f: list = []
         self._last: int | None = None
@@ -180,8 +180,8 @@ class ImuGate:
             self._f.append(f[start:end])
             if self._start is None:
                 self._start = t0
-            if k < t.size:
-                blocks.append(self.flush())
+            if k < t.size and (blk := self.flush()) is not None:
+                blocks.append(blk)
             start = end
         return blocks
 

@@ -329,7 +329,7 @@ class StrapdownSession:
                 self.wrong_frame = batch.frame_id[int(np.flatnonzero(~frame_ok)[-1])]
         fed_before = self.gate.fed
         blocks = self.gate.offer_many(batch.stamp_ns, frame_ok, batch.gyro, batch.accel)
-        if self.gate.fed != fed_before:
+        if self.gate.fed != fed_before and self.gate._last is not None:
             self.last_stamp_s = self.gate._last * 1e-9
             self._accepted_since_frame = self.gate.fed
         rejected = sum(self.gate.rejected.values()) + self.malformed
