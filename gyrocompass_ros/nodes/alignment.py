@@ -614,8 +614,10 @@ restart, node options at once."""
 
 
 def main(args=None) -> int:
-    """Run the node; a refused start-up parameter is one error line and exit status 1."""
-    return run_node(AlignmentNode, NODE_NAME, args)
+    """Run the node (with ``input:=imu`` a strapdown IMU's: ``nodes/strapdown_alignment.py``); a
+    refused start-up parameter is one error line and exit status 1."""
+    from gyrocompass_ros.nodes.strapdown_alignment import AlignmentWithInput
+    return run_node(AlignmentWithInput(AlignmentNode, args), NODE_NAME, args)
 
 
 if __name__ == '__main__':

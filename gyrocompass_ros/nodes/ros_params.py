@@ -237,11 +237,13 @@ STANDARD_PREFIXES = ('qos_overrides.',)
 
 def known_parameters() -> frozenset[str]:
     """Every parameter name of every gyrocompass_ros node (a ``/**`` section serves them all)."""
-    from gyrocompass_ros.nodes import alignment, platform_simulator, player, recorder
+    from gyrocompass_ros.nodes import (alignment, imu_simulator, platform_simulator, player, recorder,
+                                       strapdown_alignment)
 
     names = set(STANDARD_PARAMETERS)
     for node_class in (platform_simulator.PlatformSimulator, alignment.AlignmentNode,
-                       recorder.Recorder, player.Player):
+                       recorder.Recorder, player.Player, imu_simulator.ImuSimulator,
+                       strapdown_alignment.StrapdownAlignmentNode):
         for schema in node_class.SCHEMAS:
             names.update(f.name for f in dataclasses.fields(schema))
     return frozenset(names)

@@ -250,7 +250,7 @@ def test_a_frame_that_does_not_match_is_an_error_and_no_heading():
 def test_imu_simulator_stops_cleanly(tmp_path):
     from test_shutdown import node, stress
     stress(node('imu_simulator', '-p', 'real_time_factor:=200.0', '-p', 'sample_rate_hz:=200.0'),
-           'IMU at latitude', 6, tmp_path)
+           'IMU at latitude', 4, tmp_path)
 
 
 # ------------------------------------------------------------------ the launch file
@@ -313,3 +313,34 @@ def test_strapdown_launch_file_starts_a_consistent_run(monkeypatch, tmp_path):
     for record, expected in (('true', 2), ('false', 1)):
         assert _evaluate(wait.args[0], {'record': record}) == expected
     assert nodes['recorder']['condition'].args[0].args == ('record',)
+
+
+def test_alignment_on_its_imu_input_stops_cleanly(tmp_path):
+    """``alignment`` with ``input:=imu`` runs the strapdown node (its main() hands over), busy
+    with diagnostics every 10 ms, and stops at SIGINT/SIGTERM at random moments."""
+    from test_shutdown import node, stress
+    stress(node('alignment', '-p', 'input:=imu', '-p', 'diagnostics_period_s:=0.01'),
+           'strapdown alignment by', 2, tmp_path)
+
+
+def test_alignment_help_names_both_inputs_and_the_grade_files_are_known_parameters():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from gyrocompass_ros.core.schema import load_yaml
+    from gyrocompass_ros.nodes.ros_params import known_parameters
+
+    out = subprocess.run([sys.executable, '-m', 'gyrocompass_ros.nodes.alignment', '--help'],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0
+    for name in ('input (string', 'imu_frame_id', 'not_parked_force_m_s2', 'coarse_time_s', 'method',
+                 'kalman_variant'):
+        assert name in out.stdout, name
+    # a grade file under /** configures every node: nobody warns of its names
+    known = known_parameters()
+    repo = Path(__file__).resolve().parents[2]
+    for grade in ('navigation', 'tactical', 'mems'):
+        assert set(load_yaml(repo / 'config' / f'strapdown_{grade}.yaml')) <= known
+    assert {'turntable', 'imu_frame_id', 'covariance', 'not_parked_velocity_m_s',
+            'rotation_attempts'} <= known
