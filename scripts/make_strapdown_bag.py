@@ -41,7 +41,7 @@ def record(out: Path, real_time_factor: float, domain_id: int, logs: Path) -> No
         'recorder': node('recorder', *ros_args({'output_dir': str(out), 'compression': 'zstd',
                                                 'use_sim_time': True, 'queue_depth': 40000}),
                          '-p', f'topics:={TOPICS!r}'),
-        'alignment': node('strapdown_alignment', '--params-file', str(PARAMS_FILE),
+        'alignment': node('alignment', '--params-file', str(PARAMS_FILE),
                           *ros_args({'use_sim_time': True})),
         'imu_simulator': node('imu_simulator', '--params-file', str(PARAMS_FILE), *ros_args(
             {'real_time_factor': real_time_factor, 'duration_s': DURATION_S, 'wait_for_subscribers': 2})),
