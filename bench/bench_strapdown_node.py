@@ -62,7 +62,8 @@ def run_one(rtf: float, duration: float, domain: int, capacity: bool = False) ->
     topics = "['/clock', '/imu/data_raw', '/alignment/heading', '/alignment/heading_deg', '/diagnostics']"
     rec = subprocess.Popen([sys.executable, '-m', 'gyrocompass_ros.nodes.recorder', '--ros-args',
                             '-p', 'use_sim_time:=true', '-p', f'output_dir:={out}', '-p', f'topics:={topics}',
-                            '-p', 'queue_depth:=40000'], env=env, stderr=subprocess.PIPE, text=True)
+                            '-p', 'queue_depth:=40000', '-p', 'take_batch:=2000'], env=env,
+                           stderr=subprocess.PIPE, text=True)
     sim = subprocess.Popen([sys.executable, '-m', 'gyrocompass_ros.nodes.imu_simulator', '--ros-args',
                             '-p', f'real_time_factor:={float(rtf)}', '-p', f'duration_s:={float(duration)}',
                             '-p', f'sample_rate_hz:={RATE}', '-p', 'wait_for_subscribers:=2',

@@ -75,6 +75,6 @@ def generate_launch_description() -> LaunchDescription:
                                                 'qos_depth': QUEUE}]),
         Node(
             package=PACKAGE, executable='recorder', name='recorder', namespace=namespace, output='screen',
-            parameters=[params_file, sim_time, {'topics': TOPICS, 'queue_depth': QUEUE}],
+            parameters=[params_file, sim_time, {'topics': TOPICS, 'queue_depth': QUEUE, 'take_batch': 2000}],
             condition=IfCondition(record)),
     ])

@@ -39,7 +39,8 @@ def record(out: Path, real_time_factor: float, domain_id: int, logs: Path) -> No
         return [sys.executable, '-m', f'gyrocompass_ros.nodes.{module}', '--ros-args', *args]
     commands = {
         'recorder': node('recorder', *ros_args({'output_dir': str(out), 'compression': 'zstd',
-                                                'use_sim_time': True, 'queue_depth': 40000}),
+                                                'use_sim_time': True, 'queue_depth': 40000,
+                                                'take_batch': 2000}),
                          '-p', f'topics:={TOPICS!r}'),
         'alignment': node('alignment', '--params-file', str(PARAMS_FILE),
                           *ros_args({'use_sim_time': True})),

@@ -25,6 +25,9 @@ discovery_period_s : float
     How often the graph is searched for topics not yet recorded.
 queue_depth : int
     Depth of each subscription's history.
+take_batch : int
+    Messages of a topic written per executor callback (1: one each, stamped at its own callback;
+    more: the ones waiting behind it too, stamped alike).
 """
 from __future__ import annotations
 
@@ -50,7 +53,6 @@ from gyrocompass_ros.nodes.ros_params import declare_schema, guard_clock, run_no
 NODE_NAME = 'recorder'
 DRAIN_QUIET_S = 0.05     # a round without messages this long ends the drain ...
 DRAIN_TIMEOUT_S = 1.0    # ... which never lasts longer than this
-TAKE_MAX = 2000          # messages of one topic written in one callback at most
 
 
 def number(default: float, unit: str, description: str, **bounds):
@@ -77,6 +79,11 @@ class RecorderParams(Schema):
     discovery_period_s: float = number(0.5, 's', 'wall period of the search for topics not yet '
                                        'recorded', min=0.01, max=60.0)
     queue_depth: int = param(1000, '1', 'history depth of each subscription', min=1, max=1000000)
+    take_batch: int = param(1, '1', 'messages of a topic written per executor callback: 1 stamps each '
+                            'with the node clock at its own callback; more also takes the ones waiting '
+                            'behind it, stamped alike (for topics of thousands a second, e.g. an IMU: one '
+                            'executor round per batch; on sim time their receive times may then lag the '
+                            '/clock not yet taken)', min=1, max=100000, read_only=True)
 
 
 def message_class(msgtype: str):
@@ -293,15 +300,16 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
         return on_message
 
     def _take_waiting(self, topic: str, now: int) -> None:
-        """Write the messages waiting behind the one the executor took (up to ``TAKE_MAX``), received
-        by now: one executor round per batch instead of per message (an IMU at 200 Hz and 50x
-        sends 10,000 a second, and an executor round costs more than writing one)."""
+        """With ``take_batch`` > 1, write the messages waiting behind the one the executor took (up to
+        ``take_batch - 1``), stamped with the same time: one executor round per batch instead of per
+        message (an IMU at 200 Hz and 50x sends 10,000 a second, and an executor round costs more
+        than writing one)."""
         sub = self._recorded.get(topic)
-        if sub is None:
+        if sub is None or self.options.take_batch <= 1:
             return
         write = self._writer.write
         with sub.handle:
-            for _ in range(TAKE_MAX):
+            for _ in range(self.options.take_batch - 1):
                 taken = sub.handle.take_message(sub.msg_type, True)
                 if taken is None:
                     return

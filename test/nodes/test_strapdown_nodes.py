@@ -116,17 +116,23 @@ def live(tmp_path_factory):
     try:
         node = alignment(rig)
         recorder = rig.add(Recorder, use_sim_time=True, output_dir=str(out), topics=list(STRAPDOWN_TOPICS),
-                           queue_depth=20000)
+                           queue_depth=20000, take_batch=2000)
         sim = simulator(rig, 150.0, 2)
         imu = f'{rig.ns}/imu/data_raw'
         assert rig.spin_until(lambda: sim.finished, 60.0), 'the simulator did not finish'
         sent = sim.published['imu/data_raw']
+        truth = f'{rig.ns}/sim/truth/heading'
+        headings = f'{rig.ns}/alignment/heading'
         assert rig.spin_until(lambda: node.received['imu/data_raw'] == sent
-                              and recorder.topic_counts.get(imu, 0) == sent, 20.0), \
-            (sent, node.received, recorder.topic_counts)
+                              and recorder.topic_counts.get(imu, 0) == sent
+                              and recorder.topic_counts.get(truth, 0) == sim.published['sim/truth/heading']
+                              and recorder.topic_counts.get(headings, 0)
+                              == node.published['alignment/heading'],
+                              20.0), (sent, node.received, recorder.topic_counts)
         recorder.close()
         result = dict(bag=out, ns=rig.ns, sent=sent, node_received=node.received['imu/data_raw'],
                       recorded=recorder.topic_counts.get(imu, 0), batches=node.batches,
+                      recorded_headings=recorder.topic_counts.get(headings, 0),
                       commanded=getattr(sim.model, '_commanded', 0), plan=list(node.session.plan.state),
                       status=node.session.status(), estimate=node.session.estimate,
                       params=node.params, input=node.input, rtf=sim.achieved_real_time_factor())
@@ -161,7 +167,7 @@ def test_simulator_alignment_and_recorder_align_within_4_sigma(live):
     level, message, values = live['status']
     assert level == 0 and message.startswith('aligned'), message
     truth_t, truth, headings = truth_and_headings(live['bag'], live['ns'])
-    assert len(headings) >= 140
+    assert len(headings) >= 140 and live['recorded_headings'] == len(headings)
     ratios = []
     for t, h, sigma, msg in headings:
         k = int(np.searchsorted(truth_t, t))
@@ -169,7 +175,7 @@ def test_simulator_alignment_and_recorder_align_within_4_sigma(live):
             true = np.interp(t, truth_t, truth)
             ratios.append(abs(math.remainder(h - true, 2 * math.pi)) / sigma)
             assert msg.header.frame_id == 'base_link' and msg.angular_velocity_covariance[0] == -1.0
-    assert len(ratios) >= 135 and max(ratios) < 4.0
+    assert len(ratios) >= len(headings) - 2 and max(ratios) < 4.0    # all but the ends of the truth
     t, h, sigma, msg = headings[-1]
     assert math.degrees(sigma) < 0.1
     # roll and pitch estimated: the vehicle's mean 0.5 deg and -1 deg (FLU: pitch +1 deg), with sigmas
@@ -307,6 +313,7 @@ def test_strapdown_launch_file_starts_a_consistent_run(monkeypatch, tmp_path):
     assert not is_imu_input(['alignment', '--ros-args', '-p', 'method:=double'])
     assert overrides('recorder')['use_sim_time'] is True
     assert tuple(overrides('recorder')['topics']) == STRAPDOWN_TOPICS
+    assert overrides('recorder')['take_batch'] > 1
     depth = overrides('imu_simulator')['qos_depth']
     assert overrides('recorder')['queue_depth'] == depth == align['qos_depth']
     wait = overrides('imu_simulator')['wait_for_subscribers']
