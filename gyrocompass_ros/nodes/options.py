@@ -11,9 +11,11 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from ..contract import QOS_DEPTH
+from ..contract import IMU_FRAME, IMU_QOS_DEPTH, QOS_DEPTH, VEHICLE_FRAME
 from ..core.params import AlignmentNodeParams, AlignmentParams, PlatformParams
 from ..core.schema import Schema, param
+from ..core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
+from ..core.strapdown.session import ImuInputParams
 
 # the MCAP chunk compressions bag.writer knows (bag.writer.COMPRESSIONS; not imported here:
 # it loads mcap and rosbags, which a node that does not write bags has no need of)
@@ -65,6 +67,11 @@ class RecorderParams(Schema):
     discovery_period_s: float = number(0.5, 's', 'wall period of the search for topics not yet '
                                        'recorded', min=0.01, max=60.0)
     queue_depth: int = param(1000, '1', 'history depth of each subscription', min=1, max=1000000)
+    take_batch: int = param(1, '1', 'messages of a topic written per executor callback: 1 stamps each '
+                            'with the node clock at its own callback; more also takes the ones waiting '
+                            'behind it, stamped alike (for topics of thousands a second, e.g. an IMU: one '
+                            'executor round per batch; on sim time their receive times may then lag the '
+                            '/clock not yet taken)', min=1, max=100000, read_only=True)
 
 
 @dataclass(frozen=True)
@@ -86,9 +93,52 @@ class PlayerParams(Schema):
                                       min=0, max=10000, read_only=True)
 
 
+COVARIANCES = ('grade', 'zeros', 'none')     # the IMU simulator's covariance fields
+
+
+@dataclass(frozen=True)
+class ImuSimulatorNodeParams(Schema):
+    """Parameters of the IMU simulator node itself (pacing, clock, turntable, message form)."""
+    real_time_factor: float = param(1.0, '1', 'simulated seconds per wall-clock second', min=1e-3, max=1e5)
+    publish_clock: bool = param(True, '', 'publish simulation time on /clock', read_only=True)
+    clock_period_s: float = param(0.02, 's', 'simulation time between two /clock messages', min=1e-4,
+                                  max=10.0, read_only=True)
+    truth_period_s: float = param(0.1, 's', 'simulation time between two sim/truth/heading messages',
+                                  min=1e-3, max=60.0, read_only=True)
+    duration_s: float = param(0.0, 's', 'stop at this simulation time; 0 runs forever', min=0.0, max=1e7)
+    wait_for_subscribers: int = param(0, '1', 'hold at t = 0 until this many subscriptions match '
+                                      'imu/data_raw and every subscription on the published topics is '
+                                      'matched', min=0, max=100, read_only=True)
+    wait_settle_s: float = param(1.0, 's', 'with wait_for_subscribers: how long all must have stayed matched',
+                                 min=0.0, max=60.0, read_only=True)
+    turntable: bool = param(True, '', 'the IMU sits on a turntable: rotations only when turntable/rotate is '
+                            'called (the rotation_* schedule is off); false: the schedule runs (the vehicle '
+                            'turned by hand) and there is no turntable/rotate', read_only=True)
+    imu_frame_id: str = param(IMU_FRAME, '', 'frame_id of imu/data_raw', read_only=True)
+    covariance: str = param('grade', '', "covariance fields of imu/data_raw: 'grade' (from the noise "
+                            "parameters), 'zeros' (unknown) or 'none' (-1: not provided)",
+                            choices=COVARIANCES, read_only=True)
+    qos_depth: int = param(IMU_QOS_DEPTH, '1', 'history depth of the reliable publishers (subscribe with as '
+                           'much)', min=1, max=1000000, read_only=True)
+
+
+@dataclass(frozen=True)
+class StrapdownNodeParams(Schema):
+    """The alignment node's ROS options for the strapdown input (names as the platform input's)."""
+    frame_id: str = param(VEHICLE_FRAME, '', 'frame_id of alignment/heading (the vehicle)', read_only=True)
+    qos_depth: int = param(IMU_QOS_DEPTH, '1', 'history depth of the IMU subscription (messages it may fall '
+                           'behind without loss)', min=1, max=1000000, read_only=True)
+    stale_wall_timeout_s: float = param(5.0, 's', 'imu/data_raw is stale after this much wall-clock time '
+                                        'without a usable message', min=0.0, min_open=True, max=3600.0)
+    diagnostics_period_s: float = param(1.0, 's', 'period of /diagnostics in node-clock time', min=0.01,
+                                        max=3600.0)
+
+
 NODE_SCHEMAS = {
     'platform_simulator': (PlatformParams, SimulatorNodeParams),
     'alignment': (AlignmentParams, AlignmentNodeParams),
     'recorder': (RecorderParams,),
     'player': (PlayerParams,),
+    'imu_simulator': (StrapdownParams, ImuSimulatorNodeParams),
+    'alignment (input imu)': (StrapdownAlignmentParams, ImuInputParams, StrapdownNodeParams),
 }

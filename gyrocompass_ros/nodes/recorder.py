@@ -25,6 +25,9 @@ discovery_period_s : float
     How often the graph is searched for topics not yet recorded.
 queue_depth : int
     Depth of each subscription's history.
+take_batch : int
+    Messages of a topic written per executor callback (1: one each, stamped at its own callback;
+    more: the ones waiting behind it too, stamped alike).
 """
 from __future__ import annotations
 
@@ -256,10 +259,28 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
             with lock:
                 if not self._writer.closed:
                     try:
-                        write(topic, clock.now().nanoseconds, data, info['source_timestamp'])
+                        now = clock.now().nanoseconds
+                        write(topic, now, data, info['source_timestamp'])
+                        self._take_waiting(topic, now)
                     except OSError as exc:
                         self._write_failed(exc)
         return on_message
+
+    def _take_waiting(self, topic: str, now: int) -> None:
+        """With ``take_batch`` > 1, write the messages waiting behind the one the executor took (up to
+        ``take_batch - 1``), stamped with the same time: one executor round per batch instead of per
+        message (an IMU at 200 Hz and 50x sends 10,000 a second, and an executor round costs more
+        than writing one)."""
+        sub = self._recorded.get(topic)
+        if sub is None or self.options.take_batch <= 1:
+            return
+        write = self._writer.write
+        with sub.handle:
+            for _ in range(self.options.take_batch - 1):
+                taken = sub.handle.take_message(sub.msg_type, True)
+                if taken is None:
+                    return
+                write(topic, now, taken[0], taken[1]['source_timestamp'])
 
     def _flush(self) -> None:
         """Hand buffered messages to the OS even while the topics are quiet."""
