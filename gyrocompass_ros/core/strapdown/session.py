@@ -394,7 +394,6 @@ class StrapdownSession:
         return self._estimate(int(round(t[-1] * 1e9)))
 
     def _rate_changed(self, rate: float) -> None:
-        lo, hi = 100.0, 1000.0
         fields = StrapdownAlignmentParams.field_map()
         lo, hi = fields['sample_rate_hz'].metadata['min'], fields['sample_rate_hz'].metadata['max']
         self._rate_off = 0
