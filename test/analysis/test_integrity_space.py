@@ -71,11 +71,6 @@ REGRESSIONS = [
      'issue 19 class 6: |u| contradicts the told latitude; published as unknown'),
     ('kalman_two_position', Case('latitude 45 told 60, multi-position', {'latitude_deg': 45.0},
                                  {'latitude_deg': 60.0, **MULTI}), 'issue 19 class 6'),
-]
-OPEN = [
-    ('double', Case('initial azimuth error 10 deg', {'initial_azimuth_error_deg': 10.0}),
-     'issue 19 class 3: the fit takes the Earth rate as fixed in platform axes while the loop pulls a 10 deg '
-     'azimuth error in (about 60% of runs misleading); open'),
     (*case_from_name(
         'kalman_two_position: '
         'latitude_deg=58.873384593934446, initial_tilt_x_deg=8.206077191298956, initial_tilt_y_deg=0.7095'
@@ -88,8 +83,13 @@ OPEN = [
         '175039472, align.accel_bias_prior_g=1e-07, align.drift_z_deg_h=1.6203624905040184, align.index_t'
         "ime_s=20.0, align.index_count=1, align.index_period_s=143.03244891656115, fault='duplicate'"),
      'found by the search (65 sigma): a 0.11 deg swing at 0.15 s moves the gimbal at 4.6 deg/s, which the '
-     'turn detector (half the slew rate, 2.5 deg/s) takes for a turn; open: the search keeps the swing below '
-     'a quarter of the slew rate, and so the pull-in of an initial azimuth error'),
+     'turn detector (half the slew rate, 2.5 deg/s) takes for a turn; a turn nobody asked for now publishes '
+     'the heading as unknown'),
+]
+OPEN = [
+    ('double', Case('initial azimuth error 10 deg', {'initial_azimuth_error_deg': 10.0}),
+     'issue 19 class 3: the fit takes the Earth rate as fixed in platform axes while the loop pulls a 10 deg '
+     'azimuth error in (about 60% of runs misleading); open'),
     (*case_from_name(
         'kalman_two_position: '
         'latitude_deg=1.0, initial_tilt_x_deg=1.0635348537378793, initial_tilt_y_deg=8.38426743368785, in'
