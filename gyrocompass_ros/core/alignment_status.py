@@ -14,7 +14,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from .angles import heading_deg
-from .estimators import estimator_class
+from .estimators import REGISTRY
 from .params import AlignmentParams
 from .units import DEG_PER_H
 
@@ -22,10 +22,11 @@ OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
 
 
 def variant_name(method: str, kalman_variant: str) -> str:
-    """The Kalman model a method runs ('' for none), as its estimator answers
-    (``Estimator.model_variant``)."""
-    p = AlignmentParams(method=method, kalman_variant=kalman_variant)
-    return estimator_class(method).model_variant(p)
+    """The Kalman model a method runs ('' for none, and for the methods of other inputs, e.g. the
+    strapdown ones), as its estimator answers (``Estimator.model_variant``)."""
+    if method not in REGISTRY:
+        return ''
+    return REGISTRY[method].model_variant(AlignmentParams(kalman_variant=kalman_variant))
 
 
 @dataclass(frozen=True)

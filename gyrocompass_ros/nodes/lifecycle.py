@@ -177,7 +177,7 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
     with StopSignals() as signals:
         if not init_rclpy(name, args):
             return 1
-        node = None
+        node = executor = None
         try:
             signals.interrupting = True          # constructing: a signal ends it at once
             try:
@@ -202,6 +202,10 @@ def run_node(node_class, name: str, args=None, *, done=None, after_spin=None,
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
+            if executor is not None:
+                # its guard conditions go while the context is valid: left to the garbage
+                # collector after the shutdown, their destruction raises (a traceback on stderr)
+                executor.shutdown()
             if node is not None:
                 if hasattr(node, 'close'):
                     node.close()
