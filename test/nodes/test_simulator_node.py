@@ -135,7 +135,8 @@ def test_full_paper_run_at_large_factor_loses_nothing(start, executor):
 def test_index_turns_gimbal_180_at_slew_rate(start, executor):
     """platform/index turns the reading by 180 deg (within the indexing error bound and
     noise) in 180/slew s; a second command while turning is refused with a reason."""
-    sim, col = start(real_time_factor=400.0, duration_s=60.0, swing_amplitude_deg=0.0)
+    # at 100x the call is served long before the run ends, whatever else the machine does
+    sim, col = start(real_time_factor=100.0, duration_s=120.0, swing_amplitude_deg=0.0)
     assert spin_until(executor, lambda: col.last_t() >= 10.0, 10.0)
     reply = call(executor, col, Trigger, 'platform/index')
     assert reply.success, reply.message
@@ -162,7 +163,7 @@ def test_index_turns_gimbal_180_at_slew_rate(start, executor):
 def test_reset_restarts_at_zero_and_applies_new_parameters(start, executor):
     """sim/reset restarts time at 0 and replays the seeded run; physics set while running
     take effect only at the reset."""
-    sim, col = start(real_time_factor=500.0)
+    sim, col = start(real_time_factor=100.0)
     assert spin_until(executor, lambda: col.last_t() >= 20.0, 10.0)
     first = {seconds(m.header.stamp): m.vector.x for m in col.msgs['platform/integrator_velocity']}
 
@@ -188,7 +189,7 @@ def test_reset_restarts_at_zero_and_applies_new_parameters(start, executor):
     assert spin_until(executor, future.done, 20.0) and future.result().results[0].successful
     assert sim.model.runs[0].latitude_deg == 60.0
     assert call(executor, col, Trigger, 'sim/reset').success
-    # at 500x one 10 ms tick is 5 s of simulation: the reply may arrive a tick later
+    # at 100x one 10 ms tick is 1 s of simulation: the reply may arrive a tick later
     assert sim.model.runs[0].latitude_deg == 45.0 and sim.t <= 10.0
 
 
