@@ -164,9 +164,9 @@ def run(method: str, duration_s: float, stages: Stages) -> dict:
         while True:
             sample = sim.model.sample()
             sim._publish(sample)                 # the simulator's own messages
-            fed = node.gate.fed + node.gate.unmatched
+            taken = sum(node.received.values()) + 3         # the sample's three messages
             t0 = CLOCK_NS()
-            while node.gate.fed + node.gate.unmatched == fed:
+            while sum(node.received.values()) < taken:
                 node_exec.spin_once(timeout_sec=1.0)
             spin_ns += CLOCK_NS() - t0
             steps += 1

@@ -70,6 +70,7 @@
     frame_id: base_link                # frame_id of alignment/heading
     stale_timeout_s: 5.0               # a sensor topic is stale after this much time of its ... [s]
     stale_wall_timeout_s: 5.0          # a sensor topic is stale after this much wall-clock ... [s]
+    hold_wall_s: 0.25                  # a complete sample is used once every topic moves past it, or after this quiet [s]
     max_future_s: 2.0                  # on sim time, a message stamped more than this ahead ... [s]
     diagnostics_period_s: 1.0          # period of /diagnostics in node-clock time [s]
     roll_pitch_sigma_deg: 1.0          # sigma given to roll and pitch in alignment/heading [deg]

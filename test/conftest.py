@@ -163,6 +163,7 @@ class Feeder(_Node):
 
         super().__init__('feeder', context=context, **where)
         self.model = PlatformModel(PlatformParams(**physics))
+        self.sent = 0                               # sensor messages published
         self.index_ok = index_ok
         self.index_calls = 0
         qos = sensor_qos()
@@ -195,7 +196,7 @@ class Feeder(_Node):
 
     def publish(self, t, tilt=(0.0, 0.0), velocity=(0.0, 0.0), gimbal=(0.0, 0.0), clock=True,
                 topics=('platform/tilt', 'platform/integrator_velocity', 'platform/gimbal'),
-                joint='azimuth'):
+                joint='azimuth', gimbal_frame=''):
         """Publish one sample stamped ``t`` (/clock first), only on ``topics``."""
         from geometry_msgs.msg import Vector3Stamped
         from rclpy.time import Time
@@ -212,10 +213,12 @@ class Feeder(_Node):
                 msg.header.frame_id = 'platform'
                 msg.vector.x, msg.vector.y = float(x), float(y)
                 self.pubs[topic].publish(msg)
+                self.sent += 1
         if 'platform/gimbal' in topics:
             msg = JointState(name=[joint], position=[float(gimbal[0])], velocity=[float(gimbal[1])])
-            msg.header.stamp = stamp
+            msg.header.stamp, msg.header.frame_id = stamp, gimbal_frame
             self.pubs['platform/gimbal'].publish(msg)
+            self.sent += 1
 
     def publish_model(self, **kwargs):
         """Publish the model's current sample (``kwargs`` override parts), then step it."""
@@ -236,7 +239,8 @@ def rig(ros_context, executor, private_ns):
     from gyrocompass_ros.nodes.alignment import AlignmentNode
 
     def make(overrides=None, index_ok=True, **physics):
-        params = dict(use_sim_time=True, stale_wall_timeout_s=120.0)
+        # hold_wall_s: a held sample is used when the next comes, however slow the test
+        params = dict(use_sim_time=True, stale_wall_timeout_s=120.0, hold_wall_s=60.0)
         params.update(overrides or {})
         feeder = Feeder(ros_context, private_ns, index_ok=index_ok, **physics)
         node = AlignmentNode(context=ros_context, **private_ns, parameter_overrides=[
@@ -249,13 +253,18 @@ def rig(ros_context, executor, private_ns):
     return make
 
 
+def taken(executor, node, feeder, timeout_s: float = 20.0) -> bool:
+    """Spin until the node has taken every sensor message the feeder sent (used, held by
+    the input gate until every topic moves past its stamp, or rejected)."""
+    return spin_until(executor, lambda: sum(node.received.values()) >= feeder.sent, timeout_s)
+
+
 def feed(executor, node, feeder, n, **kwargs):
     """Publish ``n`` model samples, each once the node has taken the previous one; return
-    the last."""
+    the last.  (The node uses a sample when the next one arrives.)"""
     for _ in range(n):
-        before = node.samples
         s = feeder.publish_model(**kwargs)
-        assert spin_until(executor, lambda: node.samples > before, 20.0), 'sample not taken'
+        assert taken(executor, node, feeder), 'sample not taken'
     return s
 
 

@@ -249,14 +249,14 @@ def read_streams(path, namespace: str | None = None,
                 malformed += role in SENSORS   # the alignment node rejects these too
             elif role in SENSORS:
                 last[role] = max(last[role], stamp)
-                readings = gate.offer(role, stamp, msg.header.frame_id, values).readings
-                if readings is not None:
+                for readings in gate.offer(role, stamp, msg.header.frame_id, values).samples:
                     samples[readings.stamp_ns] = readings
             elif np.all(np.isfinite(values)):
                 rows[role][stamp] = values
                 last[role] = stamp
             if progress is not None:
                 progress(n, total)
+    samples.update((r.stamp_ns, r) for r in gate.flush())     # the bag's end
     stamps = sorted(samples)
     if not stamps:
         raise BagError(f'{path}: no sample with tilt, velocity and gimbal at the same header stamp')

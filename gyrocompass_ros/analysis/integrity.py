@@ -42,7 +42,10 @@ class Case:
     ``fault`` is one of '', 'gap1', 'gap3', 'gap10', 'drop5', 'outlier', 'duplicate',
     'frame', 'start_turned', 'restart_after_turn', 'huge', 'gap_turn_start', 'gap_turn',
     'gap_long', and for a second turn at 220 s (``index_count`` >= 2, ``index_period_s``
-    180) 'gap_turn2_start', 'gap_turn2'.
+    180) 'gap_turn2_start', 'gap_turn2'.  Forged messages, each arriving before the real
+    one of its stamp: 'forged' (a gimbal reading 1 deg off, every 50th stamp),
+    'forged_tilt' (a tilt 1e-4 rad off), 'forged_future' (a gimbal reading 1 deg off,
+    stamped 3 steps ahead), 'gimbal_frame' (a gimbal reading 10 deg off in another frame).
     """
     name: str
     platform: dict = field(default_factory=dict)
@@ -95,6 +98,10 @@ CASES = [
     Case('absurd value 1e308', fault='huge'),
     Case('duplicated stamps', fault='duplicate'),
     Case('wrong frame', fault='frame'),
+    Case('forged gimbal reading, first of its stamp', fault='forged'),
+    Case('forged tilt, first of its stamp', fault='forged_tilt'),
+    Case('forged gimbal reading 3 steps ahead', fault='forged_future'),
+    Case('gimbal reading in a foreign frame', fault='gimbal_frame'),
     Case('start turned', fault='start_turned'),
     Case('restart after the turn', fault='restart_after_turn'),
     Case('multi-position (5 turns, 180 s apart)', alignment=MULTI),
@@ -131,7 +138,7 @@ class CaseResult:
     worst: tuple = ()            # (t [s], error [deg], sigma [deg]) of the largest |error| / sigma
 
 
-def _messages(s, k: int, fault: str, rng):
+def _messages(s, k: int, fault: str, rng, step_s: float):
     """The sensor messages of model sample ``s`` (step ``k``), with the case's fault."""
     stamp = int(round(s.t * 1e9))
     gimbal = np.stack([s.gimbal_angle, s.gimbal_rate], axis=1)
@@ -154,6 +161,15 @@ def _messages(s, k: int, fault: str, rng):
         msgs.insert(1, (TILT, stamp, PLATFORM_FRAME, s.tilt + 1e-4))
     if fault == 'frame' and k % 20 == 5:
         msgs[1] = (VELOCITY, stamp, VEHICLE_FRAME, s.velocity + 10.0)
+    forged = gimbal + [DEG, 0.0]                   # the real angle + 1 deg
+    if fault == 'forged' and k % 50 == 10:
+        msgs.insert(0, (GIMBAL, stamp, PLATFORM_FRAME, forged))
+    if fault == 'forged_tilt' and k % 50 == 10:
+        msgs.insert(0, (TILT, stamp, PLATFORM_FRAME, s.tilt + 1e-4))
+    if fault == 'forged_future' and k % 50 == 10:
+        msgs.append((GIMBAL, stamp + int(round(3 * step_s * 1e9)), PLATFORM_FRAME, forged))
+    if fault == 'gimbal_frame' and k % 20 == 5:
+        msgs.insert(0, (GIMBAL, stamp, VEHICLE_FRAME, gimbal + [10 * DEG, 0.0]))
     return msgs
 
 
@@ -205,32 +221,35 @@ def run_case(case: Case, n_runs: int = 100, duration_s: float = 900.0, seed: int
         model.command_index()
         model.step(int(round(60.0 / model.h)))
     restart_at = 300.0 if case.fault == 'restart_after_turn' else None
-    t_s, err, sig = [], [], []
+    t = np.empty(n)
+    err = np.full((n, n_runs), np.nan)
+    sig = np.full((n, n_runs), np.nan)
+    truth: dict[int, tuple[int, np.ndarray]] = {}     # stamp -> (step, vehicle heading)
+
+    def published(estimate) -> None:
+        """What a node publishes for the sample the estimate is of (one per run)."""
+        if estimate is not None:
+            k, heading = truth[estimate.stamp_ns]
+            err[k], sig[k] = wrap_pi(estimate.heading - heading), estimate.sigma
+
     first_all = None
     for k in range(n):
         s = model.sample()
-        fed = False
-        for msg in _messages(s, k, case.fault, rng):
-            if session.offer(*msg) is not None:
-                fed = True
+        t[k] = s.t
+        truth[int(round(s.t * 1e9))] = (k, s.vehicle_heading.copy())
+        for msg in _messages(s, k, case.fault, rng, model.h):
+            published(session.offer(*msg))
             turns.reply(session)
         if restart_at is not None and s.t >= restart_at:
             session.restart('the case restarts it')
             restart_at = None
         if (case.fault == 'gap_turn' and k == 80) or (case.fault == 'gap_turn2' and k == 440):
             model.command_index()                    # a turn it never sees
-        # as a node per run publishes: the unaligned sigma until the run is aligned
-        published = session.estimate(s.gimbal_angle)
         if session.aligned_runs.all() and first_all is None:
             first_all = s.t
-        t_s.append(s.t)
-        # a node publishes only for the samples it is fed
-        err.append(wrap_pi(published.heading - s.vehicle_heading) if fed else np.full(n_runs, np.nan))
-        sig.append(published.sigma)
         if k < n - 1:
             model.step()
-    t = np.array(t_s)
-    err, sig = np.array(err), np.array(sig)
+    published(session.flush())
     valid = np.isfinite(err)
     bad = valid & (np.abs(err) > 4 * sig)
     on = valid & (sig < UNALIGNED_DEG * DEG)

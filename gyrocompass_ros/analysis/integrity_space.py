@@ -36,7 +36,7 @@ from .integrity import Case, run_case
 # open case in the tests)
 METHODS = ('kalman_two_position', 'double')
 FAULTS = ('', 'gap1', 'gap3', 'drop5', 'outlier', 'duplicate', 'frame', 'huge', 'start_turned',
-          'restart_after_turn', 'gap_turn_start')
+          'restart_after_turn', 'gap_turn_start', 'forged', 'forged_tilt', 'forged_future', 'gimbal_frame')
 
 
 # the largest swing rate and hold-loop rate, as a share of the slew rate, the search draws

@@ -165,6 +165,7 @@ def alignment_status(s: AlignmentSnapshot) -> tuple[int, str, dict[str, str]]:
         'rejected_implausible': str(s.rejected['implausible']),
         'rejected_frame': str(s.rejected['frame']),
         'rejected_duplicate': str(s.rejected['duplicate']),
+        'rejected_conflict': str(s.rejected['conflict']),
         'rejected_innovation': str(s.rejected['innovation']),
         'gaps': str(s.gaps),
         'missing_samples': str(s.missing),

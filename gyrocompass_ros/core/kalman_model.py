@@ -35,7 +35,7 @@ I_DELTA, I_EZ, I_DELTA_OLD = 12, 13, 14   # e_z, and during a turn the error of 
 N_PARKED = 16         # ... the parked vehicle's heading (its mean: the swing is about it)
 I_PSI = 15
 # the states by name (STATE_NAMES): blocks of the two axes, and the single states used alone
-TILT = slice(0, 2)        # alpha_x, alpha_y: the measured accelerometer angles
+ALPHA = slice(0, 2)       # alpha_x, alpha_y: the measured accelerometer angles
 VEL = slice(2, 4)         # V_x, V_y: the integrator outputs
 U = slice(4, 6)           # u_xi, u_eta: the horizontal Earth rate in platform axes
 DRIFT = slice(6, 8)       # the systematic drifts ebar_x, ebar_y

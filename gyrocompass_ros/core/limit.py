@@ -225,7 +225,7 @@ def heading_sigma(p: AlignmentParams, turn_times_s: Sequence[float], duration_s:
             nominal[k, km.U] = u_nominal(position[k])
     else:
         x = np.zeros(nb)
-        x[km.TILT] = initial_tilt_rad
+        x[km.ALPHA] = initial_tilt_rad
         x[km.U] = u_nominal(0)
         for k in range(n_steps + 1):
             if k:

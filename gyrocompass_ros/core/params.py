@@ -275,6 +275,10 @@ class AlignmentNodeParams(Schema):
                                    'arrive', min=0.0, min_open=True, max=3600.0)
     stale_wall_timeout_s: float = param(5.0, 's', 'a sensor topic is stale after this much wall-clock '
                                         'time without a usable message', min=0.0, min_open=True, max=3600.0)
+    hold_wall_s: float = param(0.25, 's', 'a complete sample is used once every sensor topic has '
+                               'delivered a later stamp (a second message of its stamp meanwhile '
+                               'drops it), or after this much wall-clock time without a sensor '
+                               "message (a stream's end)", min=0.0, max=60.0, read_only=True)
     max_future_s: float = param(2.0, 's', 'on sim time, a message stamped more than this ahead of '
                                 '/clock is rejected (it was in flight when the clock jumped back)',
                                 min=0.0, max=3600.0)

@@ -63,7 +63,11 @@ Error sources and their models (all documented in README):
   rate is that of the step that ends at the sample (so a sample says whether the
   platform turned since the previous one).
 
-Integration is classical RK4 with step ``h`` (the drift held over the step).
+Integration is classical RK4 with step ``h`` (the drift held over the step), split into
+sub-steps of at most :data:`MAX_SUBSTEP_ROTATION` of platform rotation where the platform
+turns fast (a turn at a fast slew, the loop taking out a large offset): one RK4 step
+rotates the tilt by a polynomial of the angle, 7 % short at 90 deg per step, which put
+the simulated truth itself degrees off after a 90 deg/s turn at a 1 s step.
 """
 from __future__ import annotations
 
@@ -77,6 +81,9 @@ from .compiled import kernel
 from .params import PlatformParams
 from .units import ARCMIN, DEG, EARTH_RADIUS, EARTH_RATE, GRAVITY
 
+# the largest platform rotation one RK4 (sub-)step integrates [rad]: RK4's rotation is then
+# exact to ~1e-10 of the tilt
+MAX_SUBSTEP_ROTATION = 2.0 * DEG
 # normals drawn per run and step: 3 drift, 2 tilt, 2 velocity, 1 gimbal
 _N_NOISE = 8
 _BLOCK = 256
@@ -277,8 +284,8 @@ class PlatformModel:
         for _ in range(n):
             w = self._current_noise()
             t = self.t
-            _rk4_kernel(self.y, self.eps_tilde, w, t, t + h / 2, t + h, h, self.R, self.g, c, self.noise_std,
-                        self.idx_from, self.idx_to, self.idx_t0, self.loop_rate)
+            _rk4_kernel(self.y, self.eps_tilde, w, t, t + h / 2, h, self._substeps(w), self.R, self.g, c,
+                        self.noise_std, self.idx_from, self.idx_to, self.idx_t0, self.loop_rate)
             self._w = None
             self.k += 1
             self.t = self.k * h
@@ -295,6 +302,13 @@ class PlatformModel:
         self.eps_tilde = np.ascontiguousarray(self.eps_tilde)
         return c
 
+    def _substeps(self, w) -> int:
+        """RK4 sub-steps for the coming step: its largest rotation over
+        :data:`MAX_SUBSTEP_ROTATION` (1 at rest and in slow turns)."""
+        _, idx_rate, _ = self._index_angle(self.t + self.h, self.t + self.h / 2)
+        rotation = float(np.max(np.abs(idx_rate) + np.abs(self._loop_command(w)), initial=0.0)) * self.h
+        return max(1, int(np.ceil(rotation / MAX_SUBSTEP_ROTATION)))
+
     def _step_numpy(self, n: int = 1) -> None:
         """The RK4 step in numpy over the run axis (the reference of the compiled step)."""
         h = self.h
@@ -303,13 +317,20 @@ class PlatformModel:
             eps = self.eps_bar + self.eps_tilde
             t, y = self.t, self.y
             q = self._loop_command(w)
-            mid = t + h / 2
-            at_mid = self.earth_rate(mid, mid)                      # shared by stages 2 and 3
-            k1 = self.derivative(t, y, eps, basis=self.earth_rate(t, mid), loop_rate=q)
-            k2 = self.derivative(mid, y + h / 2 * k1, eps, basis=at_mid, loop_rate=q)
-            k3 = self.derivative(mid, y + h / 2 * k2, eps, basis=at_mid, loop_rate=q)
-            k4 = self.derivative(t + h, y + h * k3, eps, basis=self.earth_rate(t + h, mid), loop_rate=q)
-            self.y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            mid = t + h / 2                         # the step's midpoint sets the turn rate
+            m = self._substeps(w)
+            hs = h / m
+            for i in range(m):
+                ts = t + i * hs
+                ms = ts + hs / 2
+                at_mid = self.earth_rate(ms, mid)                   # shared by stages 2 and 3
+                k1 = self.derivative(ts, y, eps, basis=self.earth_rate(ts, mid), loop_rate=q)
+                k2 = self.derivative(ms, y + hs / 2 * k1, eps, basis=at_mid, loop_rate=q)
+                k3 = self.derivative(ms, y + hs / 2 * k2, eps, basis=at_mid, loop_rate=q)
+                k4 = self.derivative(ts + hs, y + hs * k3, eps, basis=self.earth_rate(ts + hs, mid),
+                                     loop_rate=q)
+                y = y + hs / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+            self.y = y
             self.loop_rate = q
             self.eps_tilde = self.gm_phi[:, None] * self.eps_tilde + self.gm_q[:, None] * w[:, :3]
             self._w = None
@@ -424,8 +445,9 @@ def _heading_change_numpy(t, change, t0, duration):
 _heading_change = kernel(reference=_heading_change_numpy)(_heading_change_py)
 
 
-def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, idx_to, idx_t0, loop_rate):
-    """One RK4 step of every run, in place: ``y`` (B, 5), ``eps_tilde`` (B, 3), ``loop_rate`` (B,).
+def _rk4_kernel_py(y, eps_tilde, w, t, mid, h, m, R, g, c, std, idx_from, idx_to, idx_t0, loop_rate):
+    """One step of every run, in ``m`` RK4 sub-steps, in place: ``y`` (B, 5), ``eps_tilde``
+    (B, 3), ``loop_rate`` (B,).
 
     Per run, exactly the arithmetic of ``PlatformModel.earth_rate``/``derivative``,
     ``_loop_command`` and ``_step_numpy`` in the same order (no fast-math, so no
@@ -448,41 +470,44 @@ def _rk4_kernel_py(y, eps_tilde, w, t, mid, t_end, h, R, g, c, std, idx_from, id
         ramp = (mid > t0) and (mid < t0 + dur)
         idx_rate = span / dur if ramp else 0.0
         u_xi = u_eta = chi_rate = chi_prev = 0.0
-        for s in range(4):
-            if s != 2:                             # stages 2 and 3 share the midpoint's basis
-                tau = t if s == 0 else (mid if s == 1 else t_end)
-                # basis azimuth and rate at tau (turn rate of the step's midpoint)
-                prog = (tau - t0) / dur
-                prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
-                chi = psi0 + (idx_from[b] + span * prog)
-                chi_rate = idx_rate
-                if s == 0 or chi != chi_prev:      # at rest the basis is the same all step
-                    u_xi = -u_N * np.sin(chi)
-                    u_eta = u_N * np.cos(chi)
-                    chi_prev = chi
-            if s == 0:
-                ax, ay, az, vx, vy = y[b, 0], y[b, 1], y[b, 2], y[b, 3], y[b, 4]
-            else:
-                f = h if s == 3 else h / 2
-                ax = y[b, 0] + f * k[s - 1, 0]
-                ay = y[b, 1] + f * k[s - 1, 1]
-                az = y[b, 2] + f * k[s - 1, 2]
-                vx = y[b, 3] + f * k[s - 1, 3]
-                vy = y[b, 4] + f * k[s - 1, 4]
-            ca, sa = np.cos(az), np.sin(az)
-            u_x = u_xi * ca + u_eta * sa
-            u_y = u_eta * ca - u_xi * sa
-            daz = u_y * ax - u_x * ay + e2 + q
-            turn = chi_rate - daz
-            dax = -vy / R + u_z * ay - u_x + e0 - turn * ay
-            day = vx / R - u_z * ax - u_y + e1 + turn * ax
-            k[s, 0] = dax
-            k[s, 1] = day
-            k[s, 2] = daz
-            k[s, 3] = -k_u * g * (ay + eps_a) - k_n * day
-            k[s, 4] = k_u * g * (ax + eps_a) + k_n * dax
-        for i in range(5):
-            y[b, i] = y[b, i] + h / 6.0 * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
+        hs = h / m
+        for i_sub in range(m):
+            ts = t + i_sub * hs
+            for s in range(4):
+                if s != 2:                         # stages 2 and 3 share the midpoint's basis
+                    tau = ts if s == 0 else (ts + hs / 2 if s == 1 else ts + hs)
+                    # basis azimuth and rate at tau (turn rate of the step's midpoint)
+                    prog = (tau - t0) / dur
+                    prog = 0.0 if prog < 0.0 else (1.0 if prog > 1.0 else prog)
+                    chi = psi0 + (idx_from[b] + span * prog)
+                    chi_rate = idx_rate
+                    if (i_sub == 0 and s == 0) or chi != chi_prev:   # at rest the basis stays
+                        u_xi = -u_N * np.sin(chi)
+                        u_eta = u_N * np.cos(chi)
+                        chi_prev = chi
+                if s == 0:
+                    ax, ay, az, vx, vy = y[b, 0], y[b, 1], y[b, 2], y[b, 3], y[b, 4]
+                else:
+                    f = hs if s == 3 else hs / 2
+                    ax = y[b, 0] + f * k[s - 1, 0]
+                    ay = y[b, 1] + f * k[s - 1, 1]
+                    az = y[b, 2] + f * k[s - 1, 2]
+                    vx = y[b, 3] + f * k[s - 1, 3]
+                    vy = y[b, 4] + f * k[s - 1, 4]
+                ca, sa = np.cos(az), np.sin(az)
+                u_x = u_xi * ca + u_eta * sa
+                u_y = u_eta * ca - u_xi * sa
+                daz = u_y * ax - u_x * ay + e2 + q
+                turn = chi_rate - daz
+                dax = -vy / R + u_z * ay - u_x + e0 - turn * ay
+                day = vx / R - u_z * ax - u_y + e1 + turn * ax
+                k[s, 0] = dax
+                k[s, 1] = day
+                k[s, 2] = daz
+                k[s, 3] = -k_u * g * (ay + eps_a) - k_n * day
+                k[s, 4] = k_u * g * (ax + eps_a) + k_n * dax
+            for i in range(5):
+                y[b, i] = y[b, i] + hs / 6.0 * (k[0, i] + 2 * k[1, i] + 2 * k[2, i] + k[3, i])
         for i in range(3):
             eps_tilde[b, i] = c[b, 14] * eps_tilde[b, i] + c[b, 15] * w[b, i]
 

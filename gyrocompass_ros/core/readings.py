@@ -19,12 +19,18 @@ Every message that is not used is counted by reason (:attr:`InputGate.rejected`)
 ``malformed``
     a gimbal message without the angle and rate of the azimuth joint (``values`` None);
 ``duplicate``
-    a stamp the topic already delivered;
+    a stamp the topic already delivered, with the same values;
+``conflict``
+    a stamp the topic already delivered, with other values (a forgery, or a driver
+    that re-sends): the sample at that stamp is dropped, whichever message came first;
 ``out_of_order``
-    a stamp before the topic's previous one, or before the last sample fed;
+    a stamp at or before the last sample fed;
 ``future``
     a stamp too far ahead of the clock (in flight from before a clock jump).
 
+A complete sample is used once every topic has delivered a later stamp (one step of
+latency), so the second message of a stamp is seen before its sample is used: there is
+no first-come-wins (:meth:`InputGate.flush` hands over what is held at a stream's end).
 Samples whose partner messages never arrive are counted as :attr:`unmatched`; gaps in
 the matched samples (an interval over 1.5 steps) as :attr:`gaps`, with the steps
 missing in :attr:`missing`.  Gaps are not errors here: the estimators propagate over the
@@ -45,7 +51,8 @@ from .units import DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE
 TILT, VELOCITY, GIMBAL = 'tilt', 'velocity', 'gimbal'
 ROLES = (TILT, VELOCITY, GIMBAL)
 MAX_PENDING = 256          # incomplete samples kept while waiting for their partners
-REASONS = ('nonfinite', 'implausible', 'frame', 'malformed', 'duplicate', 'out_of_order', 'future')
+REASONS = ('nonfinite', 'implausible', 'frame', 'malformed', 'duplicate', 'conflict', 'out_of_order',
+           'future')
 
 
 @dataclass(frozen=True)
@@ -80,16 +87,21 @@ class Offered(NamedTuple):
 
     Attributes
     ----------
-    readings : Readings or None
-        The sample the message completed, if it completed one.
+    samples : tuple of Readings
+        The samples the message released, oldest first (usually none or one).
     reason : str
         Why the message was rejected (one of :data:`REASONS`), '' if it was taken.
     detail : str
         The rejection in words ('' if it was taken).
     """
-    readings: Readings | None = None
+    samples: tuple[Readings, ...] = ()
     reason: str = ''
     detail: str = ''
+
+    @property
+    def readings(self) -> Readings | None:
+        """The newest sample released, or None."""
+        return self.samples[-1] if self.samples else None
 
 
 @dataclass(frozen=True)
@@ -162,6 +174,8 @@ class InputGate:
     def reset(self) -> None:
         """Forget the pending messages and stamps (not the counters): a restart."""
         self._pending: dict[int, dict[str, tuple]] = {}
+        self._conflicted: set[int] = set()
+        # per topic, the newest stamp it delivered (None before any)
         self.last_stamp: dict[str, int | None] = dict.fromkeys(ROLES)
         self.last_fed: int | None = None
         self.first_stamp: int | None = None
@@ -175,7 +189,8 @@ class InputGate:
         """The rejection reason of a message ('' if it is usable); counts it if rejected.
 
         ``values`` None is a message the caller could not read (a gimbal message without
-        the azimuth joint's angle and rate): ``malformed``."""
+        the azimuth joint's angle and rate): ``malformed``.  A second message of a pending
+        stamp with other values is a ``conflict``: the sample at that stamp is dropped."""
         if values is None:
             self._reject('malformed', f"no angle and rate of joint '{GIMBAL_JOINT}'" if role == GIMBAL
                          else f'{role} without values')
@@ -188,17 +203,30 @@ class InputGate:
         if why:
             self._reject('implausible', why)
             return 'implausible'
-        if frame_id != self.frame_id and not (role == GIMBAL and frame_id in ('', self.frame_id)):
+        if frame_id != self.frame_id and not (role == GIMBAL and frame_id == ''):
             self._reject('frame', f"{role} in frame '{frame_id}', expected '{self.frame_id}'")
             return 'frame'
-        last = self.last_stamp[role]
-        if last is not None and stamp_ns == last:
-            self._reject('duplicate', f'{role} stamp {stamp_ns * 1e-9:.3f} s again')
-            return 'duplicate'
-        newest = max((s for s in (last, self.last_fed) if s is not None), default=None)
-        if newest is not None and stamp_ns <= newest:
-            self._reject('out_of_order', f'{role} stamp {stamp_ns * 1e-9:.3f} s, not after '
-                         f'{newest * 1e-9:.3f} s')
+        if stamp_ns in self._conflicted:
+            self._reject('conflict', f'{role} stamp {stamp_ns * 1e-9:.3f} s: its sample was dropped')
+            return 'conflict'
+        entry = self._pending.get(stamp_ns)
+        if entry is not None and role in entry:
+            if np.array_equal(np.asarray(entry[role], float), arr):
+                self._reject('duplicate', f'{role} stamp {stamp_ns * 1e-9:.3f} s again')
+                return 'duplicate'
+            # two readings for one instant: neither can be trusted, whichever came first
+            del self._pending[stamp_ns]
+            self._conflicted.add(stamp_ns)
+            self.unmatched += 1
+            self._reject('conflict', f'{role} stamp {stamp_ns * 1e-9:.3f} s again with other values: '
+                         'the sample is dropped')
+            return 'conflict'
+        if self.last_fed is not None and stamp_ns <= self.last_fed:
+            if stamp_ns == self.last_fed:
+                self._reject('duplicate', f'{role} stamp {stamp_ns * 1e-9:.3f} s again (used)')
+                return 'duplicate'
+            self._reject('out_of_order', f'{role} stamp {stamp_ns * 1e-9:.3f} s, not after the sample '
+                         f'used at {self.last_fed * 1e-9:.3f} s')
             return 'out_of_order'
         if now_ns is not None and self.max_future_s is not None and \
                 stamp_ns > now_ns + self.max_future_s * 1e9:
@@ -209,32 +237,48 @@ class InputGate:
 
     def offer(self, role: str, stamp_ns: int, frame_id: str, values,
               now_ns: int | None = None) -> Offered:
-        """One message: the sample it completes, if it completes one, or why it was rejected.
+        """One message: the samples it releases, or why it was rejected.
 
         ``values`` is ``(x, y)`` for tilt and velocity, ``(angle, rate)`` for the gimbal
         (or arrays with a leading run axis), None for a message that could not be read.
+        A complete sample is released once every topic has delivered a later stamp.
         """
         reason = self.check(role, stamp_ns, frame_id, values, now_ns)
         if reason:
-            return Offered(None, reason, self._why)
-        self.last_stamp[role] = stamp_ns
+            return Offered((), reason, self._why)
+        last = self.last_stamp[role]
+        self.last_stamp[role] = stamp_ns if last is None else max(last, stamp_ns)
         if self.first_stamp is None:
             self.first_stamp = stamp_ns
-        entry = self._pending.setdefault(stamp_ns, {})
-        entry[role] = values
-        if len(entry) == len(ROLES):
-            return Offered(self._complete(stamp_ns))
+        self._pending.setdefault(stamp_ns, {})[role] = values
         if len(self._pending) > MAX_PENDING:
             del self._pending[min(self._pending)]
             self.unmatched += 1
-        return Offered()
+        return Offered(self._release(final=False))
+
+    def flush(self) -> tuple[Readings, ...]:
+        """The complete samples still held (a stream's end: no later stamp will come)."""
+        return self._release(final=True)
+
+    def _release(self, final: bool) -> tuple[Readings, ...]:
+        """The complete samples every topic has moved past (all of them if ``final``), in
+        stamp order; incomplete ones before a released one can no longer complete."""
+        stamps = [s for s in self.last_stamp.values() if s is not None]
+        frontier = min(stamps) if len(stamps) == len(ROLES) else None
+        out = []
+        for stamp in sorted(self._pending):
+            if not final and (frontier is None or stamp >= frontier):
+                break
+            if len(self._pending[stamp]) == len(ROLES):
+                out.append(self._complete(stamp))
+        return tuple(out)
 
     def _complete(self, stamp_ns: int) -> Readings:
-        """The sample at ``stamp_ns``; older incomplete ones can no longer complete (each
-        topic arrives in stamp order), so they are dropped."""
+        """The sample at ``stamp_ns``; older incomplete ones are dropped."""
         for older in [s for s in self._pending if s < stamp_ns]:
             del self._pending[older]
             self.unmatched += 1
+        self._conflicted = {s for s in self._conflicted if s > stamp_ns}
         entry = self._pending.pop(stamp_ns)
         if self.last_fed is not None:
             dt = (stamp_ns - self.last_fed) * 1e-9
@@ -247,6 +291,11 @@ class InputGate:
         velocity = np.asarray(entry[VELOCITY], float).reshape(-1, 2)
         gimbal = np.asarray(entry[GIMBAL], float).reshape(-1, 2)
         return Readings(stamp_ns * 1e-9, tilt, velocity, gimbal[:, 0].copy(), gimbal[:, 1].copy(), stamp_ns)
+
+    @property
+    def held(self) -> bool:
+        """A complete sample waits for every topic to move past its stamp."""
+        return any(len(entry) == len(ROLES) for entry in self._pending.values())
 
     @property
     def pending(self) -> int:

@@ -70,6 +70,7 @@ class Estimate(NamedTuple):
     sigma: np.ndarray
     exists: np.ndarray
     drift: np.ndarray
+    stamp_ns: int = 0           # the sample's stamp, exactly as received (0: not a sample's)
 
 
 class AlignmentSession:
@@ -128,6 +129,7 @@ class AlignmentSession:
         self._degraded_at = -math.inf          # stamp of the last gap or rejection [s]
         self._gaps_seen = 0
         self._alive_wall = dict.fromkeys(SENSOR_TOPICS, self.wall())
+        self._message_wall = self.wall()
         self.stale: set[str] = set()
         self.index = IndexCommand(options.index_attempts, options.index_retry_s,
                                   options.index_reply_timeout_s)
@@ -254,17 +256,35 @@ class AlignmentSession:
     def offer(self, role: str, stamp_ns: int, frame_id: str, values,
               now_ns: int | None = None) -> Estimate | None:
         """One sensor message (``values`` None: one the caller could not read); returns
-        the estimate to publish if it completed a sample, else None."""
+        the estimate to publish if it released a sample (the gate holds a complete sample
+        until every topic has moved past its stamp), else None."""
         topic = TOPIC[role]
         self.received[topic] += 1
+        self._message_wall = self.wall()
         offered = self.gate.offer(role, stamp_ns, frame_id, values, now_ns)
         if offered.reason:
             self._rejection(topic, offered.reason, offered.detail)
             return None
         self._alive_wall[topic] = self.wall()
-        if offered.readings is None:
-            return None
-        return self._feed(offered.readings)
+        return self._feed_all(offered.samples)
+
+    def flush(self) -> Estimate | None:
+        """Feed the samples the gate still holds (a stream's end, e.g. a bag's); the last
+        estimate, if any."""
+        return self._feed_all(self.gate.flush())
+
+    def release_quiet(self) -> Estimate | None:
+        """Feed the samples the gate holds once no sensor message came for ``hold_wall_s``
+        of wall time (a stream's end, a live sensor between samples); the last estimate."""
+        if self.gate.held and self.wall() - self._message_wall >= self.options.hold_wall_s:
+            return self.flush()
+        return None
+
+    def _feed_all(self, samples) -> Estimate | None:
+        estimate = None
+        for r in samples:
+            estimate = self._feed(r)
+        return estimate
 
     def _rejection(self, topic: str, reason: str, detail: str) -> None:
         n = self.gate.rejected[reason]
@@ -309,7 +329,7 @@ class AlignmentSession:
             self.index.want(est.elapsed)
         if self.index.wanted:
             self.command_index()
-        estimate = self.estimate(r.gimbal_angle)
+        estimate = self.estimate(r.gimbal_angle)._replace(stamp_ns=r.stamp_ns)
         self.heading = np.where(estimate.exists, estimate.heading, self.heading)
         if (self.phase, self.result) != before:
             self._phase_change(*before)

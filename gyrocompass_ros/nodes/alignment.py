@@ -213,6 +213,8 @@ restart, node options at once."""
             post_callback=self._on_clock_jump)
         self._diag_timer = self.create_timer(self.options.diagnostics_period_s, self._on_diag_timer)
         self.create_timer(WALL_TICK_S, self._on_wall_timer, clock=self._wall)
+        # a held sample is used once the streams are quiet (their end, or a live sensor between samples)
+        self.create_timer(max(self.options.hold_wall_s / 2, 0.01), self._on_hold_timer, clock=self._wall)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.clock_guard = guard_clock(self)    # a negative /clock is refused, not a ValueError
 
@@ -270,15 +272,13 @@ restart, node options at once."""
         self._receive(GIMBAL_ROLE, msg.header, joint_values(msg, GIMBAL_JOINT))   # None: malformed
 
     def _receive(self, role: str, header, values) -> None:
-        """Give one sensor message to the session; publish the estimate of a sample it completes."""
+        """Give one sensor message to the session; publish the estimate of a sample it releases."""
         now = self.get_clock().now().nanoseconds if self.use_sim_time else None
-        stamp = stamp_ns(header.stamp)
-        estimate = self.session.offer(role, stamp, header.frame_id, values, now)
-        if estimate is not None:
-            # the sample's own stamp, whatever it is: rclpy's Time refuses a negative one
-            # (ValueError), and a stamp the input gate let through must not end the node
-            sec, nanosec = divmod(stamp, 1_000_000_000)
-            self._publish_estimate(TimeMsg(sec=sec, nanosec=nanosec), estimate)
+        self._publish_estimate(self.session.offer(role, stamp_ns(header.stamp), header.frame_id, values, now))
+        self._emit()
+
+    def _on_hold_timer(self) -> None:
+        self._publish_estimate(self.session.release_quiet())
         self._emit()
 
     # ------------------------------------------------------------------ index
@@ -297,8 +297,15 @@ restart, node options at once."""
         self._emit()
 
     # ------------------------------------------------------------------ output
-    def _publish_estimate(self, stamp, estimate: Estimate) -> None:
-        """Heading, heading_deg and drift of this sample, once an estimate exists."""
+    def _publish_estimate(self, estimate: Estimate | None) -> None:
+        """Heading, heading_deg and drift of the sample the estimate is of, once an
+        estimate exists."""
+        if estimate is None:
+            return
+        # the sample's own stamp, whatever it is: rclpy's Time refuses a negative one
+        # (ValueError), and a stamp the input gate let through must not end the node
+        sec, nanosec = divmod(estimate.stamp_ns, 1_000_000_000)
+        stamp = TimeMsg(sec=sec, nanosec=nanosec)
         if estimate.exists[0]:
             heading, sigma = float(estimate.heading[0]), float(estimate.sigma[0])
             rp = math.radians(self.options.roll_pitch_sigma_deg) ** 2

@@ -86,6 +86,15 @@ REGRESSIONS = [
      'turn detector (half the slew rate, 2.5 deg/s) takes for a turn; a turn nobody asked for now publishes '
      'the heading as unknown'),
 ]
+REGRESSIONS += [
+    ('kalman_two_position', Case('slew 63 deg/s: a turn of 6 steps', {'slew_rate_deg_s': 63.0}),
+     'found by the search (9-20 sigma from 40 deg/s up): one RK4 step of the simulator rotated the tilt by '
+     'a polynomial of the angle (7 % short at 90 deg a step), so the simulated truth itself was off; the '
+     'platform is now integrated in sub-steps of at most 2 deg of rotation'),
+    ('kalman_two_position', Case('forged gimbal reading, first of its stamp', fault='forged'),
+     'issue 19 class 5: whichever message carried a stamp first won; a stamp read twice drops its sample'),
+    ('double', Case('forged gimbal reading 3 steps ahead', fault='forged_future'), 'issue 19 class 5'),
+]
 OPEN = [
     ('double', Case('initial azimuth error 10 deg', {'initial_azimuth_error_deg': 10.0}),
      'issue 19 class 3: the fit takes the Earth rate as fixed in platform axes while the loop pulls a 10 deg '

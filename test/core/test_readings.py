@@ -15,30 +15,70 @@ NS = 1_000_000_000
 
 
 def offer_all(gate, t_ns, tilt=(0.0, 0.0), velocity=(0.0, 0.0), gimbal=(0.0, 0.0), frame='platform'):
+    """Offer one sample's three messages; the samples they release."""
     out = [gate.offer(TILT, t_ns, frame, tilt), gate.offer(VELOCITY, t_ns, frame, velocity),
            gate.offer(GIMBAL, t_ns, '', gimbal)]
-    return [o.readings for o in out if o.readings is not None]
+    return [r for o in out for r in o.samples]
 
 
 def test_complete_samples_in_stamp_order_and_every_rejection_by_reason():
     gate = InputGate(P)
-    (r,) = offer_all(gate, 1 * NS, tilt=(1e-3, -1e-3))
-    assert r.t == 1.0 and r.stamp_ns == NS and r.tilt.shape == (1, 2)
+    assert offer_all(gate, 1 * NS, tilt=(1e-3, -1e-3)) == []      # held until every topic moves on
     reasons = [gate.offer(TILT, 2 * NS, 'platform', (np.nan, 0.0)),
                gate.offer(TILT, 2 * NS, 'platform', (1.0, 0.0)),            # 1 rad is no tilt
                gate.offer(TILT, 2 * NS, 'base_link', (0.0, 0.0)),           # wrong frame
                gate.offer(VELOCITY, 1 * NS, 'platform', (0.0, 0.0)),        # duplicate
-               gate.offer(VELOCITY, NS // 2, 'platform', (0.0, 0.0)),       # out of order
                gate.offer(GIMBAL, 2 * NS, 'platform', None)]                # no azimuth joint
-    assert [o.reason for o in reasons] == ['nonfinite', 'implausible', 'frame', 'duplicate',
-                                           'out_of_order', 'malformed']
+    assert [o.reason for o in reasons] == ['nonfinite', 'implausible', 'frame', 'duplicate', 'malformed']
     assert all(o.readings is None and o.detail for o in reasons)
     assert reasons[2].detail == "tilt in frame 'base_link', expected 'platform'"
-    assert reasons[5].detail == "no angle and rate of joint 'azimuth'"
+    assert reasons[4].detail == "no angle and rate of joint 'azimuth'"
+    (r,) = offer_all(gate, 2 * NS)
+    assert r.t == 1.0 and r.stamp_ns == NS and r.tilt.shape == (1, 2) and r.tilt[0, 0] == 1e-3
+    late = gate.offer(VELOCITY, NS // 2, 'platform', (0.0, 0.0))         # before the sample used
+    assert late.reason == 'out_of_order'
     assert dict(gate.rejected) == {'nonfinite': 1, 'implausible': 1, 'frame': 1, 'duplicate': 1,
                                    'out_of_order': 1, 'malformed': 1}
-    taken = gate.offer(TILT, 2 * NS, 'platform', (0.0, 0.0))
-    assert taken.reason == '' and taken.readings is None      # taken, its partners still to come
+    assert [r.t for r in gate.flush()] == [2.0]                        # a stream's end
+
+
+def test_two_readings_for_one_stamp_drop_the_sample_whichever_came_first():
+    """No first-come-wins (issue 19 class 5): a forged gimbal reading that arrives before
+    the real one, or a tilt sent twice with other values, drops that sample; an exact
+    repeat is only a duplicate."""
+    for forged_first in (True, False):
+        gate = InputGate(P)
+        released = offer_all(gate, 0)
+        if forged_first:
+            assert gate.offer(GIMBAL, NS, '', (DEG, 0.0)).reason == ''
+        released += offer_all(gate, NS, gimbal=(0.0, 0.0))
+        if not forged_first:
+            assert gate.offer(GIMBAL, NS, '', (DEG, 0.0)).reason == 'conflict'
+        assert gate.rejected['conflict'] == 1 and gate.unmatched == 1
+        released += offer_all(gate, 2 * NS) + offer_all(gate, 3 * NS)
+        assert [r.t for r in released] == [0.0, 2.0]                  # 1 s is a gap, not a forgery
+        assert gate.gaps == 1 and gate.missing == 3         # steps of 0.5 s
+    gate = InputGate(P)
+    offer_all(gate, 0)
+    assert gate.offer(TILT, 0, 'platform', (0.0, 0.0)).reason == 'duplicate'
+    assert gate.rejected['conflict'] == 0
+
+
+def test_a_message_stamped_ahead_does_not_shut_out_the_real_ones():
+    """A gimbal message stamped three steps ahead (forged, or from before a clock jump) is
+    held; the real messages in between are used, and the real one of its stamp drops it."""
+    gate = InputGate(P)
+    offer_all(gate, 0)
+    gate.offer(GIMBAL, 3 * NS, '', (DEG, 0.0))
+    released = [r.t for k in (1, 2, 3, 4) for r in offer_all(gate, k * NS)]
+    assert released == [0.0, 1.0, 2.0] and gate.rejected['conflict'] == 1
+    assert [r.t for r in gate.flush()] == [4.0]
+
+
+def test_a_gimbal_reading_in_another_frame_is_rejected():
+    gate = InputGate(P)
+    assert gate.offer(GIMBAL, 0, 'base_link', (0.0, 0.0)).reason == 'frame'
+    assert gate.offer(GIMBAL, 0, 'platform', (0.0, 0.0)).reason == ''
 
 
 def test_future_stamps_are_refused_on_a_clock():
@@ -51,7 +91,8 @@ def test_gaps_are_counted_and_incomplete_samples_dropped():
     gate = InputGate(P)
     offer_all(gate, 0)
     gate.offer(TILT, NS // 2, 'platform', (0.0, 0.0))                 # its partners never come
-    (r,) = offer_all(gate, 2 * NS)
+    assert [r.t for r in offer_all(gate, 2 * NS)] == [0.0]
+    (r,) = gate.flush()
     assert gate.unmatched == 1 and gate.gaps == 1 and gate.missing == 3
     assert r.t == 2.0
 

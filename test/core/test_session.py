@@ -43,12 +43,14 @@ def offer_sample(session, s):
 def test_a_malformed_gimbal_message_is_the_gates_rejection_counted_logged_and_degrading():
     session = AlignmentSession(AlignmentParams(), OPTIONS)
     model = PlatformModel(PlatformParams())
+    assert offer_sample(session, model.sample()) is None           # held until the next sample
+    model.step()
     assert offer_sample(session, model.sample()) is not None
     model.step()
     session.take_logs()
     assert session.offer(GIMBAL, round(model.sample().t * 1e9), 'platform', None) is None
     assert session.rejected['malformed'] == 1 and session.rejected_samples == 1
-    assert session.received['platform/gimbal'] == 2
+    assert session.received['platform/gimbal'] == 3
     (line,) = session.take_logs()
     assert line.level == 'warning'
     assert line.message == ("platform/gimbal: message rejected (malformed: no angle and rate of joint "
@@ -62,13 +64,15 @@ def test_the_turn_is_commanded_once_and_the_heading_published_unaligned_until_al
     turns = Turns(model)
     session = AlignmentSession(p, OPTIONS, turns=turns)
     sigmas, aligned = [], []
-    for _ in range(161):                                   # 80 s: the turn at 40 s, aligned ~60 s
+    for _ in range(162):                                   # 80 s: the turn at 40 s, aligned ~60 s
         estimate = offer_sample(session, model.sample())
         if turns.calls and session.index.call is turns.calls[-1]:
             session.on_index_reply(turns.calls[-1], session.generation, True, 'turning')
+        model.step()
+        if estimate is None:                               # the first sample is held
+            continue
         sigmas.append(float(estimate.sigma[0]))
         aligned.append(session.aligned)
-        model.step()
     assert len(turns.calls) == 1 and session.index.status == 'commanded: turning'
     assert session.result == 'aligned' and session.estimator.turns == 1
     first = aligned.index(True)
@@ -101,7 +105,7 @@ def test_an_unavailable_service_is_retried_after_index_retry_s_of_sample_time():
     model = PlatformModel(PlatformParams())
     turns = Turns(ready=False)
     session = AlignmentSession(AlignmentParams(method='kalman_two_position'), OPTIONS, turns=turns)
-    for _ in range(81):                                    # to 40 s: the turn is wanted
+    for _ in range(82):                                    # to 40 s: the turn is wanted
         offer_sample(session, model.sample())
         model.step()
     assert session.index.wanted and session.index.attempts == 1 and not turns.calls
@@ -117,6 +121,8 @@ def test_a_topic_without_messages_for_the_wall_timeout_is_stale_then_back():
     session = AlignmentSession(AlignmentParams(), OPTIONS, wall=lambda: wall[0])
     model = PlatformModel(PlatformParams())
     offer_sample(session, model.sample())
+    model.step()
+    offer_sample(session, model.sample())
     assert [line.message for line in session.take_logs()] == ['phase waiting -> position1 at t = 0.0 s']
     wall[0] = OPTIONS.stale_wall_timeout_s + 0.1
     assert session.check_stale() and session.stale == {'platform/tilt', 'platform/integrator_velocity',
@@ -126,6 +132,22 @@ def test_a_topic_without_messages_for_the_wall_timeout_is_stale_then_back():
     offer_sample(session, model.sample())
     assert session.check_stale() and session.stale == set()
     assert [line.message for line in session.take_logs()][-1] == 'platform/tilt is back'
+
+
+def test_a_held_sample_is_used_when_the_streams_go_quiet():
+    """A complete sample waits for the next (a forged twin of it would drop it), or for
+    hold_wall_s of wall time without a message: a stream's end loses no sample."""
+    wall = [0.0]
+    session = AlignmentSession(AlignmentParams(), OPTIONS, wall=lambda: wall[0])
+    model = PlatformModel(PlatformParams())
+    offer_sample(session, model.sample())
+    model.step()
+    assert offer_sample(session, model.sample()).stamp_ns == 0
+    wall[0] = 0.9 * OPTIONS.hold_wall_s
+    assert session.release_quiet() is None and session.samples == 1
+    wall[0] = OPTIONS.hold_wall_s
+    assert session.release_quiet().stamp_ns == round(model.h * 1e9) and session.samples == 2
+    assert session.release_quiet() is None
 
 
 def test_a_batch_session_tracks_each_run_aligned_on_its_own_sigma():

@@ -69,6 +69,7 @@ def test_outputs_covariance_and_rep103_over_dds(rig, executor):
     heading_deg is the quaternion's heading; drift z is NaN; diagnostics say aligned."""
     node, feeder = rig({'method': 'kalman_two_position'})
     last = feed(executor, node, feeder, 161)                    # 80 s: turn at 40 s, aligned ~60 s
+    feed(executor, node, feeder, 1)                             # which uses the sample at 80 s
     assert spin_until(executor, lambda: len(feeder.headings) >= 160 and len(feeder.degrees) >= 160, 20.0)
     assert feeder.index_calls == 1
     assert node.aligned, node.diagnostic_status().message
@@ -114,7 +115,7 @@ def test_outputs_covariance_and_rep103_over_dds(rig, executor):
 def test_late_subscriber_gets_latest_heading(rig, executor, ros_context, private_ns):
     """Transient local: a subscription made after the heading was published gets the last one."""
     node, feeder = rig({'method': 'kalman_two_position'})
-    feed(executor, node, feeder, 20)
+    feed(executor, node, feeder, 21)                   # headings of the samples at 0.5 ... 9.5 s
     late = Node('late', context=ros_context, **private_ns)
     executor.add_node(late)
     got, got_deg = [], []
@@ -136,10 +137,9 @@ def test_bad_input_is_rejected_counted_and_harmless(rig, executor):
     out-of-order sample are rejected and counted; the estimate is untouched; their
     sample partners are dropped as unmatched; good samples go on."""
     node, feeder = rig({'method': 'kalman_two_position'})
-    feed(executor, node, feeder, 30)
+    feed(executor, node, feeder, 30)                                # used to 14.0 s, 14.5 s held
     est = node.estimator
-    x, P, t, n = est.x.copy(), est.P.copy(), est.t, node.samples
-    heading = node.heading
+    t, n = est.t, node.samples
 
     s = feeder.publish_model(tilt=(math.nan, 0.0))                  # t = 15.0
     feeder.publish_model(velocity=(math.inf, 0.0))                  # t = 15.5
@@ -147,9 +147,8 @@ def test_bad_input_is_rejected_counted_and_harmless(rig, executor):
     feeder.publish(s.t - 5.0, tilt=(0.0, 0.0), clock=False)          # 10.0: out of order (x3)
     assert spin_until(executor, lambda: node.rejected_samples >= 6, 20.0), dict(node.rejected)
     assert dict(node.rejected) == {'nonfinite': 2, 'malformed': 1, 'out_of_order': 3}
-    np.testing.assert_array_equal(est.x, x)
-    np.testing.assert_array_equal(est.P, P)
-    assert est.t == t and node.samples == n and node.heading == heading
+    # only the sample held at 14.5 s was used (the messages stamped after it released it)
+    assert est.t == pytest.approx(t + H) and node.samples == n + 1
 
     feed(executor, node, feeder, 6)                                 # 16.5 ... 19.0
     assert node.unmatched == 3                                      # 15.0, 15.5, 16.0
@@ -167,10 +166,10 @@ def test_clock_jump_back_restarts_cleanly(rig, executor):
     reset, buffers cleared; samples still in flight from before are rejected; the new run
     aligns from its own first sample."""
     node, feeder = rig({'method': 'kalman_two_position'})
-    feed(executor, node, feeder, 60)                                # to 29.5 s
-    assert node.restarts == 0 and node.samples == 60
+    feed(executor, node, feeder, 60)                                # to 29.5 s (held)
+    assert node.restarts == 0 and node.samples == 59
     feeder.publish(30.0, clock=False, topics=('platform/tilt',))     # incomplete when the clock jumps
-    assert spin_until(executor, lambda: node.pending == 1, 20.0)
+    assert spin_until(executor, lambda: node.pending == 2, 20.0)
 
     feeder.model = PlatformModel(PlatformParams())                  # the replay from t = 0
     feeder.pubs['/clock'].publish(Clock(clock=Time().to_msg()))
@@ -183,8 +182,8 @@ def test_clock_jump_back_restarts_cleanly(rig, executor):
     feeder.publish(29.0, clock=False)                                # in flight from before: future
     assert spin_until(executor, lambda: node.rejected['future'] == 3, 20.0), dict(node.rejected)
     feed(executor, node, feeder, 10)
-    assert node.samples == 10 and node.estimator.t0 == 0.0
-    assert node.estimator.elapsed == pytest.approx(4.5)
+    assert node.samples == 9 and node.estimator.t0 == 0.0
+    assert node.estimator.elapsed == pytest.approx(4.0)
     assert node.unmatched == 0 and node.rejected['out_of_order'] == 0
 
 
@@ -201,7 +200,7 @@ def test_stale_gimbal_is_reported(rig, executor):
     d = wait_diag(executor, feeder, lambda m: m.status[0].level == DiagnosticStatus.ERROR)
     assert diag_values(d)['stale_topics'] == 'platform/gimbal'
     assert 'platform/gimbal' in d.status[0].message
-    assert node.samples == 10                                       # nothing was fed meanwhile
+    assert node.samples == 9                                        # nothing was fed meanwhile
     feed(executor, node, feeder, 6)
     d = wait_diag(executor, feeder, lambda m: diag_values(m)['stale_topics'] == '')
     assert d.status[0].level == DiagnosticStatus.WARN                # aligning

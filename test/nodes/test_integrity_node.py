@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import diag_values, q_heading, seconds, spin_until, wait_diag
+from conftest import diag_values, q_heading, seconds, spin_until, taken, wait_diag
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -17,6 +17,7 @@ from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 
 from gyrocompass_ros.core.angles import wrap_pi  # noqa: E402
+from gyrocompass_ros.core.units import DEG  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -30,11 +31,9 @@ class Truth(dict):
         for _ in range(skip):
             feeder.model.step()
         for _ in range(n):
-            before = node.samples + node.restarts
             s = feeder.publish_model(**kwargs)
             self[round(s.t * 1e9)] = float(s.vehicle_heading[0])
-            assert spin_until(executor, lambda: node.samples + node.restarts > before
-                              or node.rejected_samples, 20.0), 'sample not taken'
+            assert taken(executor, node, feeder), 'sample not taken'
         return s
 
 
@@ -62,7 +61,7 @@ def test_start_in_the_turned_position(rig, executor):
     feeder.model.step(int(60.0 / 0.5))                   # at rest in the turned position
     truth = Truth()
     last = truth.publish(executor, node, feeder, 260)     # 130 s: turn back at 40 s
-    settle(executor, feeder, 259)
+    settle(executor, feeder, 258)                        # the last sample is held
     assert feeder.index_calls == 1 and node.aligned
     assert misleading(feeder, truth) == []
     assert abs(math.degrees(wrap_pi(node.heading - last.vehicle_heading[0]))) < 0.3
@@ -78,7 +77,7 @@ def test_restart_after_the_turn(rig, executor):
     assert node.aligned
     node.restart('test')
     truth.publish(executor, node, feeder, 240)
-    settle(executor, feeder, 438)
+    settle(executor, feeder, 436)                        # the sample held at the restart is dropped
     assert feeder.index_calls == 2 and node.aligned and node.restarts == 1
     assert misleading(feeder, truth) == []
 
@@ -96,7 +95,7 @@ def test_missing_samples_are_bridged_and_reported(rig, executor):
     truth.publish(executor, node, feeder, 80)             # 40 s later: OK again
     wait_diag(executor, feeder, lambda m: m.status[0].level == DiagnosticStatus.OK
               and diag_values(m)['stamp_s'] == f'{node.last_stamp_s:.1f}')
-    settle(executor, feeder, 160 + 4 + 80 - 1)
+    settle(executor, feeder, 160 + 4 + 80 - 2)
     assert misleading(feeder, truth) == []
     assert node.estimator.restarts == 0
 
@@ -109,13 +108,36 @@ def test_outlier_is_rejected_by_the_innovation_gate(rig, executor):
     truth.publish(executor, node, feeder, 160)
     s = feeder.model.sample()
     truth.publish(executor, node, feeder, 1, tilt=s.tilt[0] + 5e-4)
+    truth.publish(executor, node, feeder, 1)                     # which uses the outlier's sample
     assert node.rejected['innovation'] >= 1
     assert abs(math.degrees(wrap_pi(node.heading - s.vehicle_heading[0]))) < 0.1
-    truth.publish(executor, node, feeder, 20)
-    settle(executor, feeder, 180)
+    truth.publish(executor, node, feeder, 19)
+    settle(executor, feeder, 179)
     assert misleading(feeder, truth) == []
     d = wait_diag(executor, feeder, lambda m: int(diag_values(m)['rejected_innovation']) >= 1)
     assert d.status[0].level == DiagnosticStatus.WARN
+
+
+def test_forged_gimbal_messages_give_no_confident_heading(rig, executor):
+    """Issue 19 class 5 over DDS, after the result: a gimbal message reading 1 deg off
+    that arrives before the real one of its stamp, one stamped 3 steps ahead, and one in a
+    foreign frame.  The forged stamps' samples are dropped (no first-come-wins), the
+    foreign frame is refused, and no published heading is misleading."""
+    node, feeder = rig({'method': 'kalman_two_position'})
+    truth = Truth()
+    truth.publish(executor, node, feeder, 160)
+    assert node.aligned
+    for ahead, frame in ((0, ''), (3, ''), (0, 'base_link')):
+        s = feeder.model.sample()
+        feeder.publish(s.t + ahead * feeder.model.h, gimbal=(s.gimbal_angle[0] + DEG, s.gimbal_rate[0]),
+                       clock=False, topics=('platform/gimbal',), gimbal_frame=frame)
+        truth.publish(executor, node, feeder, 10)
+    # the first sample (no estimate), the last (held), the forged stamps' two
+    settle(executor, feeder, 160 + 30 - 2 - 2)
+    # the forged and the real message, and any of the stamp's partners taken after both
+    assert node.rejected['conflict'] >= 2 and node.rejected['frame'] == 1, dict(node.rejected)
+    assert node.gate.unmatched == 2
+    assert misleading(feeder, truth) == []
 
 
 def test_stream_stopping_after_the_result_is_a_warning_not_an_error(rig, executor):
@@ -161,13 +183,13 @@ def replay_offline(zero: float, at: int, n: int):
         stamp = round(s.t * 1e9)
         gate.offer('tilt', stamp, 'platform', tuple(s.tilt[0]))
         gate.offer('velocity', stamp, 'platform', tuple(s.velocity[0]))
-        r = gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0]))).readings
-        r.feed(est)
-        if est.wants_index():
-            model.command_index()
-        events += est.events
-        est.events.clear()
-        headings.append(float(est.heading(r.gimbal_angle)[0]))
+        for r in gate.offer('gimbal', stamp, 'platform', (angle, float(s.gimbal_rate[0]))).samples:
+            r.feed(est)
+            if est.wants_index():
+                model.command_index()
+            events += est.events
+            est.events.clear()
+            headings.append(float(est.heading(r.gimbal_angle)[0]))
         model.step()
     return np.array(headings), est.restarts, events
 
@@ -189,29 +211,16 @@ def test_negative_zero_gimbal_reading_is_zero(rig, executor):
     node.create_subscription(JointState, 'platform/gimbal',
                              lambda m: seen.append(m.position[0]), 5000)
     truth = Truth()
-    for k in range(n):                    # each sample fed before the next (a restart resets
-        fed = node.gate.fed               # node.samples, so count the input gate's)
+    for k in range(n):                    # each sample taken before the next
         s = feeder.model.sample()
         truth[round(s.t * 1e9)] = float(s.vehicle_heading[0])
         feeder.publish_model(**({'gimbal': (-0.0, s.gimbal_rate[0])} if k == at else {}))
-        assert spin_until(executor, lambda: node.gate.fed > fed, 20.0), f'sample {k} not taken'
+        assert taken(executor, node, feeder), f'sample {k} not taken'
     assert spin_until(executor, lambda: len(seen) == n, 10.0)
     assert math.copysign(1.0, seen[at]) == -1.0 and seen[at] == 0.0
     assert node.estimator.restarts == 2 and node.restarts == 2
     assert 'turned unseen' in node.last_restart
     assert misleading(feeder, truth) == []
-
-
-class StampTruth(dict):
-    """:class:`Truth` whatever the estimator restarts in between: each sample once the node
-    has taken the previous one by its last stamp."""
-
-    def publish(self, executor, node, feeder, n):
-        for _ in range(n):
-            s = feeder.publish_model()
-            self[round(s.t * 1e9)] = float(s.vehicle_heading[0])
-            assert spin_until(executor, lambda: node.last_stamp_s >= s.t - 1e-9, 20.0), 'sample not taken'
-        return s
 
 
 @pytest.mark.parametrize('rate_deg_s', [1.0, 5.0])
@@ -221,7 +230,7 @@ def test_a_vehicle_turn_of_5_deg_restarts_and_aligns_again(rig, executor, rate_d
     WARN and a restart, 0 misleading headings, aligned again within 0.3 deg."""
     node, feeder = rig({'method': 'kalman_two_position'}, heading_change_deg=5.0, heading_change_time_s=300.0,
                        heading_change_rate_deg_s=rate_deg_s)
-    truth = StampTruth()
+    truth = Truth()
     truth.publish(executor, node, feeder, 580)                  # 290 s: aligned, parked
     assert node.aligned and node.restarts == 0
     truth.publish(executor, node, feeder, 120)                  # to 350 s: the change at 300 s
@@ -231,6 +240,7 @@ def test_a_vehicle_turn_of_5_deg_restarts_and_aligns_again(rig, executor, rate_d
             and int(diag_values(d)['estimator_restarts']) >= 1]
     assert warn, 'no WARN after the restart'
     last = truth.publish(executor, node, feeder, 300)           # to 500 s: aligned again
+    truth.publish(executor, node, feeder, 1)                    # which uses the sample at 500 s
     stamp = round(last.t * 1e9)
     assert spin_until(executor, lambda: feeder.headings and feeder.headings[-1].header.stamp.sec * 10 ** 9
                       + feeder.headings[-1].header.stamp.nanosec == stamp, 20.0), 'last heading not published'

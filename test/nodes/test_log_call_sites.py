@@ -26,7 +26,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import spin_until
+from conftest import spin_until, taken
 
 REPO = Path(__file__).resolve().parents[2]
 LEVELS = frozenset({'debug', 'info', 'warning', 'warn', 'error', 'fatal'})
@@ -179,9 +179,8 @@ def test_stale_before_and_after_the_result_logs_both_severities(rig, executor, d
 
     def feed(n):
         for _ in range(n):
-            taken = node.samples + node.restarts
             feeder.publish_model()
-            assert spin_until(executor, lambda: node.samples + node.restarts > taken, 20.0)
+            assert taken(executor, node, feeder)
 
     feed(4)
     assert spin_until(executor, lambda: node.session.stale, 10.0), 'inputs never stale'
@@ -203,16 +202,14 @@ def test_estimator_events_log_an_error_and_a_warning(rig, executor, debug_logger
     loop over the estimator's events."""
     node, feeder = rig({'method': 'kalman_two_position'})
     debug_logger(node)
-    for _ in range(3):
-        taken = node.samples
+    for _ in range(4):
         feeder.publish_model()
-        assert spin_until(executor, lambda: node.samples > taken, 20.0)
+        assert taken(executor, node, feeder)
     for event in ('restarted at t = 1.0 s: a gap of 20.0 s', 'estimate not finite: restarted',
                   'restarted at t = 2.0 s: a gap of 20.0 s'):
         node.estimator.events.append(event)
-        taken = node.samples
         feeder.publish_model()
-        assert spin_until(executor, lambda: node.samples > taken, 20.0)
+        assert taken(executor, node, feeder)
         assert node.last_restart == event
 
 

@@ -12,7 +12,7 @@ it asserts something that could fail.
 """
 import pytest
 
-from conftest import create_matched_publisher, spin_until
+from conftest import create_matched_publisher, spin_until, taken
 
 rclpy = pytest.importorskip('rclpy')
 
@@ -103,9 +103,8 @@ def test_alignment_and_recorder_on_sim_time_survive_a_negative_clock(rig, ros_co
     assert spin_until(executor, lambda: node.clock_guard.refused == 1
                       and recorder.clock_guard.refused == 1, 10.0)
     for _ in range(4):
-        taken = node.samples
         feeder.publish_model()
-        assert spin_until(executor, lambda: node.samples > taken, 20.0)
+        assert taken(executor, node, feeder)
     assert node.get_clock().now().nanoseconds == 1_500_000_000
     assert spin_until(executor, lambda: recorder.message_count >= 5, 10.0)
     recorder.close()
@@ -115,14 +114,15 @@ def test_alignment_survives_a_sample_stamped_before_1970(rig, executor):
     """The gate lets a negative stamp through (it is in order); the heading published
     with it carries it unchanged instead of raising in rclpy's Time."""
     node, feeder = rig({'method': 'kalman_two_position'})
-    stamp = TimeMsg(sec=-10, nanosec=500_000_000)           # -9.5 s
-    for topic in ('platform/tilt', 'platform/integrator_velocity'):
-        msg = Vector3Stamped()
-        msg.header.stamp, msg.header.frame_id = stamp, 'platform'
-        feeder.pubs[topic].publish(msg)
-    msg = JointState(name=['azimuth'], position=[0.0], velocity=[0.0])
-    msg.header.stamp = stamp
-    feeder.pubs['platform/gimbal'].publish(msg)
+    # -9.5 s, and -9.0 s which releases it (a sample is used once every topic moves on)
+    for stamp in (TimeMsg(sec=-10, nanosec=500_000_000), TimeMsg(sec=-9)):
+        for topic in ('platform/tilt', 'platform/integrator_velocity'):
+            msg = Vector3Stamped()
+            msg.header.stamp, msg.header.frame_id = stamp, 'platform'
+            feeder.pubs[topic].publish(msg)
+        msg = JointState(name=['azimuth'], position=[0.0], velocity=[0.0])
+        msg.header.stamp = stamp
+        feeder.pubs['platform/gimbal'].publish(msg)
     assert spin_until(executor, lambda: node.samples == 1, 20.0)
     assert spin_until(executor, lambda: feeder.drifts, 10.0)
     got = feeder.drifts[-1].header.stamp

@@ -116,7 +116,7 @@ class KalmanEstimator(Estimator):
     def _init(self, tilt, velocity, runs=None):
         """Initial state from the readings (all runs, or the runs of mask ``runs``)."""
         x = np.zeros((self.B, self.n))
-        x[:, km.TILT] = tilt
+        x[:, km.ALPHA] = tilt
         x[:, km.VEL] = velocity
         P0 = np.diag(np.square(self.model.prior_sd(self.p)))
         if runs is None:
