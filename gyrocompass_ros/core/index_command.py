@@ -21,7 +21,7 @@ returns.  The rules:
 
 Times: ``now`` is the estimator's elapsed (sample) time [s]; ``clock_s`` and ``wall_s``
 are the node clock and the wall clock [s]; ``started`` is when the latest turn began
-(``estimator.last_turn_started``), None before any.
+(``estimator.last_turn_seen_s``), None before any.
 """
 from __future__ import annotations
 

@@ -186,8 +186,8 @@ class AlignmentSession:
         """Elapsed time by which the alignment must be aligned: ``duration_s``, later by as
         much as the turn started after the schedule wanted it (the service call's latency;
         the double schedule counts position 2 from the end of the turn)."""
-        # the first turn's start (turn_started), not the latest's
-        return self.params.duration_s + self.index.late_s(self.estimator.turn_started,
+        # the first turn's start (first_turn_seen_s), not the latest's
+        return self.params.duration_s + self.index.late_s(self.estimator.first_turn_seen_s,
                                                           self.estimator.elapsed)
 
     @property
@@ -324,7 +324,7 @@ class AlignmentSession:
             self.index.reset()
             self.generation += 1
         self._track_aligned(restarted)
-        self._index_logs(self.index.seen_after_giving_up(est.last_turn_started))
+        self._index_logs(self.index.seen_after_giving_up(est.last_turn_seen_s))
         if est.wants_index():
             self.index.want(est.elapsed)
         if self.index.wanted:
@@ -372,7 +372,7 @@ class AlignmentSession:
         """
         ix, est = self.index, self.estimator
         now = est.elapsed
-        step = ix.due(now, est.last_turn_started, self.clock(), self.wall())
+        step = ix.due(now, est.last_turn_seen_s, self.clock(), self.wall())
         if step.abandon is not None and self.turns is not None:
             self.turns.abandon(step.abandon)
         self._index_logs(step.logs)

@@ -107,7 +107,7 @@ def test_two_position_kalman_over_dds(ros_context, executor, private_ns):
     assert np.all(np.abs(err[late]) <= 3 * sigma[late]), f'max error/sigma {np.max(np.abs(err / sigma)):.2f}'
     assert np.all(sigma[late] < 0.1)                       # aligned: the estimator's own sigma
     assert alignment.aligned and alignment.estimator.time_aligned < 120.0
-    assert alignment.estimator.turn_started is not None      # the node commanded the turn
+    assert alignment.estimator.first_turn_seen_s is not None      # the node commanded the turn
     # OK once aligned (later WARN is allowed: 'inputs stopped' when the simulation ends)
     assert spin_until(executor, lambda: any(d.status[0].level == DiagnosticStatus.OK for d in col.diags),
                       20.0), sorted({(d.status[0].level, d.status[0].message[:60]) for d in col.diags})[:12]

@@ -484,8 +484,8 @@ def test_a_lost_index_reply_costs_the_reply_timeout_not_a_retry_period(ros_conte
         Parameter('index_attempts', value=3)])
     try:
         client = node._index_client = _FakeIndexClient()
-        est = node.session.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
-                                                   last_turn_started=None)
+        est = node.session.estimator = types.SimpleNamespace(elapsed=40.0, first_turn_seen_s=None,
+                                                   last_turn_seen_s=None)
         clock, wall = [40.0], [0.0]
         node._clock_s = lambda: clock[0]                   # /clock
         node._wall_s = lambda: wall[0]                     # the wall clock
@@ -520,12 +520,12 @@ def test_a_turn_seen_after_the_request_counts_as_commanded(ros_context):
     node = AlignmentNode(context=ros_context)
     try:
         client = node._index_client = _FakeIndexClient()
-        est = node.session.estimator = types.SimpleNamespace(elapsed=40.0, turn_started=None,
-                                                   last_turn_started=None)
+        est = node.session.estimator = types.SimpleNamespace(elapsed=40.0, first_turn_seen_s=None,
+                                                   last_turn_seen_s=None)
         node.index.wanted, node.index.wanted_at = True, 40.0
         node._command_index()
-        est.elapsed, est.turn_started = 41.0, 40.5           # the reply was lost, the turn runs
-        est.last_turn_started = est.turn_started
+        est.elapsed, est.first_turn_seen_s = 41.0, 40.5           # the reply was lost, the turn runs
+        est.last_turn_seen_s = est.first_turn_seen_s
         node._command_index()
         assert len(client.calls) == 1 and not node.index.wanted
         assert node.index.status.startswith('commanded')

@@ -85,11 +85,12 @@ class Estimator:
     phase : str
         ``levelling``, ``position1``, ``turning``, ``position2``, ``aligned``, ``done``
         or ``failed``.
-    turn_started, turn_ended : float or None
+    first_turn_seen_s, first_turn_ended_s : float or None
         Elapsed time [s] of the first sample of the first 180 deg turn, and of the
         first sample at rest after it.
-    last_turn_started : float or None
-        Elapsed time [s] of the start of the latest turn (the first one's until another).
+    last_turn_seen_s : float or None
+        Elapsed time [s] of the first sample of the latest turn (the first one's until
+        another).  Every turn time is on this clock, the time since the first sample.
     turns : int
         Turns completed.
     position : float
@@ -154,13 +155,13 @@ class Estimator:
         self.phase = 'levelling'
         self.index_requested = False
         self.index_requests = 0    # turns the schedule has asked for
-        self.turn_started = None   # elapsed time of the first turn's start
-        self.last_turn_started = None   # ... of the latest turn's start
-        self._last_turn_start = None    # elapsed time the latest turn began (its previous sample)
-        self.turn_ended = None
+        self.first_turn_seen_s = None    # elapsed time the first turn was seen
+        self.last_turn_seen_s = None     # ... the latest turn was seen
+        self._turn_began_s = None        # ... the latest turn began (the sample before it was seen)
+        self.first_turn_ended_s = None   # ... of the first sample at rest after the first turn
+        self._in_turn = False            # a turn is in progress (it began at _turn_began_s)
         self.turns = 0             # turns completed
         self.position = None       # nominal gimbal angle at rest [rad]
-        self._turn_t0 = None       # time the turn in progress began [s]
         self._turn_sign = 0.0
         self._turn_unrequested = False
         self._turn_t_last = None   # time of the previous _track_turn call
@@ -183,7 +184,7 @@ class Estimator:
     @property
     def turning(self) -> bool:
         """A turn is in progress."""
-        return self._turn_t0 is not None
+        return self._in_turn
 
     def wants_index(self) -> bool:
         """True once per turn, when the schedule wants a 180 deg turn; the caller commands it."""
@@ -194,7 +195,7 @@ class Estimator:
         ``period_s`` after the previous one started (so a late turn delays the ones after
         it rather than crowding them), none in progress and every earlier one made."""
         k = self.index_requests
-        due = first_s if k == 0 or self._last_turn_start is None else self._last_turn_start + period_s
+        due = first_s if k == 0 or self._turn_began_s is None else self._turn_began_s + period_s
         if k < count and self.elapsed >= due and not self.turning and self.turns >= k:
             self.index_requests += 1
             self.index_requested = True
@@ -203,9 +204,9 @@ class Estimator:
 
     def _command_at(self, t: float) -> float:
         """Nominal gimbal angle at time ``t`` (the turn in progress at its constant rate)."""
-        if self._turn_t0 is None:
+        if not self._in_turn:
             return self.position
-        progress = min(max((t - self._turn_t0) / self.turn_duration, 0.0), 1.0)
+        progress = min(max((t - self.t0 - self._turn_began_s) / self.turn_duration, 0.0), 1.0)
         return self.position + self._turn_sign * np.pi * progress
 
     def _track_turn(self, gimbal_rate, gimbal_angle=None) -> TurnStep:
@@ -231,11 +232,11 @@ class Estimator:
             self.command = self.command_prev = self.position
         if t_prev is None:
             return TurnStep()
-        if self.turns and self.turn_ended is None:
-            self.turn_ended = self.elapsed          # the first sample at rest after the turn
+        if self.turns and self.first_turn_ended_s is None:
+            self.first_turn_ended_s = self.elapsed          # the first sample at rest after the turn
         turning = np.mean(is_turning(rate, self.p.slew_rate_deg_s)) > 0.5
         started = unknown = False
-        if turning and self._turn_t0 is None:
+        if turning and not self._in_turn:
             started = True
             t_start = t_prev
             if t - t_prev > 1.5 * self.p.step_s:
@@ -243,21 +244,21 @@ class Estimator:
                 if gimbal_angle is not None:
                     done = abs(_median(wrap_pi(np.asarray(gimbal_angle) - self.position)))
                     t_start = min(max(t - done / (np.pi / self.turn_duration), t_prev), t)
-            self._turn_t0 = t_start
+            self._in_turn = True
             self._turn_sign = float(np.sign(np.mean(rate)))
             # a turn the schedule did not ask for may be the vehicle turning, which the gimbal
             # rate alone does not tell from an indexing turn (_doubt_unrequested_turn)
             self._turn_unrequested = self.index_requests <= self.turns
-            if self.turn_started is None:
-                self.turn_started = self.elapsed
-            self.last_turn_started = self.elapsed
-            self._last_turn_start = t_start - self.t0
+            if self.first_turn_seen_s is None:
+                self.first_turn_seen_s = self.elapsed
+            self.last_turn_seen_s = self.elapsed
+            self._turn_began_s = t_start - self.t0
             self.phase = 'turning'
         c0, c1 = self._command_at(t_prev), self._command_at(t)
         ended = False
-        if self._turn_t0 is not None and t >= self._turn_t0 + self.turn_duration - 1e-9:
+        if self._in_turn and t - self.t0 >= self._turn_began_s + self.turn_duration - 1e-9:
             self.position += self._turn_sign * np.pi
-            self._turn_t0 = None
+            self._in_turn = False
             self.turns += 1
             ended = True
         self.command_prev, self.command = c0, c1

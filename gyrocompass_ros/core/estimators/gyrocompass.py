@@ -158,7 +158,7 @@ class DoubleGyrocompass(Estimator):
         self.t = t
         velocity = np.asarray(velocity, float)
         tilt = np.asarray(tilt, float)
-        was_turning = self.turn_started is not None and self.turn_ended is None
+        was_turning = self.first_turn_seen_s is not None and self.first_turn_ended_s is None
         self._track_turn(gimbal_rate, gimbal_angle)
         if self.turning:
             self.parked.take(t, gimbal_angle, self.position, turning=True)
@@ -166,7 +166,7 @@ class DoubleGyrocompass(Estimator):
         e = self.elapsed
         if self.phase == 'failed' or (self.phase == 'done' and self.mode == 'window'):
             return
-        if self.turn_started is None:                # position 1
+        if self.first_turn_seen_s is None:                # position 1
             turn = self.swing.update(dt, gimbal_angle, self.position)
             if self._watch_parked(t, gimbal_angle, self.position, turn):
                 return
@@ -187,7 +187,7 @@ class DoubleGyrocompass(Estimator):
             if not self._window_ok(self.w1.n, '1'):
                 return
             self._v1_transient = self.w1.mean - self.fit1.steady_velocity()
-        if self.turn_ended is None:
+        if self.first_turn_ended_s is None:
             return
         command = self.position                     # the nominal angle of position 2
         if was_turning or self.fit2 is None:         # the first sample after the turn
@@ -200,7 +200,7 @@ class DoubleGyrocompass(Estimator):
             if self._watch_parked(t, gimbal_angle, command, turn):
                 return
             self.fit2.update(t, tilt, velocity, turn, self.swing.doubt)
-        e2 = e - self.turn_ended
+        e2 = e - self.first_turn_ended_s
         if self.phase == 'turning':
             self.phase = 'position2'
         if P - W <= e2 < P:
@@ -226,7 +226,7 @@ class DoubleGyrocompass(Estimator):
         self.parked.close(win, t, win.due & ~jumped)
         if not jumped.any():
             return False
-        where = 'position 1' if self.turn_started is None else 'position 2'
+        where = 'position 1' if self.first_turn_seen_s is None else 'position 2'
         if self.B == 1 or jumped.all():
             self.restarts += 1
             moved = np.degrees(np.nanmax(np.abs(win.diff)))
@@ -245,9 +245,10 @@ class DoubleGyrocompass(Estimator):
         """Time since the centre of what the estimate averages (the two windows, or the two fits) [s]."""
         if self.mode == 'window':
             half = self.p.window_s / 2
-            centre = 0.5 * ((self.turn_started - half) + (self.turn_ended + self.p.position2_time_s - half))
+            centre = 0.5 * ((self.first_turn_seen_s - half)
+                            + (self.first_turn_ended_s + self.p.position2_time_s - half))
         else:
-            centre = 0.5 * (self.turn_started / 2 + (self.turn_ended + self.elapsed) / 2)
+            centre = 0.5 * (self.first_turn_seen_s / 2 + (self.first_turn_ended_s + self.elapsed) / 2)
         return max(self.elapsed - centre, 0.0)
 
     def _azimuth_drift_sigma(self) -> float:
