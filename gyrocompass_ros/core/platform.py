@@ -437,8 +437,9 @@ def _heading_change_numpy(t, change, t0, duration):
     """:func:`_heading_change_py` over the run axis (its reference)."""
     some = change != 0.0
     dur = np.where(some, duration, 1.0)
-    done = np.where(some, change * np.clip((t - t0) / dur, 0.0, 1.0), 0.0)
-    rate = np.where(some & (t > t0) & (t < t0 + dur), change / dur, 0.0)
+    with np.errstate(over='ignore', divide='ignore'):     # a change of 1e-300 deg: done at once
+        done = np.where(some, change * np.clip((t - t0) / dur, 0.0, 1.0), 0.0)
+        rate = np.where(some & (t > t0) & (t < t0 + dur), change / dur, 0.0)
     return done, rate
 
 
