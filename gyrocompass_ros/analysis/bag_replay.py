@@ -27,7 +27,7 @@ from ..bag import BagError, BagReader
 from ..contract import (DRIFT_TOPIC, GIMBAL_TOPIC, HEADING_TOPIC, TILT_TOPIC, TRUTH_DRIFT_TOPIC,
                         TRUTH_HEADING_TOPIC, VELOCITY_TOPIC, joint_values, stamp_ns)
 from ..core.angles import wrap_pi
-from ..core.estimators import Estimator, is_turning
+from ..core.estimators import Estimator, estimator_class, is_turning
 from ..core.params import AlignmentParams
 from ..core.procedure import Trace, drive
 from ..core.readings import InputGate, Readings
@@ -316,19 +316,22 @@ class Schedule:
 
 
 def bag_schedule(p: AlignmentParams, method: str, streams: BagStreams) -> Schedule:
-    """Fit ``method``'s schedule to the turn that the bag holds.
+    """Fit ``method``'s schedule to the turn that the bag holds, by what the method's estimator
+    answers (``turn_times(p)``: whether it turns; ``model_variant(p)``: whether it runs a Kalman
+    model, which follows a turn whenever it comes):
 
-    * ``kalman_two_position`` follows the gimbal through a turn whenever it comes: it
-      runs as it would live.
-    * ``double`` averages the last ``window_s`` of position 1 before the turn and of
-      position 2 before it solves.  When the bag turns before ``position1_time_s`` (it
-      was recorded for another schedule), position 1 ends at the recorded turn; when the
-      bag ends earlier than ``position2_time_s`` after the turn, position 2 ends with the
-      bag.  A turn at or after ``position1_time_s`` keeps the schedule: live, the
-      estimator stops averaging when it asks for the turn, and the service takes a
-      moment to start it.
-    * ``single`` and ``kalman`` are one-position methods (the single-position filter does
-      not model a turn): they are fed position 1 only, up to the recorded turn.
+    * ``kalman_two_position`` (turns, a Kalman model) follows the gimbal through a turn
+      whenever it comes: it runs as it would live.
+    * ``double`` (turns, no model: fixed windows around its turn) averages the last
+      ``window_s`` of position 1 before the turn and of position 2 before it solves.  When
+      the bag turns before ``position1_time_s`` (it was recorded for another schedule),
+      position 1 ends at the recorded turn; when the bag ends earlier than
+      ``position2_time_s`` after the turn, position 2 ends with the bag.  A turn at or after
+      ``position1_time_s`` keeps the schedule: live, the estimator stops averaging when it
+      asks for the turn, and the service takes a moment to start it.
+    * ``single`` and ``kalman`` (they never turn) are one-position methods (the
+      single-position filter does not model a turn): they are fed position 1 only, up to the
+      recorded turn.
 
     Parameters
     ----------
@@ -341,23 +344,26 @@ def bag_schedule(p: AlignmentParams, method: str, streams: BagStreams) -> Schedu
     -------
     Schedule
     """
+    cls = estimator_class(method)
+    one_position = cls.turn_times(p) is None         # single, kalman: the schedule never turns
+    follows_turns = not one_position and bool(cls.model_variant(p))   # a Kalman model through the turns
     recorded = turns(streams, p)
     n = len(streams)
     e = streams.elapsed
     if not recorded:
-        if method == 'double':
-            return Schedule(p, n, problem='no turn in the bag')
-        if method == 'kalman_two_position':
+        if one_position:
+            return Schedule(p, n)
+        if follows_turns:
             return Schedule(p, n, note='no turn in the bag: one position, heading and east '
                             'drift are not separable')
-        return Schedule(p, n)
+        return Schedule(p, n, problem='no turn in the bag')
     first, stop = recorded[0]
     if first == 0:
         return Schedule(p, n, problem='the bag starts in a turn')
     turn = f'the turn at {e[first - 1]:.1f} s'
-    if method in ('single', 'kalman'):
+    if one_position:
         return Schedule(p, first, note=f'one position: fed up to {turn}')
-    if method == 'kalman_two_position':
+    if follows_turns:
         return Schedule(p, n)
     if stop >= n:
         return Schedule(p, n, problem=f'the bag ends in {turn}')
