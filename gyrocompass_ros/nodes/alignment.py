@@ -62,9 +62,7 @@ from gyrocompass_ros.core.alignment_status import AlignmentSnapshot, alignment_s
 from gyrocompass_ros.core.angles import heading_deg
 from gyrocompass_ros.core.index_command import Log
 from gyrocompass_ros.core.params import AlignmentNodeParams, AlignmentParams
-from gyrocompass_ros.core.readings import GIMBAL as GIMBAL_ROLE
-from gyrocompass_ros.core.readings import TILT as TILT_ROLE
-from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
+from gyrocompass_ros.core.readings import GIMBAL, TILT, VELOCITY
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.session import AlignmentSession, Estimate
 from gyrocompass_ros.core.warmup import warm_up_estimator
@@ -77,7 +75,6 @@ __all__ = ['AlignmentNode', 'AlignmentNodeParams', 'heading_msg', 'main']
 
 NODE_NAME = 'alignment'
 STATUS_NAME = ALIGNMENT_STATUS
-TILT, VELOCITY, GIMBAL = TILT_TOPIC, VELOCITY_TOPIC, GIMBAL_TOPIC
 OUTPUT_TOPICS = ALIGNMENT_TOPICS
 WALL_TICK_S = 1.0          # wall period of the stale check while the clock stands still
 MIN_VARIANCE = 1e-12       # rad^2; a covariance entry is never zero
@@ -232,9 +229,9 @@ restart, node options at once."""
                                 turns=_IndexClient(self))
 
     def _subscribe(self, qos) -> None:
-        self.create_subscription(Vector3Stamped, TILT, self._on_tilt, qos)
-        self.create_subscription(JointState, GIMBAL, self._on_gimbal, qos)
-        self.create_subscription(Vector3Stamped, VELOCITY, self._on_velocity, qos)
+        self.create_subscription(Vector3Stamped, TILT_TOPIC, self._on_tilt, qos)
+        self.create_subscription(JointState, GIMBAL_TOPIC, self._on_gimbal, qos)
+        self.create_subscription(Vector3Stamped, VELOCITY_TOPIC, self._on_velocity, qos)
 
     def _wall_s(self) -> float:
         return self._wall.now().nanoseconds * 1e-9
@@ -261,13 +258,13 @@ restart, node options at once."""
 
     # ------------------------------------------------------------------ input
     def _on_tilt(self, msg: Vector3Stamped) -> None:
-        self._receive(TILT_ROLE, msg.header, (msg.vector.x, msg.vector.y))
+        self._receive(TILT, msg.header, (msg.vector.x, msg.vector.y))
 
     def _on_velocity(self, msg: Vector3Stamped) -> None:
-        self._receive(VELOCITY_ROLE, msg.header, (msg.vector.x, msg.vector.y))
+        self._receive(VELOCITY, msg.header, (msg.vector.x, msg.vector.y))
 
     def _on_gimbal(self, msg: JointState) -> None:
-        self._receive(GIMBAL_ROLE, msg.header, joint_values(msg, GIMBAL_JOINT))   # None: malformed
+        self._receive(GIMBAL, msg.header, joint_values(msg, GIMBAL_JOINT))   # None: malformed
 
     def _receive(self, role: str, header, values) -> None:
         """Give one sensor message to the session; publish the estimate of a sample it completes."""
