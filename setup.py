@@ -72,7 +72,7 @@ setup(
             'alignment = gyrocompass_ros.nodes.alignment:main',
             'recorder = gyrocompass_ros.nodes.recorder:main',
             'player = gyrocompass_ros.nodes.player:main',
-            'analyze = gyrocompass_ros.analysis.analyze:main',
+            'analyze = gyrocompass_ros.analysis.replay.analyze:main',
             'observability = gyrocompass_ros.analysis.observability_cli:main',
             'montecarlo = gyrocompass_ros.analysis.montecarlo:main',
             'limit = gyrocompass_ros.analysis.limit_cli:main',

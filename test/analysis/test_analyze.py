@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from gyrocompass_ros.analysis import analyze
-from gyrocompass_ros.analysis.bag_replay import (BagStreams, bag_schedule, live_trace, read_streams,
+from gyrocompass_ros.analysis.replay import analyze
+from gyrocompass_ros.analysis.replay.bag_replay import (BagStreams, bag_schedule, live_trace, read_streams,
                                                  run_over_samples, turns)
 from gyrocompass_ros.bag import BagError, BagWriter
 from gyrocompass_ros.core.estimators import make_estimator
@@ -383,7 +383,7 @@ BAD = ('missing path', 'directory without a bag', 'not a bag file', 'bag without
 @pytest.mark.parametrize('kind', BAD)
 def test_bad_input_is_one_line_and_exit_status_1(tmp_path, kind):
     path = damage(kind, tmp_path)
-    done = subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.analyze', str(path),
+    done = subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.replay.analyze', str(path),
                            '--no-plots'], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1, (kind, done.stdout, done.stderr)
     assert 'Traceback' not in done.stderr

@@ -28,8 +28,8 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import QoSProfile  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
-from gyrocompass_ros.analysis import analyze  # noqa: E402
-from gyrocompass_ros.analysis.bag_replay import read_streams  # noqa: E402
+from gyrocompass_ros.analysis.replay import analyze  # noqa: E402
+from gyrocompass_ros.analysis.replay.bag_replay import read_streams  # noqa: E402
 from gyrocompass_ros.bag import BagReader  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams  # noqa: E402
 from gyrocompass_ros.core.rep103 import quaternion_to_heading  # noqa: E402

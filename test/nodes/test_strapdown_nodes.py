@@ -188,7 +188,7 @@ def test_simulator_alignment_and_recorder_align_within_4_sigma(live):
 
 
 def test_the_recorded_bag_gives_the_live_headings_offline(live):
-    from gyrocompass_ros.analysis.strapdown_analyze import read_imu, run_methods
+    from gyrocompass_ros.analysis.replay.strapdown_analyze import read_imu, run_methods
     from gyrocompass_ros.bag import BagReader
     from gyrocompass_ros.core.strapdown.session import StrapdownSession
     from gyrocompass_ros.core.strapdown.wire import decode_imu

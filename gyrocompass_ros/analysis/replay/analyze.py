@@ -13,7 +13,7 @@ outputs and gimbal angle with the turn marked, drift estimates against the truth
 and, with ``--csv``, the time series.
 
 A bag cannot be told to turn: each method follows the recorded turn (see
-:func:`gyrocompass_ros.analysis.bag_replay.bag_schedule` for how the schedules fit it).
+:func:`gyrocompass_ros.analysis.replay.bag_replay.bag_schedule` for how the schedules fit it).
 
 Bad input -- a missing path, a truncated or corrupt bag, a bag file or params file that
 is not a regular file (a FIFO would block), a bag without the sensor topics, a params
@@ -37,12 +37,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag import BagError, require_regular_file
-from ..core.estimators import estimator_class, make_estimator
-from ..core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
-from ..core.procedure import Trace
-from ..core.schema import load_yaml
-from ..core.units import DEG, DEG_PER_H
+from ...bag import BagError, require_regular_file
+from ...core.estimators import estimator_class, make_estimator
+from ...core.params import KALMAN_VARIANTS, METHODS, AlignmentParams
+from ...core.procedure import Trace
+from ...core.schema import load_yaml
+from ...core.units import DEG, DEG_PER_H
 from .bag_replay import STEP_TOLERANCE, BagStreams, Schedule, bag_schedule, live_trace, \
     read_streams, run_over_samples, turns
 

@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag import BagError, BagReader
-from ..core.rep103 import quaternion_to_heading
-from ..core.schema import load_yaml
-from ..core.strapdown.estimators import make_strapdown
-from ..core.strapdown.imu import ImuGate
-from ..core.strapdown.params import RT_H, STRAPDOWN_METHODS, UG, StrapdownAlignmentParams
-from ..core.units import DEG, DEG_PER_H
+from ...bag import BagError, BagReader
+from ...core.rep103 import quaternion_to_heading
+from ...core.schema import load_yaml
+from ...core.strapdown.estimators import make_strapdown
+from ...core.strapdown.imu import ImuGate
+from ...core.strapdown.params import RT_H, STRAPDOWN_METHODS, UG, StrapdownAlignmentParams
+from ...core.units import DEG, DEG_PER_H
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
 # the grades of config/ (gyro bias instability [deg/h], ARW [deg/sqrt(h)]): the implied grade is
@@ -131,7 +131,7 @@ def run_methods(rec: ImuRecording, ap: StrapdownAlignmentParams, methods=STRAPDO
 
 
 def _block(rec, a, b):
-    from ..core.strapdown.imu import ImuBlock
+    from ...core.strapdown.imu import ImuBlock
     return ImuBlock(rec.t[a:b], rec.gyro[None, a:b], rec.accel[None, a:b])
 
 
@@ -291,10 +291,10 @@ def write_model_bag(path, p, duration_s: float, topic: str = '/imu/data', frame_
     """A rosbag2 bag of the model's readings as a driver records them: ``sensor_msgs/Imu`` per
     REP-145 (rates in rad/s, specific force in m/s^2 in ``frame_id``, no orientation:
     ``orientation_covariance[0] = -1``) and, with ``truth``, ``/sim/truth/heading`` (REP-103)."""
-    from ..bag import BagWriter
-    from ..bag.writer import jazzy_typestore
-    from ..core.rep103 import heading_to_quaternion
-    from ..core.strapdown.model import StrapdownModel
+    from ...bag import BagWriter
+    from ...bag.writer import jazzy_typestore
+    from ...core.rep103 import heading_to_quaternion
+    from ...core.strapdown.model import StrapdownModel
     if p.imu_output != 'rate':
         raise ValueError('a sensor_msgs/Imu bag carries rates: imu_output must be rate')
     store = jazzy_typestore()

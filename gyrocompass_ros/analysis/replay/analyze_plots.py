@@ -25,8 +25,8 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.ticker import NullLocator  # noqa: E402
 
-from ..core.params import AlignmentParams  # noqa: E402
-from ..core.units import ARCMIN, DEG_PER_H  # noqa: E402
+from ...core.params import AlignmentParams  # noqa: E402
+from ...core.units import ARCMIN, DEG_PER_H  # noqa: E402
 from .bag_replay import BagStreams, turns  # noqa: E402
 
 BOUND_DEG = 0.1

@@ -23,17 +23,17 @@ from typing import Callable
 
 import numpy as np
 
-from ..bag import BagError, BagReader
-from ..contract import (DRIFT_TOPIC, GIMBAL_TOPIC, HEADING_TOPIC, TILT_TOPIC, TRUTH_DRIFT_TOPIC,
+from ...bag import BagError, BagReader
+from ...contract import (DRIFT_TOPIC, GIMBAL_TOPIC, HEADING_TOPIC, TILT_TOPIC, TRUTH_DRIFT_TOPIC,
                         TRUTH_HEADING_TOPIC, VELOCITY_TOPIC, joint_values, stamp_ns)
-from ..core.angles import wrap_pi
-from ..core.estimators import Estimator, estimator_class, is_turning
-from ..core.params import AlignmentParams
-from ..core.procedure import Trace, drive
-from ..core.readings import InputGate, Readings
-from ..core.rep103 import quaternion_to_heading
-from ..core.schema import ParameterError
-from ..core.units import DEG
+from ...core.angles import wrap_pi
+from ...core.estimators import Estimator, estimator_class, is_turning
+from ...core.params import AlignmentParams
+from ...core.procedure import Trace, drive
+from ...core.readings import InputGate, Readings
+from ...core.rep103 import quaternion_to_heading
+from ...core.schema import ParameterError
+from ...core.units import DEG
 
 # role -> (topic name suffix, message type); topics match with or without a namespace
 SENSORS = {
