@@ -35,7 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_core  # noqa: E402  (sibling script)
 
 from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine  # noqa: E402
-from gyrocompass_ros.analysis.study import StudySpec, run_study, scenario  # noqa: E402
+from gyrocompass_ros.analysis.runs import scenario  # noqa: E402
+from gyrocompass_ros.analysis.study import StudySpec, run_study  # noqa: E402
 from gyrocompass_ros.core import kalman_model as km  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402

@@ -4,7 +4,7 @@ The Monte Carlo tool draws the heading and every run's noise; here each run also
 its own phase of the vehicle swing (uniform), since the swing's residual on the
 platform at the moment of the answer is one of double gyrocompassing's error terms.
 The phase is ``PlatformParams.swing_phase_deg``, drawn per run by
-:func:`~gyrocompass_ros.analysis.study.scenario`.
+:func:`~gyrocompass_ros.analysis.runs.scenario`.
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from ..core.platform import PlatformModel
 from ..core.procedure import run_alignment
 from ..core.units import DEG
 from . import stats
-from .montecarlo import scenario
+from .runs import scenario
 
 
 def PhasedPlatform(runs, phase_rad) -> PlatformModel:

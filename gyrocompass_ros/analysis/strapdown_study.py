@@ -16,18 +16,7 @@ import numpy as np
 from ..core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
 from ..core.strapdown.procedure import run_strapdown
 from .reduce import chunk_arrays
-
-
-def strapdown_scenario(base: StrapdownParams, n: int, seed: int, start: int = 0) -> list[StrapdownParams]:
-    """Runs ``start .. start + n - 1``: each its own seed (the study's ``run_seed``) and a heading
-    uniform in [0, 360) deg from it (the fourth child of its ``SeedSequence``, as the platform's)."""
-    from .study import run_seed
-    runs = []
-    for i in range(start, start + n):
-        s = run_seed(seed, i)
-        g = np.random.default_rng(np.random.SeedSequence(s, spawn_key=(3,)))
-        runs.append(base.replace(vehicle_heading_deg=float(g.uniform(0.0, 360.0)), seed=s))
-    return runs
+from .runs import strapdown_scenario
 
 
 def run_strapdown_chunk(task: dict) -> dict:

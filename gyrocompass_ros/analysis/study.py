@@ -44,6 +44,7 @@ from ..core.procedure import run_alignment
 from ..core.units import DEG
 from . import sweep as sweep_mod
 from .reduce import chunk_arrays, ErrorStats
+from .runs import scenario
 
 FORMAT = 1
 DEFAULT_REPORT_TIMES = (60.0, 120.0, 300.0, 600.0, 900.0)
@@ -56,39 +57,6 @@ LimitFn = Callable[[dict, str, float], Optional[float]]
 
 class StudyError(ValueError):
     """The study cannot run as asked (one line)."""
-
-
-# ---------------------------------------------------------------------- the runs
-def run_seed(seed: int, i: int) -> int:
-    """Seed of run ``i`` of a study seeded ``seed`` (independent of the run count and chunking)."""
-    return int(np.random.SeedSequence([seed, i]).generate_state(1)[0] >> 1)
-
-
-def scenario(base: PlatformParams, n: int, seed: int, priors: AlignmentParams | None = None,
-             start: int = 0) -> list[PlatformParams]:
-    """Runs ``start .. start + n - 1`` of ``base``, each with its own seed and draws.
-
-    From the run's seed (the fourth child of its ``SeedSequence``; the platform model uses
-    the first three): the vehicle heading uniform in [0, 360) deg, the phase of the vehicle
-    swing uniform in [0, 360) deg (a common phase would bias every run the same way), and
-    with ``priors`` the systematic errors (x/y drifts, azimuth drift, accelerometer bias)
-    from the estimators' own priors instead of the scenario's fixed values, the population
-    a filter's sigma speaks about.
-    """
-    runs = []
-    for i in range(start, start + n):
-        s = run_seed(seed, i)
-        g = np.random.default_rng(np.random.SeedSequence(s, spawn_key=(3,)))
-        heading, phase = g.uniform(0.0, 360.0, 2)
-        kw = dict(vehicle_heading_deg=float(heading), swing_phase_deg=float(phase), seed=s)
-        if priors is not None:
-            d = g.standard_normal(4)
-            kw.update(drift_x_deg_h=float(d[0] * priors.drift_prior_deg_h),
-                      drift_y_deg_h=float(d[1] * priors.drift_prior_deg_h),
-                      drift_z_deg_h=float(d[2] * priors.azimuth_drift_deg_h),
-                      accel_bias_g=float(d[3] * priors.accel_bias_prior_g))
-        runs.append(base.replace(**kw))
-    return runs
 
 
 def schedule_groups(methods) -> list[tuple[str, ...]]:

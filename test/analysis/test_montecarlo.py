@@ -8,7 +8,8 @@ import pytest
 from gyrocompass_ros.analysis import montecarlo, stats
 from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine
 from gyrocompass_ros.analysis.reduce import ErrorStats
-from gyrocompass_ros.analysis.study import StudySpec, run_study, scenario
+from gyrocompass_ros.analysis.runs import scenario
+from gyrocompass_ros.analysis.study import StudySpec, run_study
 from gyrocompass_ros.core.estimators import make_estimator
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel

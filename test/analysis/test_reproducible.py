@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis.study import scenario
+from gyrocompass_ros.analysis.runs import scenario
 from gyrocompass_ros.core import linalg as la
 from gyrocompass_ros.core.estimators import REGISTRY, make_estimator
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams

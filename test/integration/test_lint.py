@@ -107,9 +107,6 @@ def _module_imports(path: Path) -> set[str]:
     return names
 
 
-# the Monte Carlo study and its strapdown chunk share run_seed both ways (deferred imports);
-# it goes with the analysis/ regrouping (issue 20 item 5)
-KNOWN_CYCLES = [{'gyrocompass_ros.analysis.study', 'gyrocompass_ros.analysis.strapdown_study'}]
 
 
 def _cycles(graph: dict[str, set[str]]) -> list[set[str]]:
@@ -150,7 +147,7 @@ def test_no_module_imports_itself_through_others():
     modules = {_module_name(p): p for p in PACKAGE.rglob('*.py')}
     graph = {m: {n for n in _module_imports(p) if n in modules and n != m} for m, p in modules.items()}
     assert f'{P}.nodes.options' in graph[f'{P}.nodes.ros_params']        # the walk sees imports
-    assert [c for c in _cycles(graph) if c not in KNOWN_CYCLES] == []
+    assert _cycles(graph) == []
     assert _cycles({'a': {'b'}, 'b': {'c'}, 'c': {'a'}, 'd': {'a'}}) == [{'a', 'b', 'c'}]
 
 
