@@ -74,7 +74,7 @@ setup(
             'player = gyrocompass_ros.nodes.player:main',
             'analyze = gyrocompass_ros.analysis.replay.analyze:main',
             'observability = gyrocompass_ros.analysis.observability_cli:main',
-            'montecarlo = gyrocompass_ros.analysis.montecarlo:main',
+            'montecarlo = gyrocompass_ros.analysis.cli.montecarlo:main',
             'limit = gyrocompass_ros.analysis.limit_cli:main',
             'plan = gyrocompass_ros.analysis.plan_cli:main',
             'gyrocompass_demo = gyrocompass_ros.main_job.cli:main',

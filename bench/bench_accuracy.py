@@ -24,8 +24,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gyrocompass_ros.analysis import stats  # noqa: E402
-from gyrocompass_ros.analysis.accuracy import run_study  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo import stats  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo.accuracy import run_study  # noqa: E402
 from gyrocompass_ros.core import limit  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.units import DEG  # noqa: E402

@@ -22,8 +22,8 @@ import time
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from gyrocompass_ros.analysis import montecarlo
-from gyrocompass_ros.analysis.engines import LocalEngine
+from gyrocompass_ros.analysis.montecarlo import study
+from gyrocompass_ros.analysis.montecarlo.engines import LocalEngine
 from gyrocompass_ros.core import kalman_batch as kb
 from gyrocompass_ros.core import kalman_model as km
 from gyrocompass_ros.core.estimators import make_estimator
@@ -227,7 +227,7 @@ def main(argv=None) -> int:
     print(f'== Monte Carlo, {args.runs} runs x 4 methods, 15 min each, every core '
           f'(bench/bench_montecarlo.py: 1 vs 2 cores, Dask, 100k runs)')
     t0 = time.perf_counter()
-    summary = montecarlo.run(args.runs, ['double', 'kalman_two_position', 'kalman', 'single'], 900.0, 0,
+    summary = study.run(args.runs, ['double', 'kalman_two_position', 'kalman', 'single'], 900.0, 0,
                              250, 10, {}, None, engine=LocalEngine())
     wall = time.perf_counter() - t0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024

@@ -34,9 +34,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import bench_core  # noqa: E402  (sibling script)
 
-from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine  # noqa: E402
-from gyrocompass_ros.analysis.runs import scenario  # noqa: E402
-from gyrocompass_ros.analysis.study import StudySpec, run_study  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo.engines import DaskEngine, LocalEngine  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo.runs import scenario  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo.study import StudySpec, run_study  # noqa: E402
 from gyrocompass_ros.core import kalman_model as km  # noqa: E402
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams  # noqa: E402
 from gyrocompass_ros.core.platform import PlatformModel  # noqa: E402
@@ -85,7 +85,7 @@ def bench_platform_step(n_runs: int, compiled: bool) -> float:
 
 def bench_numba_bought(runs: int = 250) -> None:
     """CPU of one chunk of every method group, compiled loops vs the numpy references, in turn."""
-    from gyrocompass_ros.analysis import study as st
+    from gyrocompass_ros.analysis.montecarlo import study as st
     from gyrocompass_ros.core import compiled
     task = dict(point=0, chunk=0, params={}, start=0, count=runs, seed=0, duration_s=900.0, every=10,
                 draw_biases=False, bound_deg=0.1)
@@ -141,8 +141,8 @@ def bench_scale(n: int, duration_s: float = 900.0) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / 'mc'
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.montecarlo', '-n', str(n), '--out',
-                        str(out), '--no-plots', '--no-progress', '--chunk', '500',
+        subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.cli.montecarlo', '-n', str(n),
+                        '--out', str(out), '--no-plots', '--no-progress', '--chunk', '500',
                         '--duration', f'{duration_s:g}'],
                        check=True, stdout=subprocess.DEVNULL)
         wall = time.perf_counter() - t0

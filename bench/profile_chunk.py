@@ -3,7 +3,7 @@
     python bench/profile_chunk.py                    # a chunk of 500 runs of each method group
     python bench/profile_chunk.py --runs 250 --groups double
 
-Runs :func:`gyrocompass_ros.analysis.study.run_chunk` as the study does, with every
+Runs :func:`gyrocompass_ros.analysis.montecarlo.study.run_chunk` as the study does, with every
 compiled kernel and the main Python entry points wrapped by CPU-time counters
 (``time.process_time``, so other work on the machine moves the figures less than it
 moves wall time; a wrapper costs about a microsecond per call, against kernels of a
@@ -24,7 +24,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from gyrocompass_ros.analysis import study as st  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo import study as st  # noqa: E402
 from gyrocompass_ros.core import double_fit as df  # noqa: E402
 from gyrocompass_ros.core import kalman_batch as kb  # noqa: E402
 from gyrocompass_ros.core import kalman_model as km  # noqa: E402

@@ -29,8 +29,8 @@ from ..core.platform import PlatformModel
 from ..core.readings import GIMBAL, TILT, VELOCITY
 from ..core.session import AlignmentSession
 from ..core.units import DEG
-from . import stats
-from .montecarlo import scenario
+from .montecarlo import stats
+from .montecarlo.runs import scenario
 
 UNALIGNED_DEG = AlignmentNodeParams().unaligned_sigma_deg     # what the node publishes until aligned
 

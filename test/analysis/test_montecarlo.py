@@ -5,11 +5,12 @@ import json
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis import montecarlo, stats
-from gyrocompass_ros.analysis.engines import DaskEngine, LocalEngine
-from gyrocompass_ros.analysis.reduce import ErrorStats
-from gyrocompass_ros.analysis.runs import scenario
-from gyrocompass_ros.analysis.study import StudySpec, run_study
+from gyrocompass_ros.analysis.cli import montecarlo
+from gyrocompass_ros.analysis.montecarlo import stats, study
+from gyrocompass_ros.analysis.montecarlo.engines import DaskEngine, LocalEngine
+from gyrocompass_ros.analysis.montecarlo.reduce import ErrorStats
+from gyrocompass_ros.analysis.montecarlo.runs import scenario
+from gyrocompass_ros.analysis.montecarlo.study import StudyError, StudySpec, run_study
 from gyrocompass_ros.core.estimators import make_estimator
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 from gyrocompass_ros.core.platform import PlatformModel
@@ -132,7 +133,7 @@ def test_resumed_study_equals_an_uninterrupted_one(tmp_path):
     assert again['timing']['chunks_resumed'] == 2 and again['timing']['chunks_run'] == 4
     assert _outputs(tmp_path / 'full') == _outputs(tmp_path / 'resumed')
     # a different study in the same directory is refused, not mixed in
-    with pytest.raises(montecarlo.StudyError, match=r'different study \(seed differ'):
+    with pytest.raises(StudyError, match=r'different study \(seed differ'):
         run_study(StudySpec(**{**spec.__dict__, 'seed': 9}), tmp_path / 'resumed', LocalEngine(1),
                   progress=False)
 
@@ -152,9 +153,9 @@ def test_every_engine_gives_the_same_result(tmp_path):
 def test_study_is_reproducible_with_a_seed(tmp_path):
     args = dict(n=6, methods=['kalman_two_position', 'double'], duration_s=120.0, block=4, every=20,
                 params=SHORT)
-    a = montecarlo.run(seed=5, out=tmp_path / 'a', plots=False, **args)
-    b = montecarlo.run(seed=5, out=tmp_path / 'b', plots=False, **args)
-    c = montecarlo.run(seed=6, out=None, **args)
+    a = study.run(seed=5, out=tmp_path / 'a', plots=False, **args)
+    b = study.run(seed=5, out=tmp_path / 'b', plots=False, **args)
+    c = study.run(seed=6, out=None, **args)
     assert _outputs(tmp_path / 'a') == _outputs(tmp_path / 'b')
     for s in (a, b, c):
         s.pop('timing')

@@ -17,7 +17,7 @@ import sys
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis.runs import scenario
+from gyrocompass_ros.analysis.montecarlo.runs import scenario
 from gyrocompass_ros.core import linalg as la
 from gyrocompass_ros.core.estimators import REGISTRY, make_estimator
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
@@ -74,8 +74,8 @@ def test_batched_products_are_per_run_and_agree_with_numpy(shared):
 _STUDY = """
 import json, sys
 from pathlib import Path
-from gyrocompass_ros.analysis.engines import LocalEngine
-from gyrocompass_ros.analysis.study import StudySpec, run_study
+from gyrocompass_ros.analysis.montecarlo.engines import LocalEngine
+from gyrocompass_ros.analysis.montecarlo.study import StudySpec, run_study
 spec = StudySpec(runs=6, methods=('double', 'kalman_two_position', 'kalman', 'single'), duration_s=120.0,
                  seed=11, chunk=4, every=20, params=%r)
 print(json.dumps(run_study(spec, Path(sys.argv[1]), LocalEngine(1), progress=False, plots=False)['methods']))

@@ -4,7 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from gyrocompass_ros.analysis import limit_cli, montecarlo, plan_cli
+from gyrocompass_ros.analysis import limit_cli, plan_cli
+from gyrocompass_ros.analysis.cli import montecarlo
 
 REPO = Path(__file__).resolve().parents[2]
 NAV = str(REPO / 'config' / 'strapdown_navigation.yaml')

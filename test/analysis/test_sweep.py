@@ -3,8 +3,9 @@ import json
 
 import pytest
 
-from gyrocompass_ros.analysis import montecarlo
-from gyrocompass_ros.analysis.sweep import SweepError, expand_grid, parse_sweep
+from gyrocompass_ros.analysis.cli import montecarlo
+from gyrocompass_ros.analysis.montecarlo import study
+from gyrocompass_ros.analysis.montecarlo.sweep import SweepError, expand_grid, parse_sweep
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams
 
 
@@ -63,7 +64,7 @@ def test_small_sweep_writes_tidy_table_and_plots(tmp_path, capsys):
     def limit(params, method, t):
         calls.append((params['latitude_deg'], method, t))
         return 0.05 if method == 'kalman_two_position' else None
-    summary = montecarlo.run(4, ['kalman_two_position', 'single'], 120.0, 3, 2, 20,
+    summary = study.run(4, ['kalman_two_position', 'single'], 120.0, 3, 2, 20,
                              {'position1_time_s': 60.0, 'window_s': 10.0}, out,
                              sweep=['latitude_deg=10,50'], limit=limit, report_times=(60.0, 120.0))
     table = (out / 'table.csv').read_text().splitlines()

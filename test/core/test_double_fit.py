@@ -7,8 +7,8 @@ seeds), asserted against the paper's 0.1 deg and against the estimator's own sig
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis import stats
-from gyrocompass_ros.analysis.accuracy import PhasedPlatform, double_study
+from gyrocompass_ros.analysis.montecarlo import stats
+from gyrocompass_ros.analysis.montecarlo.accuracy import PhasedPlatform, double_study
 from gyrocompass_ros.core.double_fit import PositionFit, SwingTracker
 from gyrocompass_ros.core.angles import wrap_pi
 from gyrocompass_ros.core.estimators import make_estimator

@@ -68,7 +68,7 @@ def test_two_position_kalman_beats_double(traces):
 
 def test_two_position_kalman_95th_percentile_within_a_tenth_in_two_minutes():
     """64 runs, random courses and noise: p95 |error| <= 0.1 deg at 2 min and after."""
-    from gyrocompass_ros.analysis.runs import scenario
+    from gyrocompass_ros.analysis.montecarlo.runs import scenario
     runs = scenario(PlatformParams(), 64, seed=11)
     tr, _ = run_alignment(PlatformModel(runs), make_estimator(AlignmentParams(), 64), 400.0, record_every=20)
     late = tr.t >= 120.0

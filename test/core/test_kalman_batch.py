@@ -67,7 +67,7 @@ from collections import Counter  # noqa: E402
 
 import pytest  # noqa: E402
 
-from gyrocompass_ros.analysis.runs import scenario  # noqa: E402
+from gyrocompass_ros.analysis.montecarlo.runs import scenario  # noqa: E402
 from gyrocompass_ros.core.estimators import kalman as es  # noqa: E402
 from gyrocompass_ros.core.estimators import make_estimator  # noqa: E402
 from gyrocompass_ros.core.params import PlatformParams  # noqa: E402

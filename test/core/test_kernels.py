@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis.runs import scenario
+from gyrocompass_ros.analysis.montecarlo.runs import scenario
 from gyrocompass_ros.core import compiled, warmup
 from gyrocompass_ros.core import kalman_batch as kb
 from gyrocompass_ros.core import platform as pm

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis import stats
-from gyrocompass_ros.analysis.accuracy import run_study
+from gyrocompass_ros.analysis.montecarlo import stats
+from gyrocompass_ros.analysis.montecarlo.accuracy import run_study
 from gyrocompass_ros.core import limit
 from gyrocompass_ros.core.estimators import make_estimator
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams

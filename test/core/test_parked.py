@@ -3,7 +3,7 @@ the estimators that assume it parked (the two-position filter, double gyrocompas
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis.runs import scenario
+from gyrocompass_ros.analysis.montecarlo.runs import scenario
 from gyrocompass_ros.core.estimators import make_estimator
 from gyrocompass_ros.core.estimators.parked import GimbalWindows
 from gyrocompass_ros.core.params import AlignmentParams, PlatformParams

@@ -5,8 +5,8 @@ estimators as the nodes use, through ``core.procedure.run_alignment``), with eac
 vehicle heading and swing phase uniform and its random drift, noise and indexing error
 from its own seed; ``--sweep NAME=V1,V2,...`` (or ``START:STOP:STEP``; several make a
 grid) repeats that at every point of a parameter grid.  The runs go in seeded chunks
-(``analysis.study``) whose statistics are reduced as they arrive and written to the
-output directory, so an interrupted study resumes where it stopped and the outputs do not
+(``analysis.montecarlo.study``) whose statistics are reduced as they arrive and written to
+the output directory, so an interrupted study resumes where it stopped and the outputs do not
 depend on the engine: this machine's cores (default) or a Dask cluster (``--scheduler``).
 Reports per point and method the 50th/95th percentile and max heading error at the
 report times, the time to 0.1 deg, the NEES with its chi-square bounds and the share of
@@ -20,27 +20,14 @@ import importlib
 import sys
 from pathlib import Path
 
-from ..core.params import METHODS
-from ..core.strapdown.params import STRAPDOWN_METHODS
-from ..core.schema import ParameterError, load_yaml
-from .engines import EngineError, make_engine
-from .study import (DEFAULT_REPORT_TIMES, StudyError, StudySpec, run_study, scenario,  # noqa: F401
-                    schedule_groups)
-from .sweep import SweepError
+from ...core.params import METHODS
+from ...core.strapdown.params import STRAPDOWN_METHODS
+from ...core.schema import ParameterError, load_yaml
+from ..montecarlo.engines import EngineError, make_engine
+from ..montecarlo.study import DEFAULT_REPORT_TIMES, StudyError, StudySpec, run_study
+from ..montecarlo.sweep import SweepError
 
 REPORT_TIMES = DEFAULT_REPORT_TIMES
-
-
-def run(n: int, methods, duration_s: float, seed: int, block: int, every: int, params: dict,
-        out: Path | None, plots: bool = True, progress=False, draw_biases: bool = False,
-        sweep=(), engine=None, limit=None, report_times=REPORT_TIMES) -> dict:
-    """The whole study (``block`` runs per chunk); returns the summary (files in ``out`` if given)."""
-    spec = StudySpec(runs=n, methods=tuple(methods), duration_s=duration_s, seed=seed, chunk=block,
-                     every=every,
-                     params=dict(params), sweep=tuple(sweep), draw_biases=draw_biases,
-                     report_times=tuple(report_times))
-    return run_study(spec, out, engine=engine or make_engine(None, 1), progress=progress is True,
-                     limit=limit, plots=plots)
 
 
 def load_limit(text: str):

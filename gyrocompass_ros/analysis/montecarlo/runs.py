@@ -4,15 +4,15 @@ Run ``i`` of a study seeded ``seed`` has the seed :func:`run_seed` ``(seed, i)``
 run count, chunking or grid point (common random numbers); the platform's runs
 (:func:`scenario`) and the strapdown IMU's (:func:`strapdown_scenario`) draw their vehicle
 heading (and the platform's swing phase and systematic errors) from the fourth child of that
-seed's ``SeedSequence`` (the models draw from the first three).  ``analysis.study`` and
-``analysis.strapdown_study`` both build their chunks from here.
+seed's ``SeedSequence`` (the models draw from the first three).  :mod:`.study` and
+:mod:`.strapdown_study` both build their chunks from here.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..core.params import AlignmentParams, PlatformParams
-from ..core.strapdown.params import StrapdownParams
+from ...core.params import AlignmentParams, PlatformParams
+from ...core.strapdown.params import StrapdownParams
 
 
 def run_seed(seed: int, i: int) -> int:

@@ -15,9 +15,9 @@ from __future__ import annotations
 import itertools
 from typing import Any, Mapping, Sequence
 
-from ..core.params import AlignmentParams, PlatformParams
-from ..core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
-from ..core.schema import ParameterError
+from ...core.params import AlignmentParams, PlatformParams
+from ...core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
+from ...core.schema import ParameterError
 
 DRAWN_PER_RUN = ('vehicle_heading_deg', 'swing_phase_deg', 'seed')
 NOT_SWEPT = DRAWN_PER_RUN + ('method',)

@@ -4,7 +4,7 @@ The Monte Carlo tool draws the heading and every run's noise; here each run also
 its own phase of the vehicle swing (uniform), since the swing's residual on the
 platform at the moment of the answer is one of double gyrocompassing's error terms.
 The phase is ``PlatformParams.swing_phase_deg``, drawn per run by
-:func:`~gyrocompass_ros.analysis.runs.scenario`.
+:func:`~gyrocompass_ros.analysis.montecarlo.runs.scenario`.
 """
 from __future__ import annotations
 
@@ -13,11 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.estimators import make_estimator
-from ..core.params import AlignmentParams, PlatformParams
-from ..core.platform import PlatformModel
-from ..core.procedure import run_alignment
-from ..core.units import DEG
+from ...core.estimators import make_estimator
+from ...core.params import AlignmentParams, PlatformParams
+from ...core.platform import PlatformModel
+from ...core.procedure import run_alignment
+from ...core.units import DEG
 from . import stats
 from .runs import scenario
 

@@ -37,11 +37,11 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from ..core.estimators import make_estimator
-from ..core.params import AlignmentParams, PlatformParams
-from ..core.platform import PlatformModel
-from ..core.procedure import run_alignment
-from ..core.units import DEG
+from ...core.estimators import make_estimator
+from ...core.params import AlignmentParams, PlatformParams
+from ...core.platform import PlatformModel
+from ...core.procedure import run_alignment
+from ...core.units import DEG
 from . import sweep as sweep_mod
 from .reduce import chunk_arrays, ErrorStats
 from .runs import scenario
@@ -62,7 +62,7 @@ class StudyError(ValueError):
 def schedule_groups(methods) -> list[tuple[str, ...]]:
     """Methods that can share one model run: those that never turn go together, and the strapdown
     ones (the IMU model turns on its own schedule)."""
-    from ..core.strapdown.params import STRAPDOWN_METHODS
+    from ...core.strapdown.params import STRAPDOWN_METHODS
     still = tuple(m for m in methods if m in ('kalman', 'single'))
     strap = tuple(m for m in methods if m in STRAPDOWN_METHODS)
     return ([still] if still else []) + ([strap] if strap else []) + [
@@ -74,7 +74,7 @@ def run_chunk(task: dict) -> dict:
 
     A pure function of ``task`` (what makes the study engine-independent).
     """
-    from ..core.strapdown.params import STRAPDOWN_METHODS
+    from ...core.strapdown.params import STRAPDOWN_METHODS
     if task['methods'][0] in STRAPDOWN_METHODS:
         from .strapdown_study import run_strapdown_chunk
         return run_strapdown_chunk(task)
@@ -116,8 +116,8 @@ class StudySpec:
         return sweep_mod.expand_grid(self.sweep, self.params)
 
     def check(self) -> None:
-        from ..core.params import METHODS as PLATFORM
-        from ..core.strapdown.params import STRAPDOWN_METHODS
+        from ...core.params import METHODS as PLATFORM
+        from ...core.strapdown.params import STRAPDOWN_METHODS
         METHODS = PLATFORM + STRAPDOWN_METHODS
         bad = [m for m in self.methods if m not in METHODS]
         if bad or not self.methods:
@@ -221,6 +221,22 @@ def run_study(spec: StudySpec, out: Path | None, engine=None, progress: bool = T
     return finish(spec, out, names, points, limit, plots,
                   timing={'wall_s': wall, 'chunks_run': done_now, 'chunks_resumed': len(tasks) - len(pending),
                           'engine': engine.describe(), **peak_rss_mib()})
+
+
+def run(n: int, methods, duration_s: float, seed: int, block: int, every: int, params: dict,
+        out: Path | None, plots: bool = True, progress=False, draw_biases: bool = False,
+        sweep=(), engine=None, limit=None, report_times=DEFAULT_REPORT_TIMES) -> dict:
+    """The whole study (``block`` runs per chunk); returns the summary (files in ``out`` if given).
+
+    ``montecarlo``'s options as keyword arguments (the tests' and benchmarks' short form of
+    :func:`run_study`; one worker process unless ``engine`` is given)."""
+    from .engines import make_engine
+    spec = StudySpec(runs=n, methods=tuple(methods), duration_s=duration_s, seed=seed, chunk=block,
+                     every=every,
+                     params=dict(params), sweep=tuple(sweep), draw_biases=draw_biases,
+                     report_times=tuple(report_times))
+    return run_study(spec, out, engine=engine or make_engine(None, 1), progress=progress is True,
+                     limit=limit, plots=plots)
 
 
 def peak_rss_mib() -> dict:
