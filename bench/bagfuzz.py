@@ -421,7 +421,7 @@ def analyze_output(text: str, bag: Path) -> str:
 
 
 def run_analyze(bag, work, ref):
-    from gyrocompass_ros.analysis.replay import analyze
+    from gyrocompass_ros.analysis.cli import analyze
 
     rc = analyze.main([str(bag), '--no-plots', '--method', 'single', '--out', str(work / 'a')])
     sys.stdout.flush()
@@ -539,7 +539,7 @@ class Run:
 def run_all(source: Path, n: int, seed: int, workers: int, work: Path, tools=TOOLS,
             progress: bool = True) -> dict:
     """Every variant through every tool; the tally (see :func:`print_tally`)."""
-    from gyrocompass_ros.analysis.replay import analyze  # noqa: F401 -- imported once, before forking
+    from gyrocompass_ros.analysis.cli import analyze  # noqa: F401 -- imported once, before forking
     from gyrocompass_ros.bag import recover_cli  # noqa: F401
     if 'player' in tools:
         from gyrocompass_ros.nodes import player  # noqa: F401

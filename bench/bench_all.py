@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_core  # noqa: E402  (sibling script)
 
 from gyrocompass_ros.main_job import runner  # noqa: E402
-from gyrocompass_ros.analysis.replay import analyze  # noqa: E402
+from gyrocompass_ros.analysis.cli import analyze  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 

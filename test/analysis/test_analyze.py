@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from gyrocompass_ros.analysis.replay import analyze
+from gyrocompass_ros.analysis.cli import analyze
+from gyrocompass_ros.analysis.replay.analyze import LIVE_LABEL, run_methods
 from gyrocompass_ros.analysis.replay.bag_replay import (BagStreams, bag_schedule, live_trace, read_streams,
                                                  run_over_samples, turns)
 from gyrocompass_ros.bag import BagError, BagWriter
@@ -65,7 +66,7 @@ def sample_results():
     out = {}
     for name in STORED:
         streams = read_streams(BAGS / name)
-        out[name] = streams, {r.label: r for r in analyze.run_methods(streams, P, METHODS)}
+        out[name] = streams, {r.label: r for r in run_methods(streams, P, METHODS)}
     return out
 
 
@@ -109,7 +110,7 @@ def test_offline_equals_the_live_alignment_node(sample_results, bag):
     """
     streams, results = sample_results[bag]
     method = 'double' if bag == 'paper_double' else 'kalman_two_position'
-    offline, live = results[method].trace, results[analyze.LIVE_LABEL].trace
+    offline, live = results[method].trace, results[LIVE_LABEL].trace
     has_live = np.isfinite(live.heading[:, 0])
     has_offline = np.isfinite(offline.heading[:, 0])
     assert np.all(has_offline[has_live]) and has_live[-1]
@@ -205,7 +206,7 @@ def test_analysis_of_the_15_min_bag_runs_every_method():
     """Reading the paper_double bag and running all four methods gives each a final
     estimate (how long it takes is bench/bench_all.py's business, not a test's)."""
     streams = read_streams(BAGS / 'paper_double')
-    results = analyze.run_methods(streams, P, METHODS)
+    results = run_methods(streams, P, METHODS)
     assert {r.label for r in results} >= {'double', 'kalman_consistent', 'kalman_two_position', 'single'}
     assert all(math.isfinite(r.final()['heading_deg']) for r in results)
 
@@ -383,7 +384,7 @@ BAD = ('missing path', 'directory without a bag', 'not a bag file', 'bag without
 @pytest.mark.parametrize('kind', BAD)
 def test_bad_input_is_one_line_and_exit_status_1(tmp_path, kind):
     path = damage(kind, tmp_path)
-    done = subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.replay.analyze', str(path),
+    done = subprocess.run([sys.executable, '-m', 'gyrocompass_ros.analysis.cli.analyze', str(path),
                            '--no-plots'], capture_output=True, text=True, timeout=60)
     assert done.returncode == 1, (kind, done.stdout, done.stderr)
     assert 'Traceback' not in done.stderr

@@ -1,5 +1,5 @@
 """The observability command prints the ranks 10 / 8 / 10 and the unobservable pairs."""
-from gyrocompass_ros.analysis.observability_cli import main
+from gyrocompass_ros.analysis.cli.observability import main
 
 
 def test_cli_prints_ranks_and_null_space(capsys):

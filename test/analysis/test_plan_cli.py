@@ -3,7 +3,7 @@ import re
 
 import numpy as np
 
-from gyrocompass_ros.analysis import limit_cli, plan_cli
+from gyrocompass_ros.analysis.cli import limit as limit_cli, plan as plan_cli
 from gyrocompass_ros.core import limit
 from gyrocompass_ros.core.params import AlignmentParams
 from gyrocompass_ros.core.units import DEG

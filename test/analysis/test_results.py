@@ -1,5 +1,5 @@
 """The RESULTS.md figure generator runs and writes the paper's figures 4-7."""
-from gyrocompass_ros.analysis import results
+from gyrocompass_ros.analysis.cli import results
 
 
 def test_results_regenerates_figures(tmp_path, capsys):

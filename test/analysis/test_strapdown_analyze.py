@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gyrocompass_ros.analysis.replay import analyze
+from gyrocompass_ros.analysis.cli import analyze
 from gyrocompass_ros.analysis.replay.strapdown_analyze import allan, read_imu, write_model_bag
 from gyrocompass_ros.bag import BagWriter
 from gyrocompass_ros.bag.reader import BagReader

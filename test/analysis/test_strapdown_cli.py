@@ -4,8 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from gyrocompass_ros.analysis import limit_cli, plan_cli
-from gyrocompass_ros.analysis.cli import montecarlo
+from gyrocompass_ros.analysis.cli import limit, montecarlo, plan
 
 REPO = Path(__file__).resolve().parents[2]
 NAV = str(REPO / 'config' / 'strapdown_navigation.yaml')
@@ -13,7 +12,7 @@ TAC = str(REPO / 'config' / 'strapdown_tactical.yaml')
 
 
 def test_limit_prints_the_schedules_beside_the_closed_forms(capsys):
-    assert limit_cli.main(['--strapdown', '--params-file', NAV, '--rotations', '60', '--rotations', '',
+    assert limit.main(['--strapdown', '--params-file', NAV, '--rotations', '60', '--rotations', '',
                            '--times', '300,900']) == 0
     lines = capsys.readouterr().out.splitlines()
     rows = {line[:32].strip(): [float(v) for v in line[32:].split()] for line in lines
@@ -25,11 +24,11 @@ def test_limit_prints_the_schedules_beside_the_closed_forms(capsys):
 
 
 def test_plan_finds_a_schedule_and_says_when_none_will_do(capsys):
-    assert plan_cli.main(['--strapdown', '--params-file', TAC, '--accuracy-deg', '8', '--max-turns', '1',
+    assert plan.main(['--strapdown', '--params-file', TAC, '--accuracy-deg', '8', '--max-turns', '1',
                           '--grid-s', '100', '--horizon-s', '400']) == 0
     out = capsys.readouterr().out
     assert 'reached at' in out and 'rotation_count: 1' in out
-    assert plan_cli.main(['--strapdown', '--params-file', TAC, '--accuracy-deg', '0.05', '--max-turns', '1',
+    assert plan.main(['--strapdown', '--params-file', TAC, '--accuracy-deg', '0.05', '--max-turns', '1',
                           '--grid-s', '100', '--horizon-s', '400']) == 1
     assert 'not reachable' in capsys.readouterr().out
 

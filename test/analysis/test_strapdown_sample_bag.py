@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from gyrocompass_ros.analysis.replay import analyze
+from gyrocompass_ros.analysis.cli import analyze
 from gyrocompass_ros.bag import BagReader
 from gyrocompass_ros.core.rep103 import quaternion_to_heading
 from gyrocompass_ros.core.schema import load_yaml

@@ -69,7 +69,7 @@ def test_every_node_prints_its_usage_and_exits_0(node, flag, tmp_path):
 
 
 def test_offline_tools_print_usage():
-    for module in ('gyrocompass_ros.bag.recover_cli', 'gyrocompass_ros.analysis.replay.analyze'):
+    for module in ('gyrocompass_ros.bag.recover_cli', 'gyrocompass_ros.analysis.cli.analyze'):
         proc = run_module(module, '--help')
         assert proc.returncode == 0 and proc.stdout.startswith('usage:'), proc.stderr
 
@@ -197,7 +197,7 @@ def test_a_non_regular_file_the_metadata_names_is_refused(tmp_path, kind):
     for call in (BagReader, recover_bag):
         with pytest.raises(BagError, match='data.bin: .*must be a regular file'):
             call(bag)
-    one_line_error(run_module('gyrocompass_ros.analysis.replay.analyze', str(bag), '--no-plots'),
+    one_line_error(run_module('gyrocompass_ros.analysis.cli.analyze', str(bag), '--no-plots'),
                    'data.bin', 'regular file')
     pytest.importorskip('rclpy')
     one_line_error(run_module('gyrocompass_ros.nodes.player', '--ros-args', '-p', f'bag:={bag}'),
@@ -215,7 +215,7 @@ def test_a_directory_named_mcap_is_a_bag_error(tmp_path):
 
 
 def test_analyze_and_player_refuse_a_fifo_quickly(fifo):
-    one_line_error(run_module('gyrocompass_ros.analysis.replay.analyze', str(fifo)), 'regular file')
+    one_line_error(run_module('gyrocompass_ros.analysis.cli.analyze', str(fifo)), 'regular file')
     pytest.importorskip('rclpy')
     one_line_error(run_module('gyrocompass_ros.nodes.player', '--ros-args', '-p', f'bag:={fifo}'),
                    'regular file')

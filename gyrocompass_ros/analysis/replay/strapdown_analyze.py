@@ -16,10 +16,10 @@ against the truth; ``--json`` prints one JSON object instead (``methods``: per m
 accelerometers (allantools, overlapping) is plotted to ``allan_deviation.png`` with the grade it
 implies: the angle random walk ``N`` (the gyro's deviation at 1 s), the bias instability (the
 flat floor / 0.664) and the velocity random walk, each against the grades of ``config/``.
+The command's branch that prints it is ``analysis.cli.analyze.strapdown_main``.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -247,42 +247,6 @@ def report(rec: ImuRecording, results: dict, allan_result: dict | None) -> str:
                      f"{fg['accel_vrw_m_s_rt_h']:.3g} m/s/sqrt(h), bias instability "
                      f"{fg['accel_bias_instability_ug']:.3g} ug -> {fg['grade']} grade")
     return '\n'.join(lines)
-
-
-def main(args, prog: str = 'analyze') -> int:
-    """The strapdown branch of ``analyze`` (``args`` from its parser)."""
-    import sys
-    if args.latitude_deg is None:
-        print(f'{prog}: {args.bag} holds IMU readings: --latitude-deg is required', file=sys.stderr)
-        return 2
-    try:
-        rec = read_imu(args.bag, args.imu_topic)
-        ap = params_for(rec, args.params_file, args.latitude_deg)
-        results = run_methods(rec, ap)
-        allan_result = allan(rec) if rec.t[-1] - rec.t[0] >= 20.0 else None
-    except (BagError, OSError, ValueError) as exc:
-        print(f'{prog}: {" ".join(str(exc).split())}', file=sys.stderr)
-        return 1
-    written = []
-    out = args.out or Path('out') / 'analyze' / Path(args.bag).name
-    if allan_result is not None and not args.no_plots:
-        try:
-            written.append(plot_allan(out, allan_result))
-        except OSError as exc:
-            print(f'{prog}: cannot write to {out}: {exc}', file=sys.stderr)
-            return 1
-    if args.json:
-        doc = {'bag': str(rec.path), 'imu_topic': rec.topic, 'readings': int(rec.t.size),
-               'rate_hz': rec.rate_hz, 'latitude_deg': ap.latitude_deg, 'rejected': rec.rejected,
-               'methods': results}
-        if allan_result is not None:
-            doc['allan'] = allan_result['figures']
-        print(json.dumps(doc, indent=2))
-        return 0
-    print(report(rec, results, allan_result))
-    if written:
-        print(f'wrote {", ".join(str(w) for w in written)}')
-    return 0
 
 
 # ---------------------------------------------------------------- a bag from the model

@@ -10,9 +10,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..core import kalman_model as km
-from ..core.params import AlignmentParams
-from ..core.schema import ParameterError, load_yaml
+from ...core import kalman_model as km
+from ...core.params import AlignmentParams
+from ...core.schema import ParameterError, load_yaml
 
 CASES = ('paper', 'consistent', 'two_position')
 

@@ -1,6 +1,6 @@
 """Regenerate the paper's figures 4-7 and the figures quoted in RESULTS.md.
 
-    python -m gyrocompass_ros.analysis.results [--out docs/figures]
+    python -m gyrocompass_ros.analysis.cli.results [--out docs/figures]
 
 Runs the paper case (config/paper.yaml = the schema defaults) through the core model
 and estimators and prints each number RESULTS.md quotes, with the theoretical limits.
@@ -14,13 +14,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.angles import wrap_pi
-from ..core.estimators import KalmanEstimator, PaperModel, make_estimator
-from ..core.kalman_model import LinearWorld
-from ..core.params import AlignmentParams, PlatformParams
-from ..core.platform import PlatformModel, correction_rate
-from ..core.procedure import run_alignment
-from ..core.units import ARCMIN, DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE
+from ...core.angles import wrap_pi
+from ...core.estimators import KalmanEstimator, PaperModel, make_estimator
+from ...core.kalman_model import LinearWorld
+from ...core.params import AlignmentParams, PlatformParams
+from ...core.platform import PlatformModel, correction_rate
+from ...core.procedure import run_alignment
+from ...core.units import ARCMIN, DEG, DEG_PER_H, EARTH_RADIUS, EARTH_RATE
 
 
 def _plt():

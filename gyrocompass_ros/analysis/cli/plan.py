@@ -21,6 +21,11 @@ model (bench/bench_accuracy.py measures how close the project's come).  The sear
 a coordinate descent per number of turns (the first turn's time, then the period,
 scanned on the grid, from back-to-back turns at the start): a good schedule, not a
 proven optimum.
+
+``plan --strapdown``: the fastest schedule of rotations about the vertical that reaches the
+p95 on ``limit --strapdown``'s model (a ``config/strapdown_*.yaml`` params file).
+
+    plan --strapdown --params-file config/strapdown_tactical.yaml --accuracy-deg 5 --latitude-deg 30
 """
 from __future__ import annotations
 
@@ -29,10 +34,12 @@ import sys
 
 import numpy as np
 
-from ..core import limit
-from ..core.schema import ParameterError
-from ..core.units import DEG
-from .limit_cli import P95, add_grade_options, limit_options, params_from
+from ...core import limit
+from ...core.schema import ParameterError
+from ...core.strapdown import limit as sl
+from ...core.units import DEG
+from .limit import (P95, add_grade_options, add_strapdown_options, limit_options, params_from, parse_turns,
+                    strapdown_params)
 
 
 def reach_time(p, turns, target_rad, horizon_s, hold_s=60.0, **kw) -> tuple[float, float, float]:
@@ -122,6 +129,57 @@ def search(p, target_rad, max_turns=4, grid_s=20.0, horizon_s=900.0, earliest_s=
     return out
 
 
+def strapdown_plan(args) -> int:
+    """``plan --strapdown``: the fastest schedule of rotations about the vertical that reaches
+    ``--accuracy-deg`` (p95 = 1.96 sigma; ``limit --strapdown``'s model and options)."""
+    try:
+        mp, ap = strapdown_params(args)
+        times = tuple(parse_turns(args.times))
+    except (OSError, ParameterError, ValueError) as err:
+        print(f'plan: {err}', file=sys.stderr)
+        return 2
+    target = args.accuracy_deg * DEG
+    dur = mp.rotation_duration_s
+    firsts = np.arange(max(args.earliest_s, 10.0), args.horizon_s, args.grid_s)
+    cands = [()]
+    for count in range(1, args.max_turns + 1):
+        for first in firsts:
+            periods = [0.0] if count == 1 else np.arange(dur + args.grid_s, args.horizon_s, 3 * args.grid_s)
+            for period in periods:
+                sched = tuple(first + j * period for j in range(count))
+                if sched[-1] + dur <= args.horizon_s:
+                    cands.append(sched)
+    t, s = sl.heading_sigma_batch(ap, cands, args.horizon_s, mp.rotation_angle_deg, mp.rotation_rate_deg_s,
+                                  mp.rotation_alternate)
+    best = None
+    for j, sched in enumerate(cands):
+        ok = P95 * s[:, j] <= target
+        for k in np.flatnonzero(ok):
+            hold = (t >= t[k]) & (t <= t[k] + args.hold_s)
+            if ok[hold].all():
+                if best is None or t[k] < best[0] or (t[k] == best[0] and len(sched) < len(best[1])):
+                    best = (float(t[k]), sched, j)
+                break
+    print(f'plan (strapdown): p95 <= {args.accuracy_deg:g} deg held {args.hold_s:g} s within '
+          f'{args.horizon_s:g} s; '
+          f'latitude {ap.latitude_deg:g} deg, gyro bias {ap.gyro_bias_deg_h:g} deg/h, ARW '
+          f'{ap.gyro_arw_deg_rt_h:g} deg/sqrt(h); {len(cands)} schedules searched')
+    if best is None:
+        k_best = int(np.argmin(s[-1]))
+        print(f'not reachable: the best p95 at {args.horizon_s:g} s is {P95 * s[-1, k_best] / DEG:.4f} deg '
+              f'(rotations {",".join(f"{v:g}" for v in cands[k_best]) or "none"})')
+        return 1
+    when, sched, j = best
+    at = ', '.join(f'{v:g}' for v in sched) or '-'
+    print(f'reached at {when:g} s with {len(sched)} rotation(s) at {at} s')
+    period = sched[1] - sched[0] if len(sched) > 1 else mp.rotation_period_s
+    print(f'parameters: rotation_count: {len(sched)}, rotation_time_s: {sched[0] if sched else 0:g}, '
+          f'rotation_period_s: {period:g}')
+    print('expected p95 [deg]: ' + ', '.join(f'{x:g} s {P95 * sl.sigma_at(t, s[:, j], x) / DEG:.4f}'
+                                            for x in times if x <= args.horizon_s))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='plan', description=__doc__.splitlines()[0])
     ap.add_argument('--accuracy-deg', type=float, required=True,
@@ -134,14 +192,13 @@ def main(argv=None) -> int:
                     help='the accuracy counts as reached once it holds this long (or to the horizon) [s]')
     ap.add_argument('--times', default='60,120,300,600,900', help='times of the p95 table [s]')
     add_grade_options(ap)
-    from . import strapdown_limit_cli
-    strapdown_limit_cli.add_options(ap, plan=True)
+    add_strapdown_options(ap, plan=True)
     args = ap.parse_args(argv)
     if args.accuracy_deg <= 0 or args.max_turns < 1 or args.grid_s <= 0 or args.horizon_s <= 0:
         print('plan: accuracy, max-turns, grid and horizon must be positive', file=sys.stderr)
         return 2
     if args.strapdown:
-        return strapdown_limit_cli.plan_main(args)
+        return strapdown_plan(args)
     try:
         p = params_from(args)
         kw = limit_options(args)

@@ -6,17 +6,28 @@
 
 Prints, per schedule, sigma (and the p95 of a Gaussian error, 1.96 sigma) at the given
 times, with and without the turns' servo errors (``core.limit``).
+
+``limit --strapdown`` (and ``plan --strapdown``, which shares its options): the strapdown
+covariance limit (``core.strapdown.limit``: the fine filter's model, the optimal filter fed
+every interval) for rotation schedules, beside the closed forms of DESIGN.md §8.
+
+    limit --strapdown --params-file config/strapdown_navigation.yaml --rotations 60 --rotations 60,240
+
+A strapdown schedule is the model's: ``rotation_count`` rotations of ``rotation_angle_deg``
+(180) at the peak rate ``rotation_rate_deg_s``, the first at ``rotation_time_s``, each
+``rotation_period_s`` after the one before, alternately back.
 """
 from __future__ import annotations
 
 import argparse
 import sys
 
-
-from ..core import limit
-from ..core.params import AlignmentParams
-from ..core.schema import ParameterError, load_yaml
-from ..core.units import DEG
+from ...core import limit
+from ...core.params import AlignmentParams
+from ...core.schema import ParameterError, load_yaml
+from ...core.strapdown import limit as sl
+from ...core.strapdown.params import StrapdownAlignmentParams, StrapdownParams
+from ...core.units import DEG
 
 P95 = 1.96          # p95 of |error| for a Gaussian error of sigma 1
 GRADE = {            # CLI option -> AlignmentParams field (the sensor grade)
@@ -87,16 +98,63 @@ def table(p: AlignmentParams, schedules, times, **kw) -> str:
     return '\n'.join(lines)
 
 
+# ---------------------------------------------------------------- the strapdown IMU
+def add_strapdown_options(ap: argparse.ArgumentParser, plan: bool = False) -> None:
+    """``--strapdown`` (and, for ``limit``, its ``--rotations``)."""
+    ap.add_argument('--strapdown', action='store_true',
+                    help='the strapdown IMU (a config/strapdown_*.yaml params file) instead of the platform')
+    if not plan:
+        ap.add_argument('--rotations', action='append',
+                        help='strapdown: comma-separated rotation start times [s] (repeatable; "" for none)')
+
+
+def strapdown_params(args):
+    """The strapdown model's and alignment's parameters: the params file's, with ``--latitude-deg``."""
+    values = load_yaml(args.params_file) if args.params_file else {}
+    if getattr(args, 'latitude_deg', None) is not None:
+        values = {**values, 'latitude_deg': args.latitude_deg}
+    return (StrapdownParams.from_mapping(values, unknown='ignore'),
+            StrapdownAlignmentParams.from_mapping(values, unknown='ignore'))
+
+
+def strapdown_limit(args) -> int:
+    """``limit --strapdown``."""
+    try:
+        mp, ap = strapdown_params(args)
+        times = tuple(parse_turns(args.times))
+        default = ','.join(f'{mp.rotation_time_s + j * mp.rotation_period_s:g}'
+                           for j in range(mp.rotation_count))
+        schedules = [tuple(parse_turns(s)) for s in (args.rotations or [default, ''])]
+    except (OSError, ParameterError, ValueError) as err:
+        print(f'limit: {err}', file=sys.stderr)
+        return 2
+    t, s = sl.heading_sigma_batch(ap, schedules, max(times), mp.rotation_angle_deg, mp.rotation_rate_deg_s,
+                                  mp.rotation_alternate)
+    print(f'strapdown heading sigma [deg] of the optimal filter (p95 ~ {P95} sigma); '
+          f'latitude {ap.latitude_deg:g} '
+          f'deg, gyro bias {ap.gyro_bias_deg_h:g} deg/h (instability {ap.gyro_bias_instability_deg_h:g}), '
+          f'ARW {ap.gyro_arw_deg_rt_h:g} deg/sqrt(h), accel bias {ap.accel_bias_ug:g} ug')
+    print(f"{'rotations [s]':32s}" + ''.join(f'{x:>9g}s' for x in times))
+    for j, sched in enumerate(schedules):
+        name = ','.join(f'{v:g}' for v in sched) or 'none'
+        print(f'{name:32s}' + ''.join(f'{sl.sigma_at(t, s[:, j], x) / DEG:10.4f}' for x in times))
+    print(f"{'closed form: one position':32s}" + ''.join(
+        f"{sl.closed_forms(ap, x)['one_position'] / DEG:10.4f}" for x in times))
+    print(f"{'closed form: N/(W cos lat rT)':32s}" + ''.join(
+        f"{sl.closed_forms(ap, x)['white_noise'] / DEG:10.4f}" for x in times))
+    return 0
+
+
+# ---------------------------------------------------------------- the command
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='limit', description=__doc__.splitlines()[0])
     ap.add_argument('--turns', action='append', help='comma-separated turn start times [s] (repeatable)')
     ap.add_argument('--times', default='60,120,300,600,900', help='report times [s]')
     add_grade_options(ap)
-    from . import strapdown_limit_cli
-    strapdown_limit_cli.add_options(ap)
+    add_strapdown_options(ap)
     args = ap.parse_args(argv)
     if args.strapdown:
-        return strapdown_limit_cli.limit_main(args)
+        return strapdown_limit(args)
     try:
         p = params_from(args)
         schedules = [parse_turns(s) for s in (args.turns or ['40', '40,200,400,600'])]
