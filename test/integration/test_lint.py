@@ -78,6 +78,30 @@ def test_imports_go_one_way():
     assert not bad, sorted(bad)
 
 
+A = f'{P}.analysis'
+# inside analysis/ (README, "Layout"): replay and montecarlo beside each other, integrity on
+# montecarlo's runs and statistics, and the commands (analysis/cli/) above them all: no module of
+# analysis/ outside cli/ imports a command
+ANALYSIS_FORBIDDEN = {
+    f'{A}.replay': (f'{A}.montecarlo', f'{A}.integrity', f'{A}.cli'),
+    f'{A}.montecarlo': (f'{A}.replay', f'{A}.integrity', f'{A}.cli'),
+    f'{A}.integrity': (f'{A}.replay', f'{A}.cli'),
+}
+
+
+def test_analysis_subjects_import_one_way():
+    """The rules of ``ANALYSIS_FORBIDDEN`` in every module of each subject (deferred imports too),
+    and no module of analysis/ outside cli/ imports analysis.cli."""
+    modules = {_module_name(p): p for p in _modules('analysis')}
+    for subject in ANALYSIS_FORBIDDEN:
+        assert any(_in(m, [subject]) for m in modules), subject      # the walk sees the subject
+    bad = {f'{m}: {n}' for m, p in modules.items() for n in _module_imports(p)
+           for subject, above in ANALYSIS_FORBIDDEN.items() if _in(m, [subject]) and _in(n, above)}
+    bad |= {f'{m}: {n}' for m, p in modules.items() if not _in(m, [f'{A}.cli'])
+            for n in _module_imports(p) if _in(n, [f'{A}.cli'])}
+    assert not bad, sorted(bad)
+
+
 def _module_name(path: Path) -> str:
     parts = list(path.relative_to(REPO).with_suffix('').parts)
     return '.'.join(parts[:-1] if parts[-1] == '__init__' else parts)
