@@ -1,4 +1,4 @@
-"""Print the integrity stress matrix (gyrocompass_ros.analysis.integrity); asserts nothing.
+"""Print the integrity stress matrix (gyrocompass_ros.analysis.integrity.integrity); asserts nothing.
 
     python bench/integrity.py            # every case, 100 runs each (~3 min)
     python bench/integrity.py -n 300 -k latitude
@@ -8,7 +8,7 @@ import argparse
 import sys
 import time
 
-from gyrocompass_ros.analysis.integrity import CASES, MULTI, format_table, run_case
+from gyrocompass_ros.analysis.integrity.integrity import CASES, MULTI, format_table, run_case
 
 
 def main(argv=None) -> int:

@@ -1,6 +1,6 @@
 """Integrity over the parameter space, searched wide: misleading headings per method.
 
-Draws ``--points`` points of :func:`gyrocompass_ros.analysis.integrity_space.points`
+Draws ``--points`` points of :func:`gyrocompass_ros.analysis.integrity.integrity_space.points`
 (every parameter within its schema range, settings told right and wrong, input faults),
 runs each for its method over ``--runs`` random headings and prints the tally per
 method and the worst points with their parameters.  The CI test
@@ -17,7 +17,7 @@ from collections import defaultdict
 
 from hypothesis import HealthCheck, Phase, given, settings
 
-from gyrocompass_ros.analysis.integrity_space import METHODS, check, points
+from gyrocompass_ros.analysis.integrity.integrity_space import METHODS, check, points
 
 
 def main(argv=None) -> int:

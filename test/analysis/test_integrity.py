@@ -1,5 +1,5 @@
 """The integrity stress matrix (DESIGN.md §7), reduced: every case of
-``analysis.integrity.CASES`` with 100 random headings over 400 s (the benchmark runs 900 s).
+``analysis.integrity.integrity.CASES`` with 100 random headings over 400 s (the benchmark runs 900 s).
 
 For every case: no published heading is off by more than 4 of its own published sigmas,
 and at least 99 % of the published aligned samples are within 3 sigma.  The paper case
@@ -7,7 +7,7 @@ keeps p95 <= 0.1 deg at 2 min.
 """
 import pytest
 
-from gyrocompass_ros.analysis.integrity import CASES, run_case
+from gyrocompass_ros.analysis.integrity.integrity import CASES, run_case
 
 RUNS, DURATION_S = 100, 400.0
 

@@ -1,7 +1,7 @@
 """Integrity over the parameter space (DESIGN.md section 7), searched, not listed.
 
 A Hypothesis search draws points from the schema's own ranges
-(``analysis.integrity_space.points``: latitude, drifts, noise levels, swing amplitude and
+(``analysis.integrity.integrity_space.points``: latitude, drifts, noise levels, swing amplitude and
 period against the step, loop gains, tau, indexing error, initial tilt and azimuth, the
 turn schedule, settings told right and wrong, input faults) and runs each for its method:
 no published heading may be more than 4 of its own sigmas off.  The search is
@@ -11,8 +11,8 @@ What a search found is kept below as a named regression case, with what it was.
 import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 
-from gyrocompass_ros.analysis.integrity import MULTI, Case
-from gyrocompass_ros.analysis.integrity_space import DOMAIN, case_from_name, check, points
+from gyrocompass_ros.analysis.integrity.integrity import MULTI, Case
+from gyrocompass_ros.analysis.integrity.integrity_space import DOMAIN, case_from_name, check, points
 
 pytestmark = pytest.mark.slow
 

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from hypothesis import strategies as st
 
-from ..core.params import AlignmentParams, PlatformParams
-from ..core.units import EARTH_RADIUS, GRAVITY
+from ...core.params import AlignmentParams, PlatformParams
+from ...core.units import EARTH_RADIUS, GRAVITY
 from .integrity import Case, run_case
 
 # the methods the guarantee covers: the two that align.  The one-position methods are for

@@ -22,15 +22,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..contract import PLATFORM_FRAME, VEHICLE_FRAME
-from ..core.angles import wrap_pi
-from ..core.params import AlignmentNodeParams, AlignmentParams, PlatformParams
-from ..core.platform import PlatformModel
-from ..core.readings import GIMBAL, TILT, VELOCITY
-from ..core.session import AlignmentSession
-from ..core.units import DEG
-from .montecarlo import stats
-from .montecarlo.runs import scenario
+from ...contract import PLATFORM_FRAME, VEHICLE_FRAME
+from ...core.angles import wrap_pi
+from ...core.params import AlignmentNodeParams, AlignmentParams, PlatformParams
+from ...core.platform import PlatformModel
+from ...core.readings import GIMBAL, TILT, VELOCITY
+from ...core.session import AlignmentSession
+from ...core.units import DEG
+from ..montecarlo import stats
+from ..montecarlo.runs import scenario
 
 UNALIGNED_DEG = AlignmentNodeParams().unaligned_sigma_deg     # what the node publishes until aligned
 
