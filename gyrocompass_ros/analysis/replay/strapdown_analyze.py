@@ -16,10 +16,10 @@ against the truth; ``--json`` prints one JSON object instead (``methods``: per m
 accelerometers (allantools, overlapping) is plotted to ``allan_deviation.png`` with the grade it
 implies: the angle random walk ``N`` (the gyro's deviation at 1 s), the bias instability (the
 flat floor / 0.664) and the velocity random walk, each against the grades of ``config/``.
+The command's branch that prints it is ``analysis.cli.analyze.strapdown_main``.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import dataclass
@@ -27,13 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..bag import BagError, BagReader
-from ..core.rep103 import quaternion_to_heading
-from ..core.schema import load_yaml
-from ..core.strapdown.estimators import make_strapdown
-from ..core.strapdown.imu import ImuGate
-from ..core.strapdown.params import RT_H, STRAPDOWN_METHODS, UG, StrapdownAlignmentParams
-from ..core.units import DEG, DEG_PER_H
+from ...bag import BagError, BagReader
+from ...core.rep103 import quaternion_to_heading
+from ...core.schema import load_yaml
+from ...core.strapdown.estimators import make_strapdown
+from ...core.strapdown.imu import ImuGate
+from ...core.strapdown.params import RT_H, STRAPDOWN_METHODS, UG, StrapdownAlignmentParams
+from ...core.units import DEG, DEG_PER_H
 
 IMU_TYPE = 'sensor_msgs/msg/Imu'
 # the grades of config/ (gyro bias instability [deg/h], ARW [deg/sqrt(h)]): the implied grade is
@@ -131,7 +131,7 @@ def run_methods(rec: ImuRecording, ap: StrapdownAlignmentParams, methods=STRAPDO
 
 
 def _block(rec, a, b):
-    from ..core.strapdown.imu import ImuBlock
+    from ...core.strapdown.imu import ImuBlock
     return ImuBlock(rec.t[a:b], rec.gyro[None, a:b], rec.accel[None, a:b])
 
 
@@ -249,52 +249,16 @@ def report(rec: ImuRecording, results: dict, allan_result: dict | None) -> str:
     return '\n'.join(lines)
 
 
-def main(args, prog: str = 'analyze') -> int:
-    """The strapdown branch of ``analyze`` (``args`` from its parser)."""
-    import sys
-    if args.latitude_deg is None:
-        print(f'{prog}: {args.bag} holds IMU readings: --latitude-deg is required', file=sys.stderr)
-        return 2
-    try:
-        rec = read_imu(args.bag, args.imu_topic)
-        ap = params_for(rec, args.params_file, args.latitude_deg)
-        results = run_methods(rec, ap)
-        allan_result = allan(rec) if rec.t[-1] - rec.t[0] >= 20.0 else None
-    except (BagError, OSError, ValueError) as exc:
-        print(f'{prog}: {" ".join(str(exc).split())}', file=sys.stderr)
-        return 1
-    written = []
-    out = args.out or Path('out') / 'analyze' / Path(args.bag).name
-    if allan_result is not None and not args.no_plots:
-        try:
-            written.append(plot_allan(out, allan_result))
-        except OSError as exc:
-            print(f'{prog}: cannot write to {out}: {exc}', file=sys.stderr)
-            return 1
-    if args.json:
-        doc = {'bag': str(rec.path), 'imu_topic': rec.topic, 'readings': int(rec.t.size),
-               'rate_hz': rec.rate_hz, 'latitude_deg': ap.latitude_deg, 'rejected': rec.rejected,
-               'methods': results}
-        if allan_result is not None:
-            doc['allan'] = allan_result['figures']
-        print(json.dumps(doc, indent=2))
-        return 0
-    print(report(rec, results, allan_result))
-    if written:
-        print(f'wrote {", ".join(str(w) for w in written)}')
-    return 0
-
-
 # ---------------------------------------------------------------- a bag from the model
 def write_model_bag(path, p, duration_s: float, topic: str = '/imu/data', frame_id: str = 'imu_link',
                     truth: bool = True) -> Path:
     """A rosbag2 bag of the model's readings as a driver records them: ``sensor_msgs/Imu`` per
     REP-145 (rates in rad/s, specific force in m/s^2 in ``frame_id``, no orientation:
     ``orientation_covariance[0] = -1``) and, with ``truth``, ``/sim/truth/heading`` (REP-103)."""
-    from ..bag import BagWriter
-    from ..bag.writer import jazzy_typestore
-    from ..core.rep103 import heading_to_quaternion
-    from ..core.strapdown.model import StrapdownModel
+    from ...bag import BagWriter
+    from ...bag.writer import jazzy_typestore
+    from ...core.rep103 import heading_to_quaternion
+    from ...core.strapdown.model import StrapdownModel
     if p.imu_output != 'rate':
         raise ValueError('a sensor_msgs/Imu bag carries rates: imu_output must be rate')
     store = jazzy_typestore()
