@@ -4,7 +4,7 @@
 ask the schedules, command the turn), here over any source of samples: the
 :class:`~gyrocompass_ros.core.platform.PlatformModel` (:func:`run_alignment`: the tests,
 the Monte Carlo study, the benchmarks) or a bag's recorded readings
-(``analysis.bag_replay.run_over_samples``).  The node feeds the same estimators one
+(``analysis.replay.bag_replay.run_over_samples``).  The node feeds the same estimators one
 sample at a time from its input gate.
 """
 from __future__ import annotations

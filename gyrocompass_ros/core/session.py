@@ -12,7 +12,7 @@ and says when the status is to be reported at once (:meth:`~AlignmentSession.tak
 
 Two callers drive it: the alignment node (``nodes/alignment.py``: a batch of one, the
 platform's turn through the ``platform/index`` service) and the integrity stress matrix
-(``analysis/integrity.run_case``: a batch of runs over the platform model, the model
+(``analysis/integrity/integrity.run_case``: a batch of runs over the platform model, the model
 turned directly), so the matrix exercises the node's own path.  The turn is commanded
 through a :class:`Turns` the caller gives; the clocks are callables the caller gives
 (node clock and wall clock [s]).
