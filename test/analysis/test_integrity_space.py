@@ -24,8 +24,9 @@ pytestmark = pytest.mark.slow
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(points())
 @pytest.mark.xfail(strict=False, reason='issue 19 is open: the search still finds points beyond 4 sigma (a '
-                   'tilted platform pulled in from an initial azimuth error with a slow loop and noisy '
-                   'integrators, 4.1 sigma); bench/integrity_search.py prints them')
+                   'turn beginning in a gap while the vehicle swings near the Nyquist rate, nearly '
+                   'noise-free readings, double on a free platform at the equator); '
+                   'bench/integrity_search.py prints them')
 def test_no_misleading_heading_anywhere_the_search_reaches(point):
     method, case = point
     r = check(method, case, n_runs=6, duration_s=600.0)
