@@ -82,12 +82,44 @@ def test_install_space_has_setup_bash(install):
     assert (install / 'share' / PACKAGE / 'package.bash').is_file()
 
 
-def test_package_xml_declares_the_rosdep_keys_that_exist():
-    """rosdistro has keys for filterpy, rosbags and mcap_ros2 (not for mcap, zstandard, lz4)."""
+# the package's third-party imports -> their rosdep key (None: pip only, requirements.txt)
+ROSDEP_KEY = {
+    'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib', 'numba': 'python3-numba', 'tqdm': 'python3-tqdm',
+    'rosbags': 'python3-rosbags-pip', 'mcap': None, 'zstandard': None, 'lz4': None,
+    'dask': None, 'distributed': None, 'pyarrow': None, 'allantools': None,
+    'hypothesis': None,          # the integrity search's strategy (analysis.integrity.integrity_space)
+}
+ROS_PACKAGES = {'rclpy', 'std_msgs', 'sensor_msgs', 'geometry_msgs', 'diagnostic_msgs', 'std_srvs',
+                'rosgraph_msgs', 'builtin_interfaces', 'launch', 'launch_ros', 'rcl_interfaces'}
+
+
+def test_package_xml_declares_what_the_code_imports_and_nothing_else():
+    """Issue 20: every third-party module the package (and its launch files) imports is an
+    exec_depend by its rosdep key, or pip-only (requirements.txt); nothing is declared that
+    nothing imports."""
+    import ast
+    import sys
     import xml.etree.ElementTree as ET
 
+    imported = set()
+    for path in [*(REPO / 'gyrocompass_ros').rglob('*.py'), *(REPO / 'launch').glob('*.py')]:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split('.')[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                imported.add(node.module.split('.')[0])
+    third_party = imported - set(sys.stdlib_module_names) - {'gyrocompass_ros', '__future__'}
+    unknown = third_party - set(ROSDEP_KEY) - ROS_PACKAGES
+    assert not unknown, f'imported but neither a rosdep key nor pip-only here: {sorted(unknown)}'
     depends = {e.text for e in ET.parse(REPO / 'package.xml').getroot().iter('exec_depend')}
-    assert {'python3-filterpy-pip', 'python3-rosbags-pip', 'mcap-ros2-support'} <= depends
+    wanted = {ROSDEP_KEY[m] for m in third_party if ROSDEP_KEY.get(m)} | (third_party & ROS_PACKAGES)
+    assert wanted <= depends, f'imported, not declared: {sorted(wanted - depends)}'
+    assert depends <= wanted, f'declared, not imported: {sorted(depends - wanted)}'
+    requirements = (REPO / 'requirements.txt').read_text().lower()
+    pip_only = {m for m in third_party if m in ROSDEP_KEY and ROSDEP_KEY[m] is None}
+    missing = {m for m in pip_only if m not in requirements.replace('-', '_') and m not in requirements}
+    assert not missing, f'pip-only imports missing from requirements.txt: {sorted(missing)}'
 
 
 def _installed_env(install: Path, **extra) -> dict:
