@@ -317,8 +317,8 @@ class Schedule:
 
 def bag_schedule(p: AlignmentParams, method: str, streams: BagStreams) -> Schedule:
     """Fit ``method``'s schedule to the turn that the bag holds, by what the method's estimator
-    answers (``turn_times(p)``: whether it turns; ``model_variant(p)``: whether it runs a Kalman
-    model, which follows a turn whenever it comes):
+    answers (``turn_times(p)``: whether it turns; ``follows_any_turn(p)``: whether it takes a
+    turn whenever it comes):
 
     * ``kalman_two_position`` (turns, a Kalman model) follows the gimbal through a turn
       whenever it comes: it runs as it would live.
@@ -346,7 +346,7 @@ def bag_schedule(p: AlignmentParams, method: str, streams: BagStreams) -> Schedu
     """
     cls = estimator_class(method)
     one_position = cls.turn_times(p) is None         # single, kalman: the schedule never turns
-    follows_turns = not one_position and bool(cls.model_variant(p))   # a Kalman model through the turns
+    follows_turns = cls.follows_any_turn(p)
     recorded = turns(streams, p)
     n = len(streams)
     e = streams.elapsed

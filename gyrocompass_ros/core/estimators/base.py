@@ -126,6 +126,12 @@ class Estimator:
         """The Kalman model family it runs (``consistent``, ``paper``; '' for none)."""
         return ''
 
+    @classmethod
+    def follows_any_turn(cls, p: AlignmentParams) -> bool:
+        """It takes a turn whenever the platform makes it (a bag's recorded turn, say), rather
+        than only at the times of its own schedule."""
+        return False
+
     def __init__(self, p: AlignmentParams, batch: int = 1):
         self.p = p
         self.B = batch

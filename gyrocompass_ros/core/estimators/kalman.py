@@ -92,6 +92,10 @@ class KalmanEstimator(Estimator):
         return cls.model_for(p).variant
 
     @classmethod
+    def follows_any_turn(cls, p: AlignmentParams) -> bool:
+        return cls.model_for(p).follows_turns
+
+    @classmethod
     def prior_sd(cls, p: AlignmentParams) -> list[float]:
         return cls.model_for(p).prior_sd(p)
 
