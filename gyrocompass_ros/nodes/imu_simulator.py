@@ -210,30 +210,45 @@ vertical, with turntable:=true) and sim/reset."""
             self.get_logger().info(line + ')')
 
     def _publish(self, blk) -> None:
-        """One block: /clock (when due) before the sample it stamps, the IMU messages, the truth."""
+        """One block: /clock (when due) before the sample it stamps, the IMU messages, the truth.
+
+        Which samples a /clock or a truth message goes with is found for the whole block at once
+        (the first sample of each new period); between two of them the IMU messages, already
+        serialized, go out in one tight loop of ``publish_raw`` under one hold of the handle (what
+        ``Publisher.publish(bytes)`` does per call)."""
         stamps = np.round(blk.t * 1e9).astype(np.int64)
         data = encode_imu(stamps, self.options.imu_frame_id, blk.gyro[0], blk.accel[0], self._gyro_cov,
                           self._accel_cov)
         clock_ns = int(round(self.options.clock_period_s * 1e9))
         truth_ns = int(round(self.options.truth_period_s * 1e9))
-        imu, clock, truth = self._imu_pub, self._clock_pub, self._truth_pub
+        clock_at = (_period_starts(stamps, self._next_clock_ns, clock_ns) if self._clock_pub is not None
+                    else np.empty(0, np.intp))
+        truth_at = _period_starts(stamps, self._next_truth_ns, truth_ns)
+        if clock_at.size:
+            self._next_clock_ns = (int(stamps[clock_at[-1]]) // clock_ns + 1) * clock_ns
+        if truth_at.size:
+            self._next_truth_ns = (int(stamps[truth_at[-1]]) // truth_ns + 1) * truth_ns
         heading = blk.truth_heading[0]
-        n_clock = n_truth = 0
-        for k, stamp in enumerate(stamps.tolist()):
-            if clock is not None and stamp >= self._next_clock_ns:
-                self._clock_msg.clock = _time(stamp)
+        clock, truth, imu = self._clock_pub, self._truth_pub, self._imu_pub.handle
+        # the samples where something else goes out: /clock before the IMU message, the truth after
+        clock_set, truth_set = set(clock_at.tolist()), set(truth_at.tolist())
+        start = 0
+        for k in sorted(clock_set | {j + 1 for j in truth_set} | {len(data)}):
+            with imu:
+                raw = imu.publish_raw
+                for d in data[start:k]:
+                    raw(d)
+            start = k
+            if k - 1 in truth_set:
+                stamp = int(stamps[k - 1])
+                truth.publish(truth_heading_msg(_time(stamp), float(heading[k - 1]), self._truth_msg))
+            if k in clock_set:
+                self._clock_msg.clock = _time(int(stamps[k]))
                 clock.publish(self._clock_msg)
-                n_clock += 1
-                self._next_clock_ns = (stamp // clock_ns + 1) * clock_ns
-            imu.publish(data[k])
-            if stamp >= self._next_truth_ns:
-                truth.publish(truth_heading_msg(_time(stamp), float(heading[k]), self._truth_msg))
-                n_truth += 1
-                self._next_truth_ns = (stamp // truth_ns + 1) * truth_ns
         self._last_t = float(blk.t[-1])
         self.published[IMU_TOPIC] += len(stamps)
-        self.published[CLOCK_TOPIC] += n_clock
-        self.published[TRUTH_HEADING_TOPIC] += n_truth
+        self.published[CLOCK_TOPIC] += len(clock_at)
+        self.published[TRUTH_HEADING_TOPIC] += len(truth_at)
 
     # ------------------------------------------------------------------ parameters, services
     def _on_parameters_set(self, parameters) -> None:
@@ -278,6 +293,18 @@ vertical, with turntable:=true) and sim/reset."""
         return response
 
 
+def _period_starts(stamps: np.ndarray, next_ns: int, period_ns: int) -> np.ndarray:
+    """Indices of the samples that begin a new period of ``period_ns`` (the first at or after
+    ``next_ns``, then the first of each later period): where a /clock or truth message is due."""
+    if stamps.size == 0:
+        return np.empty(0, np.intp)
+    period = stamps // period_ns
+    new = np.empty(stamps.size, bool)
+    new[0] = stamps[0] >= next_ns
+    new[1:] = (period[1:] != period[:-1]) & (stamps[1:] >= next_ns)
+    return np.flatnonzero(new)
+
+
 def _time(stamp_ns: int):
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
     msg = Time().to_msg()
@@ -288,12 +315,14 @@ def _time(stamp_ns: int):
 def main(args=None) -> int:
     """Run the node; a refused start-up parameter is one error line and exit status 1.
 
-    Fast DDS publishes asynchronously here unless ``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise:
-    a synchronous publish with two reliable subscribers costs this 2-core machine 110-170 us, an
-    asynchronous one 25-60 us (``bench/bench_strapdown_node.py``), and the IMU sends 10,000 a second.
+    Fast DDS publishes synchronously here unless ``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise
+    (Jazzy's rmw default is asynchronous): to two reliable readers over shared memory a synchronous
+    publish cost this 2-core machine 15-45 us of CPU a message, an asynchronous one 80-160 us (its
+    sending thread's hand-over included; ``bench/bench_strapdown_node.py``), and the IMU sends
+    10,000 or more a second.
     """
     import os
-    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
     return run_node(ImuSimulator, NODE_NAME, args)
 
 

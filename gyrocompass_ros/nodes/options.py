@@ -101,8 +101,10 @@ class ImuSimulatorNodeParams(Schema):
     """Parameters of the IMU simulator node itself (pacing, clock, turntable, message form)."""
     real_time_factor: float = param(1.0, '1', 'simulated seconds per wall-clock second', min=1e-3, max=1e5)
     publish_clock: bool = param(True, '', 'publish simulation time on /clock', read_only=True)
-    clock_period_s: float = param(0.02, 's', 'simulation time between two /clock messages', min=1e-4,
-                                  max=10.0, read_only=True)
+    clock_period_s: float = param(0.1, 's', 'simulation time between two /clock messages (the IMU '
+                                  "messages carry their own stamps; /clock only runs the subscribers' "
+                                  'sim-time clocks, and at 0.02 s and 100x it was 5,000 messages a second)',
+                                  min=1e-4, max=10.0, read_only=True)
     truth_period_s: float = param(0.1, 's', 'simulation time between two sim/truth/heading messages',
                                   min=1e-3, max=60.0, read_only=True)
     duration_s: float = param(0.0, 's', 'stop at this simulation time; 0 runs forever', min=0.0, max=1e7)

@@ -351,3 +351,31 @@ def test_alignment_help_names_both_inputs_and_the_grade_files_are_known_paramete
         assert set(load_yaml(repo / 'config' / f'strapdown_{grade}.yaml')) <= known
     assert {'turntable', 'imu_frame_id', 'covariance', 'not_parked_velocity_m_s',
             'rotation_attempts'} <= known
+
+
+def test_simulator_period_starts_are_the_per_sample_rule():
+    """The samples a /clock or truth message goes with, found a block at a time, are the ones the
+    per-sample rule picks (a message at the first stamp at or after the next period's start) across
+    blocks of any size, periods and steps that do not divide each other included."""
+    import numpy as np
+
+    from gyrocompass_ros.nodes.imu_simulator import _period_starts
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        period, h = int(rng.integers(1, 50)) * 1_000_000, int(rng.integers(1, 20)) * 1_000_000
+        t = want_next = got_next = 0
+        for _ in range(6):
+            n = int(rng.integers(0, 40))
+            stamps = t + h * np.arange(n, dtype=np.int64)
+            t += h * n
+            want = []
+            for k, s in enumerate(stamps.tolist()):
+                if s >= want_next:
+                    want.append(k)
+                    want_next = (s // period + 1) * period
+            got = _period_starts(stamps, got_next, period)
+            if got.size:
+                got_next = (int(stamps[got[-1]]) // period + 1) * period
+            assert got.tolist() == want
+            assert got_next == want_next
