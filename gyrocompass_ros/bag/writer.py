@@ -284,6 +284,44 @@ class BagWriter:
         if time.monotonic() - self._last_flush >= self._flush_interval:
             self.flush()
 
+    def write_many(self, topic: str, timestamp_ns: int, data: Sequence[bytes],
+                   publish_time_ns: Sequence[int]) -> None:
+        """Append many serialized messages of one topic received at one time, in order: what
+        :meth:`write` does for each, with the checks made once (a recorder taking the messages
+        waiting behind one writes thousands a second).  ``publish_time_ns`` gives each one's
+        publish time.  A bag that splits writes them one by one (a split may fall between two)."""
+        if len(data) != len(publish_time_ns):
+            raise BagError(f'{self.path}: {len(data)} messages but {len(publish_time_ns)} publish times')
+        if self._split_size or self._split_duration:
+            for d, p in zip(data, publish_time_ns):
+                self.write(topic, timestamp_ns, d, p)
+            return
+        self._check_open()
+        try:
+            t = self._topics[topic]
+        except KeyError:
+            raise BagError(f"{self.path}: topic '{topic}' was not added") from None
+        if timestamp_ns < 0:
+            raise BagError(f"{self.path}: negative timestamp {timestamp_ns} on '{topic}'")
+        if not data:
+            return
+        current = self._files[-1]
+        add, channel = self._mcap.add_message, current.channels[topic]
+        size = 0
+        for d, p in zip(data, publish_time_ns):
+            add(channel, timestamp_ns, d, p)
+            size += len(d)
+        if current.message_count == 0:
+            current.start_ns = current.end_ns = timestamp_ns
+        else:
+            current.start_ns = min(current.start_ns, timestamp_ns)
+            current.end_ns = max(current.end_ns, timestamp_ns)
+        current.message_count += len(data)
+        t.message_count += len(data)
+        self._pending_bytes += size
+        if time.monotonic() - self._last_flush >= self._flush_interval:
+            self.flush()
+
     def flush(self) -> None:
         """Write the chunk in progress and hand everything to the operating system."""
         self._check_open()

@@ -270,17 +270,21 @@ recovered with `ros2 run gyrocompass_ros recover <bag>`."""
         """With ``take_batch`` > 1, write the messages waiting behind the one the executor took (up to
         ``take_batch - 1``), stamped with the same time: one executor round per batch instead of per
         message (an IMU at 200 Hz and 50x sends 10,000 a second, and an executor round costs more
-        than writing one)."""
+        than writing one), written with one ``write_many``."""
         sub = self._recorded.get(topic)
         if sub is None or self.options.take_batch <= 1:
             return
-        write = self._writer.write
-        with sub.handle:
+        data, published = [], []
+        handle, msg_type = sub.handle, sub.msg_type
+        with handle:
+            take = handle.take_message
             for _ in range(self.options.take_batch - 1):
-                taken = sub.handle.take_message(sub.msg_type, True)
+                taken = take(msg_type, True)
                 if taken is None:
-                    return
-                write(topic, now, taken[0], taken[1]['source_timestamp'])
+                    break
+                data.append(taken[0])
+                published.append(taken[1]['source_timestamp'])
+        self._writer.write_many(topic, now, data, published)
 
     def _flush(self) -> None:
         """Hand buffered messages to the OS even while the topics are quiet."""

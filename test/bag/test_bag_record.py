@@ -323,6 +323,47 @@ def test_writer_splits_by_message_time(tmp_path):
         [25] * 4
 
 
+def test_writer_write_many_is_write_for_each(tmp_path):
+    """A batch of one topic at one receive time is the bag its messages written one by one make,
+    publish times included; with splitting on it goes one by one (a split may fall inside)."""
+    data = [serialize_message(make_message('platform/tilt', i)) for i in range(50)]
+    published = [stamp_ns(i) for i in range(50)]
+
+    def bag(path, batched, **kwargs):
+        with BagWriter(path, **kwargs) as writer:
+            writer.add_topic('/platform/tilt', VECTOR3)
+            for start in (0, 20):
+                stop = start + 20 if start == 0 else 50
+                now = stamp_ns(stop)
+                if batched:
+                    writer.write_many('/platform/tilt', now, data[start:stop], published[start:stop])
+                else:
+                    for d, p in zip(data[start:stop], published[start:stop]):
+                        writer.write('/platform/tilt', now, d, p)
+            writer.write_many('/platform/tilt', stamp_ns(60), [], [])
+        out = []
+        for f in sorted(glob.glob(str(path / '*.mcap'))):
+            with open(f, 'rb') as stream:
+                out += [(m.log_time, m.publish_time, m.data)
+                        for _, _, m in make_reader(stream).iter_messages()]
+        text = (path / 'metadata.yaml').read_text().replace(path.name, 'bag')
+        return out, yaml.safe_load(text)['rosbag2_bagfile_information']
+
+    one, info_one = bag(tmp_path / 'one', False)
+    many, info_many = bag(tmp_path / 'many', True)
+    assert many == one and len(many) == 50
+    assert [m[1] for m in many] == published
+    assert info_many['message_count'] == 50 and info_many == info_one
+    split, info = bag(tmp_path / 'split', True, split_duration_ns=25 * STEP_NS)
+    assert split == one and len(info['files']) == 2
+    with BagWriter(tmp_path / 'bad') as writer:
+        writer.add_topic('/platform/tilt', VECTOR3)
+        with pytest.raises(BagError, match='publish times'):
+            writer.write_many('/platform/tilt', 0, data[:2], published[:1])
+        with pytest.raises(BagError, match='was not added'):
+            writer.write_many('/x', 0, data[:1], published[:1])
+
+
 def test_writer_refuses_to_overwrite(tmp_path):
     (tmp_path / 'bag').mkdir()
     with pytest.raises(BagError, match='exists already'):
