@@ -29,7 +29,6 @@ from collections import Counter
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -42,7 +41,7 @@ from gyrocompass_ros.core.schema import ParameterError
 from gyrocompass_ros.core.strapdown.model import StrapdownModel
 from gyrocompass_ros.core.strapdown.params import StrapdownParams, sensor_si
 from gyrocompass_ros.core.strapdown.wire import encode_imu
-from gyrocompass_ros.nodes.platform_simulator import Pacer, truth_heading_msg
+from gyrocompass_ros.nodes.platform_simulator import Pacer, StartGate, truth_heading_msg
 from gyrocompass_ros.nodes.qos import sensor_qos
 from gyrocompass_ros.nodes.lifecycle import guard_clock, run_node
 from gyrocompass_ros.nodes.options import COVARIANCES, ImuSimulatorNodeParams  # noqa: F401 (COVARIANCES: its users')
@@ -91,11 +90,10 @@ vertical, with turntable:=true) and sim/reset."""
         self.model = self._make_model()
         o = self.options
         qos = sensor_qos(o.qos_depth)
-        self._matched: dict[str, int] = {}
-        self._pubs = {}
-        self._clock_pub = self._publisher(ClockMsg, CLOCK_TOPIC, qos) if o.publish_clock else None
-        self._imu_pub = self._publisher(Imu, IMU_TOPIC, qos)
-        self._truth_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
+        self._gate = StartGate(self, IMU_TOPIC, o.wait_for_subscribers, o.wait_settle_s)
+        self._clock_pub = self._gate.publisher(ClockMsg, CLOCK_TOPIC, qos) if o.publish_clock else None
+        self._imu_pub = self._gate.publisher(Imu, IMU_TOPIC, qos)
+        self._truth_pub = self._gate.publisher(Imu, TRUTH_HEADING_TOPIC, qos)
         if o.turntable:                         # a vehicle turned by hand has no such service
             self.create_service(Trigger, TURNTABLE_SERVICE, self._on_rotate)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
@@ -105,8 +103,6 @@ vertical, with turntable:=true) and sim/reset."""
         self._truth_msg = truth_heading_msg(Time().to_msg(), 0.0)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._pacer = Pacer(o.real_time_factor, self._wall_s())
-        self._started = False
-        self._all_matched_since: float | None = None
         self._restart_state()
         self._last_log = self._pacer.wall0
         self.create_timer(TICK_S, self._tick, clock=self._wall)
@@ -132,22 +128,6 @@ vertical, with turntable:=true) and sim/reset."""
         self._next_truth_ns = 0
         self._finished_wall = math.nan
 
-    def _publisher(self, msg_type, topic: str, qos):
-        def on_matched(info, topic=topic):
-            self._matched[topic] = info.current_count
-        self._matched[topic] = 0
-        pub = self.create_publisher(msg_type, topic, qos,
-                                    event_callbacks=PublisherEventCallbacks(matched=on_matched))
-        self._pubs[topic] = pub
-        return pub
-
-    def subscribers_ready(self) -> bool:
-        """``wait_for_subscribers`` matched on imu/data_raw, and every subscription the graph shows
-        on each published topic matched."""
-        if self._matched[IMU_TOPIC] < self.options.wait_for_subscribers:
-            return False
-        return all(self._matched[t] >= pub.get_subscription_count() for t, pub in self._pubs.items())
-
     # ------------------------------------------------------------------ state
     @property
     def t(self) -> float:
@@ -170,18 +150,9 @@ vertical, with turntable:=true) and sim/reset."""
     def _tick(self) -> None:
         """Make and publish every sample that is due, a block at a time; never longer than a tick."""
         now = self._wall_s()
-        if not self._started:
-            if self.options.wait_for_subscribers:
-                if not self.subscribers_ready():
-                    self._all_matched_since = None
-                    return
-                if self._all_matched_since is None:
-                    self._all_matched_since = now
-                if now - self._all_matched_since < self.options.wait_settle_s:
-                    return
-                self.get_logger().info('subscribers matched: ' + ', '.join(
-                    f'{t} {n}' for t, n in self._matched.items()))
-            self._started = True
+        if not self._gate.started:
+            if not self._gate.open(now):
+                return
             self._pacer.anchor(self.options.real_time_factor, now, self.t)
         due = self._pacer.due(now)
         h = self.model.h

@@ -68,6 +68,60 @@ class Pacer:
         return (sim - self.sim0) / elapsed if elapsed > 0 else math.nan
 
 
+class StartGate:
+    """Holds a simulator at t = 0 until its subscribers are there (``wait_for_subscribers``).
+
+    With ``wait`` > 0 it opens once ``wait`` subscriptions are DDS-matched on ``main_topic`` and,
+    on every topic published through :meth:`publisher`, every subscription the graph shows is
+    matched (so a recorder that subscribed to all topics gets the first message of each, not only
+    of the main topic), all of it for ``settle_s`` of wall time running (a subscriber creates its
+    subscriptions one by one); with ``wait`` 0 at once.  ``matched``: the DDS-matched
+    subscriptions per published topic, kept by the publishers' matched events.
+    """
+
+    def __init__(self, node: Node, main_topic: str, wait: int, settle_s: float):
+        self.node, self.main_topic, self.wait, self.settle_s = node, main_topic, wait, settle_s
+        self.matched: dict[str, int] = {}
+        self.publishers: dict[str, object] = {}
+        self.started = False
+        self._all_matched_since: float | None = None
+
+    def publisher(self, msg_type, topic: str, qos):
+        """A publisher on ``node`` whose DDS-matched subscription count is kept in ``matched``."""
+        def on_matched(info, topic=topic):
+            self.matched[topic] = info.current_count
+        self.matched[topic] = 0
+        pub = self.node.create_publisher(msg_type, topic, qos,
+                                         event_callbacks=PublisherEventCallbacks(matched=on_matched))
+        self.publishers[topic] = pub
+        return pub
+
+    def subscribers_ready(self) -> bool:
+        """``wait`` matched on the main topic, and every subscription the graph shows on each
+        published topic matched."""
+        if self.matched[self.main_topic] < self.wait:
+            return False
+        return all(self.matched[t] >= pub.get_subscription_count() for t, pub in self.publishers.items())
+
+    def open(self, now: float) -> bool:
+        """Whether the simulation may run at wall time ``now`` [s]; the tick it first says so is
+        t = 0 (``started``), logged with the counts when it waited."""
+        if self.started:
+            return True
+        if self.wait:
+            if not self.subscribers_ready():
+                self._all_matched_since = None
+                return False
+            if self._all_matched_since is None:
+                self._all_matched_since = now
+            if now - self._all_matched_since < self.settle_s:
+                return False
+            self.node.get_logger().info('subscribers matched: ' + ', '.join(
+                f'{t} {n}' for t, n in self.matched.items()))
+        self.started = True
+        return True
+
+
 def _vector3(stamp, frame: str, x: float, y: float, z: float) -> Vector3Stamped:
     msg = Vector3Stamped()
     msg.header.frame_id = frame
@@ -136,16 +190,16 @@ at once."""
         self.get_logger().debug(f'platform kernels ready in {self.warm_up}')
 
         qos = sensor_qos(self.options.qos_depth)
-        self._matched: dict[str, int] = {}     # DDS-matched subscriptions per publisher
-        self._publishers_by_topic = {}
-        self._clock_pub = (self._publisher(ClockMsg, CLOCK_TOPIC, qos)
+        self._gate = StartGate(self, VELOCITY_TOPIC, self.options.wait_for_subscribers,
+                               self.options.wait_settle_s)
+        self._matched = self._gate.matched      # DDS-matched subscriptions per publisher
+        self._clock_pub = (self._gate.publisher(ClockMsg, CLOCK_TOPIC, qos)
                            if self.options.publish_clock else None)
-        self._tilt_pub = self._publisher(Vector3Stamped, TILT_TOPIC, qos)
-        self._velocity_pub = self._publisher(Vector3Stamped, VELOCITY_TOPIC, qos)
-        self._gimbal_pub = self._publisher(JointState, GIMBAL_TOPIC, qos)
-        self._heading_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
-        self._drift_pub = self._publisher(Vector3Stamped, TRUTH_DRIFT_TOPIC, qos)
-        self._all_matched_since: float | None = None
+        self._tilt_pub = self._gate.publisher(Vector3Stamped, TILT_TOPIC, qos)
+        self._velocity_pub = self._gate.publisher(Vector3Stamped, VELOCITY_TOPIC, qos)
+        self._gimbal_pub = self._gate.publisher(JointState, GIMBAL_TOPIC, qos)
+        self._heading_pub = self._gate.publisher(Imu, TRUTH_HEADING_TOPIC, qos)
+        self._drift_pub = self._gate.publisher(Vector3Stamped, TRUTH_DRIFT_TOPIC, qos)
         self._reported_matched: dict[str, int] | None = None   # as last logged, once started
         self.create_service(Trigger, INDEX_SERVICE, self._on_index)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
@@ -155,7 +209,6 @@ at once."""
         self.model = PlatformModel(self.physics)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._pacer = Pacer(self.options.real_time_factor, self._wall_s())
-        self._started = False
         self._last_t: float | None = None   # stamp of the last published sample
         self._finished_wall = math.nan       # wall time at which duration_s was reached
         self._last_log = self._pacer.wall0
@@ -168,26 +221,6 @@ at once."""
             f'{self.options.real_time_factor}'
             + (f', waiting for {self.options.wait_for_subscribers} subscriber(s)'
                if self.options.wait_for_subscribers else ''))
-
-    def _publisher(self, msg_type, topic: str, qos):
-        """A publisher whose DDS-matched subscription count is kept in ``_matched``."""
-        def on_matched(info, topic=topic):
-            self._matched[topic] = info.current_count
-        self._matched[topic] = 0
-        pub = self.create_publisher(msg_type, topic, qos,
-                                    event_callbacks=PublisherEventCallbacks(matched=on_matched))
-        self._publishers_by_topic[topic] = pub
-        return pub
-
-    def subscribers_ready(self) -> bool:
-        """True when ``wait_for_subscribers`` subscriptions are DDS-matched on
-        ``platform/integrator_velocity`` and, on every published topic, every
-        subscription the graph shows is matched (so a recorder that subscribed to all
-        topics gets the first sample of each, not only of the velocity topic)."""
-        if self._matched[VELOCITY_TOPIC] < self.options.wait_for_subscribers:
-            return False
-        return all(self._matched[topic] >= pub.get_subscription_count()
-                   for topic, pub in self._publishers_by_topic.items())
 
     # ------------------------------------------------------------------ state
     @property
@@ -215,18 +248,9 @@ at once."""
     def _tick(self) -> None:
         """Step and publish every sample that is due; never work longer than one tick."""
         now = self._wall_s()
-        if not self._started:
-            if self.options.wait_for_subscribers:
-                if not self.subscribers_ready():
-                    self._all_matched_since = None
-                    return
-                if self._all_matched_since is None:
-                    self._all_matched_since = now
-                if now - self._all_matched_since < self.options.wait_settle_s:
-                    return
-                self.get_logger().info('subscribers matched: ' + ', '.join(
-                    f'{t} {n}' for t, n in self._matched.items()))
-            self._started = True
+        if not self._gate.started:
+            if not self._gate.open(now):
+                return
             self._reported_matched = dict(self._matched)
             self._pacer.anchor(self.options.real_time_factor, now, self.model.t)
         self._report_subscribers()
