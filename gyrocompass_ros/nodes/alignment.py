@@ -46,8 +46,7 @@ from typing import Any, Sequence
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
-from rclpy.duration import Duration
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64
@@ -68,10 +67,10 @@ from gyrocompass_ros.core.readings import VELOCITY as VELOCITY_ROLE
 from gyrocompass_ros.core.rep103 import heading_to_quaternion
 from gyrocompass_ros.core.session import AlignmentSession, Estimate
 from gyrocompass_ros.core.warmup import warm_up_estimator
-from gyrocompass_ros.nodes.lifecycle import guard_clock, run_node
+from gyrocompass_ros.nodes.lifecycle import guard_clock, on_clock_jump_back, run_node
 from gyrocompass_ros.nodes.options import NODE_SCHEMAS
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
+from gyrocompass_ros.nodes.ros_params import apply_parameters_set, declare_schema, read_schema, retimed
 
 __all__ = ['AlignmentNode', 'AlignmentNodeParams', 'heading_msg', 'main']
 
@@ -206,11 +205,7 @@ restart, node options at once."""
 
         self._subscribe(sensor_qos(self.options.qos_depth))
 
-        # rcl calls this from the /clock callback when sim time goes backwards
-        self._jump_handle = self.get_clock().create_jump_callback(
-            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1),
-                          on_clock_change=False),
-            post_callback=self._on_clock_jump)
+        self._jump_handle = on_clock_jump_back(self, self._on_clock_jump)
         self._diag_timer = self.create_timer(self.options.diagnostics_period_s, self._on_diag_timer)
         self.create_timer(WALL_TICK_S, self._on_wall_timer, clock=self._wall)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -358,8 +353,6 @@ restart, node options at once."""
         self._emit()
 
     def _on_clock_jump(self, jump) -> None:
-        if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-            return
         self.restart(f'/clock jumped back {-jump.delta.nanoseconds * 1e-9:.1f} s to '
                      f'{self._clock_s():.1f} s')
 
@@ -371,18 +364,12 @@ restart, node options at once."""
 
     def _on_parameters_set(self, parameters) -> None:
         """Node options apply at once; estimator parameters at the next restart."""
-        if any(p.name in AlignmentNodeParams.field_map() for p in parameters):
-            period = self.options.diagnostics_period_s
-            self.options = read_schema(self, AlignmentNodeParams)
-            self.session.configure(self.options)
-            if self.options.diagnostics_period_s != period:
-                self.destroy_timer(self._diag_timer)
-                self._diag_timer = self.create_timer(self.options.diagnostics_period_s,
-                                                     self._on_diag_timer)
-        changed = [p for p in parameters if p.name in AlignmentParams.field_map()]
-        if changed:
-            self.get_logger().info(', '.join(f'{p.name} = {p.value}' for p in changed)
-                                   + ' take effect at the next restart')
+        apply_parameters_set(self, parameters, AlignmentNodeParams, (AlignmentParams,), self._set_options)
+
+    def _set_options(self, options: AlignmentNodeParams) -> None:
+        self.options = options
+        self.session.configure(options)
+        self._diag_timer = retimed(self, self._diag_timer, options.diagnostics_period_s, self._on_diag_timer)
 
 
 def main(args=None) -> int:

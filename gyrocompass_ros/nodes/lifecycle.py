@@ -145,6 +145,21 @@ def guard_clock(node) -> ClockGuard | None:
     return guard
 
 
+def on_clock_jump_back(node, callback):
+    """Call ``callback(jump)`` when the node's clock goes backwards (a bag looped, a simulator
+    reset: rcl calls it from the /clock callback), not when sim time is switched on or off.
+    Returns the handle, which must be kept for the callback to stay registered."""
+    from rclpy.clock import ClockChange, JumpThreshold
+    from rclpy.duration import Duration
+
+    def on_jump(jump) -> None:
+        if jump.clock_change not in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
+            callback(jump)
+    return node.get_clock().create_jump_callback(
+        JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
+        post_callback=on_jump)
+
+
 def spin_until_stopped(executor, stop, done=None, poll_s: float = SIGNAL_POLL_S) -> None:
     """Spin ``executor`` until the event ``stop`` is set, ``done()`` is true or the
     context is shut down."""

@@ -12,6 +12,8 @@ only translates it for rclpy:
   names the parameter for a bad start-up value) and installs a validator so values
   set later are refused unless the dataclass accepts them;
 * :func:`read_schema` builds the dataclass from the node's current values;
+* :func:`apply_parameters_set` is what a node does with values set at runtime (its options at
+  once, the estimator's at the next restart), :func:`retimed` a timer at a period set so;
 * :func:`usage` is a node's ``--help`` text from its schemas;
 * :func:`warn_unknown_parameters` names the parameters given that no node has
   (:data:`~gyrocompass_ros.nodes.options.NODE_SCHEMAS`: no node module is imported here).
@@ -133,6 +135,30 @@ def validator(node: Node, schema: type[S]) -> Callable[[list[Parameter]], SetPar
         return SetParametersResult(successful=True)
 
     return validate
+
+
+def apply_parameters_set(node: Node, parameters: list[Parameter], options: type, deferred: tuple,
+                         apply: Callable[[object], None]) -> None:
+    """What a node does with parameters set at runtime (an ``add_post_set_parameters_callback``):
+    its own options (schema ``options``) are read again and handed to ``apply`` at once; the
+    parameters of the ``deferred`` schemas (the estimator's) take effect at the next restart,
+    which one info line says."""
+    if any(p.name in options.field_map() for p in parameters):
+        apply(read_schema(node, options))
+    names = {f.name for schema in deferred for f in dataclasses.fields(schema)}
+    changed = [p for p in parameters if p.name in names]
+    if changed:
+        node.get_logger().info(', '.join(f'{p.name} = {p.value}' for p in changed)
+                               + ' take effect at the next restart')
+
+
+def retimed(node: Node, timer, period_s: float, callback):
+    """``timer`` at ``period_s``: itself when its period is that already, else a new timer on the
+    node's clock with ``callback`` (the old one destroyed)."""
+    if timer.timer_period_ns == int(round(period_s * 1e9)):
+        return timer
+    node.destroy_timer(timer)
+    return node.create_timer(period_s, callback)
 
 
 def _refused_value(node: Node, name: str):

@@ -31,8 +31,7 @@ from collections import Counter
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.clock import Clock, ClockChange, ClockType, JumpThreshold
-from rclpy.duration import Duration
+from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
@@ -46,9 +45,9 @@ from gyrocompass_ros.core.strapdown.params import StrapdownAlignmentParams
 from gyrocompass_ros.core.strapdown.session import Estimate, ImuInputParams, StrapdownSession
 from gyrocompass_ros.core.strapdown.wire import decode_imu
 from gyrocompass_ros.nodes.qos import heading_qos, sensor_qos
-from gyrocompass_ros.nodes.lifecycle import guard_clock
+from gyrocompass_ros.nodes.lifecycle import guard_clock, on_clock_jump_back
 from gyrocompass_ros.nodes.options import StrapdownNodeParams
-from gyrocompass_ros.nodes.ros_params import declare_schema, read_schema
+from gyrocompass_ros.nodes.ros_params import apply_parameters_set, declare_schema, read_schema, retimed
 
 NODE_NAME = 'alignment'
 WALL_TICK_S = 1.0
@@ -132,9 +131,7 @@ alignment/heading_deg, alignment/gyro_drift and /diagnostics; service alignment/
         self.imu_topic = self.resolve_topic_name(IMU_TOPIC)
         self._sub = self.create_subscription(Imu, IMU_TOPIC, self._on_imu, sensor_qos(self.options.qos_depth),
                                              raw=True)
-        self._jump_handle = self.get_clock().create_jump_callback(
-            JumpThreshold(min_forward=None, min_backward=Duration(nanoseconds=-1), on_clock_change=False),
-            post_callback=self._on_clock_jump)
+        self._jump_handle = on_clock_jump_back(self, self._on_clock_jump)
         self._diag_timer = self.create_timer(self.options.diagnostics_period_s, self._on_diag_timer)
         self.create_timer(WALL_TICK_S, self._on_wall_timer, clock=self._wall)
         self.add_post_set_parameters_callback(self._on_parameters_set)
@@ -334,8 +331,6 @@ alignment/heading_deg, alignment/gyro_drift and /diagnostics; service alignment/
         self._publish_diagnostics()
 
     def _on_clock_jump(self, jump) -> None:
-        if jump.clock_change in (ClockChange.ROS_TIME_ACTIVATED, ClockChange.ROS_TIME_DEACTIVATED):
-            return
         self.restart(f'/clock jumped back {-jump.delta.nanoseconds * 1e-9:.1f} s')
         # the stamps start again: a new gate (the old one would take them for out of order)
         self.session = StrapdownSession(self.params, self.input)
@@ -347,17 +342,13 @@ alignment/heading_deg, alignment/gyro_drift and /diagnostics; service alignment/
         return response
 
     def _on_parameters_set(self, parameters) -> None:
-        if any(p.name in StrapdownNodeParams.field_map() for p in parameters):
-            period = self.options.diagnostics_period_s
-            self.options = read_schema(self, StrapdownNodeParams)
-            if self.options.diagnostics_period_s != period:
-                self.destroy_timer(self._diag_timer)
-                self._diag_timer = self.create_timer(self.options.diagnostics_period_s, self._on_diag_timer)
-        changed = [p for p in parameters if p.name in StrapdownAlignmentParams.field_map()
-                   or p.name in ImuInputParams.field_map()]
-        if changed:
-            self.get_logger().info(', '.join(f'{p.name} = {p.value}' for p in changed)
-                                   + ' take effect at the next restart')
+        """Node options apply at once; the estimator's and the input's at the next restart."""
+        apply_parameters_set(self, parameters, StrapdownNodeParams,
+                             (StrapdownAlignmentParams, ImuInputParams), self._set_options)
+
+    def _set_options(self, options: StrapdownNodeParams) -> None:
+        self.options = options
+        self._diag_timer = retimed(self, self._diag_timer, options.diagnostics_period_s, self._on_diag_timer)
 
 
 def warm_up_session(ap: StrapdownAlignmentParams) -> float:
