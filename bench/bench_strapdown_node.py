@@ -178,7 +178,7 @@ def main(argv=None) -> int:
                    args.threads)
         lost = r['sent'] - min(r['taken'], r['recorded'])
         p = r['proc_us']
-        total = sum(p.values())
+        total = math.nan if args.capacity else sum(p.values())    # waiting, the history full: not a cost
         print(f"{r['rtf']:6.0f} {r['achieved']:8.1f} {r['offered']:10.0f} {r['sent']:7d} {r['taken']:7d} "
               f"{r['recorded']:8d} {lost:5d} {r['backlog']:7d} {r['drain_s']:7.2f} {r['cpu_us']:10.1f} "
               f"{r['per_batch']:9.1f} {p['simulator']:5.0f}/{p['recorder']:3.0f}/{p['alignment']:3.0f}/"
