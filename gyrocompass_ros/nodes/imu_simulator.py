@@ -29,7 +29,6 @@ from collections import Counter
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
-from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
 from rclpy.time import Time
 from rosgraph_msgs.msg import Clock as ClockMsg
@@ -42,7 +41,7 @@ from gyrocompass_ros.core.schema import ParameterError
 from gyrocompass_ros.core.strapdown.model import StrapdownModel
 from gyrocompass_ros.core.strapdown.params import StrapdownParams, sensor_si
 from gyrocompass_ros.core.strapdown.wire import encode_imu
-from gyrocompass_ros.nodes.platform_simulator import Pacer, truth_heading_msg
+from gyrocompass_ros.nodes.platform_simulator import Pacer, StartGate, truth_heading_msg
 from gyrocompass_ros.nodes.qos import sensor_qos
 from gyrocompass_ros.nodes.lifecycle import guard_clock, run_node
 from gyrocompass_ros.nodes.options import COVARIANCES, ImuSimulatorNodeParams  # noqa: F401 (COVARIANCES: its users')
@@ -91,11 +90,10 @@ vertical, with turntable:=true) and sim/reset."""
         self.model = self._make_model()
         o = self.options
         qos = sensor_qos(o.qos_depth)
-        self._matched: dict[str, int] = {}
-        self._pubs = {}
-        self._clock_pub = self._publisher(ClockMsg, CLOCK_TOPIC, qos) if o.publish_clock else None
-        self._imu_pub = self._publisher(Imu, IMU_TOPIC, qos)
-        self._truth_pub = self._publisher(Imu, TRUTH_HEADING_TOPIC, qos)
+        self._gate = StartGate(self, IMU_TOPIC, o.wait_for_subscribers, o.wait_settle_s)
+        self._clock_pub = self._gate.publisher(ClockMsg, CLOCK_TOPIC, qos) if o.publish_clock else None
+        self._imu_pub = self._gate.publisher(Imu, IMU_TOPIC, qos)
+        self._truth_pub = self._gate.publisher(Imu, TRUTH_HEADING_TOPIC, qos)
         if o.turntable:                         # a vehicle turned by hand has no such service
             self.create_service(Trigger, TURNTABLE_SERVICE, self._on_rotate)
         self.create_service(Trigger, RESET_SERVICE, self._on_reset)
@@ -105,8 +103,6 @@ vertical, with turntable:=true) and sim/reset."""
         self._truth_msg = truth_heading_msg(Time().to_msg(), 0.0)
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._pacer = Pacer(o.real_time_factor, self._wall_s())
-        self._started = False
-        self._all_matched_since: float | None = None
         self._restart_state()
         self._last_log = self._pacer.wall0
         self.create_timer(TICK_S, self._tick, clock=self._wall)
@@ -132,22 +128,6 @@ vertical, with turntable:=true) and sim/reset."""
         self._next_truth_ns = 0
         self._finished_wall = math.nan
 
-    def _publisher(self, msg_type, topic: str, qos):
-        def on_matched(info, topic=topic):
-            self._matched[topic] = info.current_count
-        self._matched[topic] = 0
-        pub = self.create_publisher(msg_type, topic, qos,
-                                    event_callbacks=PublisherEventCallbacks(matched=on_matched))
-        self._pubs[topic] = pub
-        return pub
-
-    def subscribers_ready(self) -> bool:
-        """``wait_for_subscribers`` matched on imu/data_raw, and every subscription the graph shows
-        on each published topic matched."""
-        if self._matched[IMU_TOPIC] < self.options.wait_for_subscribers:
-            return False
-        return all(self._matched[t] >= pub.get_subscription_count() for t, pub in self._pubs.items())
-
     # ------------------------------------------------------------------ state
     @property
     def t(self) -> float:
@@ -170,18 +150,9 @@ vertical, with turntable:=true) and sim/reset."""
     def _tick(self) -> None:
         """Make and publish every sample that is due, a block at a time; never longer than a tick."""
         now = self._wall_s()
-        if not self._started:
-            if self.options.wait_for_subscribers:
-                if not self.subscribers_ready():
-                    self._all_matched_since = None
-                    return
-                if self._all_matched_since is None:
-                    self._all_matched_since = now
-                if now - self._all_matched_since < self.options.wait_settle_s:
-                    return
-                self.get_logger().info('subscribers matched: ' + ', '.join(
-                    f'{t} {n}' for t, n in self._matched.items()))
-            self._started = True
+        if not self._gate.started:
+            if not self._gate.open(now):
+                return
             self._pacer.anchor(self.options.real_time_factor, now, self.t)
         due = self._pacer.due(now)
         h = self.model.h
@@ -210,30 +181,45 @@ vertical, with turntable:=true) and sim/reset."""
             self.get_logger().info(line + ')')
 
     def _publish(self, blk) -> None:
-        """One block: /clock (when due) before the sample it stamps, the IMU messages, the truth."""
+        """One block: /clock (when due) before the sample it stamps, the IMU messages, the truth.
+
+        Which samples a /clock or a truth message goes with is found for the whole block at once
+        (the first sample of each new period); between two of them the IMU messages, already
+        serialized, go out in one tight loop of ``publish_raw`` under one hold of the handle (what
+        ``Publisher.publish(bytes)`` does per call)."""
         stamps = np.round(blk.t * 1e9).astype(np.int64)
         data = encode_imu(stamps, self.options.imu_frame_id, blk.gyro[0], blk.accel[0], self._gyro_cov,
                           self._accel_cov)
         clock_ns = int(round(self.options.clock_period_s * 1e9))
         truth_ns = int(round(self.options.truth_period_s * 1e9))
-        imu, clock, truth = self._imu_pub, self._clock_pub, self._truth_pub
+        clock_at = (_period_starts(stamps, self._next_clock_ns, clock_ns) if self._clock_pub is not None
+                    else np.empty(0, np.intp))
+        truth_at = _period_starts(stamps, self._next_truth_ns, truth_ns)
+        if clock_at.size:
+            self._next_clock_ns = (int(stamps[clock_at[-1]]) // clock_ns + 1) * clock_ns
+        if truth_at.size:
+            self._next_truth_ns = (int(stamps[truth_at[-1]]) // truth_ns + 1) * truth_ns
         heading = blk.truth_heading[0]
-        n_clock = n_truth = 0
-        for k, stamp in enumerate(stamps.tolist()):
-            if clock is not None and stamp >= self._next_clock_ns:
-                self._clock_msg.clock = _time(stamp)
+        clock, truth, imu = self._clock_pub, self._truth_pub, self._imu_pub.handle
+        # the samples where something else goes out: /clock before the IMU message, the truth after
+        clock_set, truth_set = set(clock_at.tolist()), set(truth_at.tolist())
+        start = 0
+        for k in sorted(clock_set | {j + 1 for j in truth_set} | {len(data)}):
+            with imu:
+                raw = imu.publish_raw
+                for d in data[start:k]:
+                    raw(d)
+            start = k
+            if k - 1 in truth_set:
+                stamp = int(stamps[k - 1])
+                truth.publish(truth_heading_msg(_time(stamp), float(heading[k - 1]), self._truth_msg))
+            if k in clock_set:
+                self._clock_msg.clock = _time(int(stamps[k]))
                 clock.publish(self._clock_msg)
-                n_clock += 1
-                self._next_clock_ns = (stamp // clock_ns + 1) * clock_ns
-            imu.publish(data[k])
-            if stamp >= self._next_truth_ns:
-                truth.publish(truth_heading_msg(_time(stamp), float(heading[k]), self._truth_msg))
-                n_truth += 1
-                self._next_truth_ns = (stamp // truth_ns + 1) * truth_ns
         self._last_t = float(blk.t[-1])
         self.published[IMU_TOPIC] += len(stamps)
-        self.published[CLOCK_TOPIC] += n_clock
-        self.published[TRUTH_HEADING_TOPIC] += n_truth
+        self.published[CLOCK_TOPIC] += len(clock_at)
+        self.published[TRUTH_HEADING_TOPIC] += len(truth_at)
 
     # ------------------------------------------------------------------ parameters, services
     def _on_parameters_set(self, parameters) -> None:
@@ -278,6 +264,18 @@ vertical, with turntable:=true) and sim/reset."""
         return response
 
 
+def _period_starts(stamps: np.ndarray, next_ns: int, period_ns: int) -> np.ndarray:
+    """Indices of the samples that begin a new period of ``period_ns`` (the first at or after
+    ``next_ns``, then the first of each later period): where a /clock or truth message is due."""
+    if stamps.size == 0:
+        return np.empty(0, np.intp)
+    period = stamps // period_ns
+    new = np.empty(stamps.size, bool)
+    new[0] = stamps[0] >= next_ns
+    new[1:] = (period[1:] != period[:-1]) & (stamps[1:] >= next_ns)
+    return np.flatnonzero(new)
+
+
 def _time(stamp_ns: int):
     sec, nanosec = divmod(stamp_ns, 1_000_000_000)
     msg = Time().to_msg()
@@ -288,12 +286,14 @@ def _time(stamp_ns: int):
 def main(args=None) -> int:
     """Run the node; a refused start-up parameter is one error line and exit status 1.
 
-    Fast DDS publishes asynchronously here unless ``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise:
-    a synchronous publish with two reliable subscribers costs this 2-core machine 110-170 us, an
-    asynchronous one 25-60 us (``bench/bench_strapdown_node.py``), and the IMU sends 10,000 a second.
+    Fast DDS publishes synchronously here unless ``RMW_FASTRTPS_PUBLICATION_MODE`` says otherwise
+    (Jazzy's rmw default is asynchronous): to two reliable readers over shared memory a synchronous
+    publish cost this 2-core machine 15-45 us of CPU a message, an asynchronous one 80-160 us (its
+    sending thread's hand-over included; ``bench/bench_strapdown_node.py``), and the IMU sends
+    10,000 or more a second.
     """
     import os
-    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'ASYNCHRONOUS')
+    os.environ.setdefault('RMW_FASTRTPS_PUBLICATION_MODE', 'SYNCHRONOUS')
     return run_node(ImuSimulator, NODE_NAME, args)
 
 
