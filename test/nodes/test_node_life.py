@@ -156,10 +156,10 @@ class LifeFeeder(Feeder):
 
     def feed(self, executor, n, chunk=10):
         """Publish ``n`` model samples in chunks; each chunk is taken before the next is sent
-        (every sample used gives one gyro_drift message; the chunk's last is held until the
-        next sample comes)."""
+        (every sample used gives one gyro_drift message; the chunk's last, held by the input
+        gate until the next sample comes, is used once the inputs are quiet for hold_wall_s)."""
         for i in range(0, n, chunk):
-            want = len(self.drifts) + min(chunk, n - i) - 1
+            want = len(self.drifts) + min(chunk, n - i)
             for _ in range(min(chunk, n - i)):
                 self.publish_model()
             assert spin_until(executor, lambda: len(self.drifts) >= want, 20.0), \
