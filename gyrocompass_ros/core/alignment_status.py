@@ -7,6 +7,7 @@ node publishes (README, "Integrity": which level and message mean what).
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
@@ -21,6 +22,7 @@ from .units import DEG_PER_H
 OK, WARN, ERROR = 0, 1, 2          # diagnostic_msgs/DiagnosticStatus levels
 
 
+@functools.lru_cache(maxsize=64)      # built at every status report: the params are validated
 def variant_name(method: str, kalman_variant: str) -> str:
     """The Kalman model a method runs ('' for none, and for the methods of other inputs, e.g. the
     strapdown ones), as its estimator answers (``Estimator.model_variant``)."""

@@ -38,6 +38,7 @@ real interval, and restart beyond ``max_gap_s``.
 """
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -128,6 +129,15 @@ class Plausibility:
 
     def problem(self, role: str, values) -> str:
         """Why ``values`` of ``role`` cannot be a reading ('' if they can)."""
+        if type(values) is tuple:           # one message's two floats (_float_pair)
+            a, b = abs(values[0]), abs(values[1])
+            if role == TILT and max(a, b) > self.tilt_rad:
+                return f'tilt {max(a, b):.3g} rad beyond {self.tilt_rad:.3g} rad'
+            if role == VELOCITY and max(a, b) > self.velocity_m_s:
+                return f'velocity {max(a, b):.3g} m/s beyond {self.velocity_m_s:.3g} m/s'
+            if role == GIMBAL and b > self.gimbal_rate_rad_s:
+                return f'gimbal rate {b:.3g} rad/s beyond {self.gimbal_rate_rad_s:.3g} rad/s'
+            return ''
         v = np.abs(np.asarray(values, float))
         if role == TILT and np.any(v > self.tilt_rad):
             return f'tilt {np.max(v):.3g} rad beyond {self.tilt_rad:.3g} rad'
@@ -136,6 +146,17 @@ class Plausibility:
         if role == GIMBAL and np.any(v[..., 1] > self.gimbal_rate_rad_s):
             return f'gimbal rate {np.max(v[..., 1]):.3g} rad/s beyond {self.gimbal_rate_rad_s:.3g} rad/s'
         return ''
+
+
+def _float_pair(values) -> tuple[float, float] | None:
+    """``values`` as two Python floats when they are one message's pair (a tuple or list of
+    two numbers), else None (arrays with a run axis take the numpy path)."""
+    if type(values) in (tuple, list) and len(values) == 2:
+        try:
+            return float(values[0]), float(values[1])
+        except (TypeError, ValueError):
+            return None
+    return None
 
 
 class InputGate:
@@ -195,11 +216,16 @@ class InputGate:
             self._reject('malformed', f"no angle and rate of joint '{GIMBAL_JOINT}'" if role == GIMBAL
                          else f'{role} without values')
             return 'malformed'
-        arr = np.asarray(values, float)
-        if not np.all(np.isfinite(arr)):
+        pair = _float_pair(values)
+        if pair is not None:                 # a node's message: two floats, no numpy on them
+            finite = math.isfinite(pair[0]) and math.isfinite(pair[1])
+        else:
+            arr = np.asarray(values, float)
+            finite = bool(np.all(np.isfinite(arr)))
+        if not finite:
             self._reject('nonfinite', f'{role} {values}')
             return 'nonfinite'
-        why = self.limits.problem(role, arr)
+        why = self.limits.problem(role, pair if pair is not None else arr)
         if why:
             self._reject('implausible', why)
             return 'implausible'
@@ -211,7 +237,7 @@ class InputGate:
             return 'conflict'
         entry = self._pending.get(stamp_ns)
         if entry is not None and role in entry:
-            if np.array_equal(np.asarray(entry[role], float), arr):
+            if np.array_equal(np.asarray(entry[role], float), np.asarray(values, float)):
                 self._reject('duplicate', f'{role} stamp {stamp_ns * 1e-9:.3f} s again')
                 return 'duplicate'
             # two readings for one instant: neither can be trusted, whichever came first
