@@ -259,13 +259,7 @@ class BagWriter:
         BagError
             If the bag is closed, the topic is unknown or the timestamp is negative.
         """
-        self._check_open()
-        try:
-            t = self._topics[topic]
-        except KeyError:
-            raise BagError(f"{self.path}: topic '{topic}' was not added") from None
-        if timestamp_ns < 0:
-            raise BagError(f"{self.path}: negative timestamp {timestamp_ns} on '{topic}'")
+        t = self._writable(topic, timestamp_ns)
         current = self._files[-1]
         if current.message_count and self._split_due(current, timestamp_ns):
             self._split()
@@ -284,6 +278,17 @@ class BagWriter:
         if time.monotonic() - self._last_flush >= self._flush_interval:
             self.flush()
 
+    def _writable(self, topic: str, timestamp_ns: int):
+        """The topic's record, once the bag is open, the topic added and the time not negative."""
+        self._check_open()
+        try:
+            t = self._topics[topic]
+        except KeyError:
+            raise BagError(f"{self.path}: topic '{topic}' was not added") from None
+        if timestamp_ns < 0:
+            raise BagError(f"{self.path}: negative timestamp {timestamp_ns} on '{topic}'")
+        return t
+
     def write_many(self, topic: str, timestamp_ns: int, data: Sequence[bytes],
                    publish_time_ns: Sequence[int]) -> None:
         """Append many serialized messages of one topic received at one time, in order: what
@@ -296,13 +301,7 @@ class BagWriter:
             for d, p in zip(data, publish_time_ns):
                 self.write(topic, timestamp_ns, d, p)
             return
-        self._check_open()
-        try:
-            t = self._topics[topic]
-        except KeyError:
-            raise BagError(f"{self.path}: topic '{topic}' was not added") from None
-        if timestamp_ns < 0:
-            raise BagError(f"{self.path}: negative timestamp {timestamp_ns} on '{topic}'")
+        t = self._writable(topic, timestamp_ns)
         if not data:
             return
         current = self._files[-1]
